@@ -1,0 +1,209 @@
+"""Typed, frozen configuration: one source of defaults, presets by name.
+
+Three dataclasses nest: :class:`EnvConfig` (the arm and the reaching task), :class:`AgentConfig`
+(the BG–CB learner, paper Table 1) and :class:`TrainConfig` (vectorisation, budget, logging).
+Float hyperparameters that a sweep may vary per agent are also gathered at run time into
+:class:`bgcb_jax.hparams.HParams` (a pytree), so ``jax.vmap`` can map over them.
+
+Configs are never edited after creation; derive variants with :func:`dataclasses.replace`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+DEFAULT_MODEL = str(Path(__file__).resolve().parent.parent / "assets" / "arm9.xml")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The musculoskeletal arm and the reaching task (SPEC §1–§2)."""
+
+    model_path: str = DEFAULT_MODEL
+    """MJCF file of the arm. Any planar two-joint arm with muscles can be plugged in here."""
+    shoulder_joint: str = "shoulder"
+    """Name of the proximal hinge joint in the MJCF."""
+    elbow_joint: str = "elbow"
+    """Name of the distal hinge joint in the MJCF."""
+    wrist_site: str = "wrist"
+    """Name of the end-effector site whose position is x."""
+    center: tuple[float, float] = (0.177, 0.461)
+    """Centre P0 of the task circle O, metres (x forward, y up)."""
+    radius: float = 0.14
+    """Radius r of the task circle O, metres."""
+    episode_steps: int = 500
+    """Steps per episode (1 ms each); the episode ends by time limit only (a truncation)."""
+    threshold: float = 0.003
+    """Success distance δ of eq 34, metres."""
+    w_distance: float = 10.0
+    """Weight of ‖x* − x‖ in the reward (eq 33)."""
+    w_velocity: float = 1.0
+    """Weight of the wrist speed ‖v‖ in the reward (eq 33)."""
+    w_energy: float = 0.01
+    """Weight of the muscle energy ‖u‖² in the reward (eq 33)."""
+    bonus: float = 1000.0
+    """Reward added per step inside the threshold (−ζ of eq 34)."""
+    obs_scaling: bool = False
+    """Departure from the paper: feed the network scaled observations (positions relative to
+    the circle over its radius, x* − x ×30, velocities ÷10). Off in the `paper` preset."""
+    reward_scale: float = 1.0
+    """Departure from the paper: multiply the reward by this before it is stored (1 = paper)."""
+    solver_iterations: int = 1
+    """Constraint-solver iterations; only joint limits constrain the arm, so 1 suffices."""
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """The basal-ganglia / cerebellum learner (SPEC §3–§6, paper Table 1)."""
+
+    hidden: int = 256
+    """Units per layer (N_h), for every nucleus."""
+    lr_critic: float = 3e-4
+    """Adam learning rate λ_Q of the critics (eq 6)."""
+    lr_actor: float = 3e-4
+    """Adam learning rate λ_π of the actor (eq 13)."""
+    lambda_nu: float = 3e-4
+    """Step size λ_ν of the cerebellar correction of the feature layers (eq 16), plain SGD."""
+    lr_cerebellum: float = 3e-4
+    """Adam learning rate λ_μ of the cerebellum (eq 18)."""
+    lr_alpha: float = 3e-4
+    """Adam learning rate λ_α of log α (eq 23)."""
+    gamma: float = 0.99
+    """Discount factor γ."""
+    tau: float = 0.005
+    """Polyak coefficient τ of the target critics, applied every update (n_u = 1)."""
+    init_log_alpha: float = 0.0
+    """Initial log temperature (α = 1)."""
+    rho_init: float = 0.01
+    """Initial dopamine proportion ρ."""
+    iota: float = 1.001
+    """Multiplicative increase ι of ρ (eq 27)."""
+    xi: float = 0.01
+    """Entropy threshold ξ: ρ grows when |H*(ρ) − H(π)| ≤ ξ."""
+    kappa: int = 2000
+    """ρ grows at least once every κ updates."""
+    adaptive_entropy: bool = True
+    """Dopamine-modulated target entropy (§3.3). Off: fixed target `target_entropy`."""
+    target_entropy: float = -9.0
+    """Fixed target entropy used when `adaptive_entropy` is off (SAC baseline: −|A|)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity n_D (transitions)."""
+    recent_size: int = 100_000
+    """Cap n_r of the recent set B_r."""
+    sampling_ratio: float = 3.0
+    """Γ: the share of the minibatch from the optimal set is ρ/Γ."""
+    batch_size: int = 256
+    """Minibatch size m."""
+    use_daer: bool = True
+    """Dopaminergic experience replay (§3.4). Off: uniform replay over D (ablation)."""
+    use_cerebellum: bool = True
+    """Cerebellar correction of the actor's feature layers (eqs 14–18). Off: ablation."""
+    critic_layernorm: bool = False
+    """Departure from the paper: LayerNorm after each critic hidden layer."""
+    max_grad_norm: float = 0.0
+    """Departure from the paper: clip each gradient to this global norm (0 = off)."""
+
+    @property
+    def action_dim(self) -> int:
+        return 9
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Vectorised training (SPEC §7): N environments, n_g updates per iteration."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    num_envs: int = 16
+    """N: environments stepped together each learner iteration."""
+    updates_per_iter: int = 1
+    """n_g: gradient updates after each batched environment step."""
+    learning_starts: int = 5_000
+    """Transitions collected with uniform random actions before the first update."""
+    total_env_steps: int = 300_000
+    """Training budget in environment steps (all environments together)."""
+    iters_per_chunk: int = 500
+    """Learner iterations per jit-compiled chunk; Python logs and checkpoints between chunks."""
+    checkpoint_every: int = 20
+    """Write a checkpoint every this many chunks (and always at the end)."""
+    eval_pairs: int = 32
+    """(start, target) pairs evaluated deterministically after each chunk for the log."""
+    seed: int = 0
+    """PRNG seed of the whole run."""
+    preset: str = "cpu"
+    """Name of the preset this config came from (recorded in config.json)."""
+
+    @property
+    def num_iterations(self) -> int:
+        return max(1, self.total_env_steps // self.num_envs)
+
+
+# ----------------------------------------------------------------------------- presets
+
+def _paper() -> TrainConfig:
+    return TrainConfig(
+        num_envs=1,
+        updates_per_iter=1,
+        learning_starts=10_000,
+        total_env_steps=1_000_000,
+        iters_per_chunk=2_000,
+        preset="paper",
+    )
+
+
+def _cpu() -> TrainConfig:
+    return TrainConfig(preset="cpu")
+
+
+def _gpu() -> TrainConfig:
+    return TrainConfig(
+        num_envs=4096,
+        updates_per_iter=4,
+        learning_starts=100_000,
+        total_env_steps=400_000_000,
+        iters_per_chunk=200,
+        checkpoint_every=10,
+        agent=AgentConfig(batch_size=1024),
+        preset="gpu",
+    )
+
+
+PRESETS = {"paper": _paper, "cpu": _cpu, "gpu": _gpu}
+
+
+def preset(name: str) -> TrainConfig:
+    """A named preset; raises :class:`ConfigError` naming the allowed presets."""
+    if name not in PRESETS:
+        raise ConfigError(f"preset: unknown value {name!r}; allowed: {sorted(PRESETS)}")
+    return PRESETS[name]()
+
+
+# ----------------------------------------------------------------------------- (de)serialise
+
+class ConfigError(ValueError):
+    """A configuration value is outside what is allowed (field, value and the rule)."""
+
+
+def to_dict(cfg: TrainConfig) -> dict[str, Any]:
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(d: dict[str, Any]) -> TrainConfig:
+    d = dict(d)
+    env_d = dict(d.pop("env", {}))
+    if "center" in env_d:
+        env_d["center"] = tuple(env_d["center"])
+    agent = AgentConfig(**d.pop("agent", {}))
+    return TrainConfig(env=EnvConfig(**env_d), agent=agent, **d)
+
+
+def save(cfg: TrainConfig, path: str | Path) -> None:
+    Path(path).write_text(json.dumps(to_dict(cfg), indent=2, sort_keys=True))
+
+
+def load(path: str | Path) -> TrainConfig:
+    return from_dict(json.loads(Path(path).read_text()))
