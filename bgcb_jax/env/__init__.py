@@ -1,0 +1,25 @@
+"""The batched MJX arm environment: pure reset/step functions over a frozen config."""
+
+from bgcb_jax.env.arm import Arm, Geometry, forward_kinematics, inverse_kinematics, load_arm
+from bgcb_jax.env.task import (
+    OBS_DIM,
+    Env,
+    EnvState,
+    Transition,
+    make_env,
+    observe,
+    observe_batch,
+    reset,
+    reset_batch,
+    reset_to,
+    reward,
+    sample_in_circle,
+    step,
+    step_batch,
+)
+
+__all__ = [
+    "OBS_DIM", "Arm", "Env", "EnvState", "Geometry", "Transition", "forward_kinematics",
+    "inverse_kinematics", "load_arm", "make_env", "observe", "observe_batch", "reset",
+    "reset_batch", "reset_to", "reward", "sample_in_circle", "step", "step_batch",
+]

@@ -1,0 +1,213 @@
+"""The reaching task (SPEC §2) as pure JAX functions over one environment.
+
+Batch with ``jax.vmap``: :func:`reset_batch` and :func:`step_batch` do that. The
+environment knows nothing of the learner: it maps (state, action) to (state, transition).
+
+Decisions where the paper is silent:
+- The reward r(s_t, a_t) is taken on the state reached by the step (x_{t+1}, v_{t+1}) with the
+  command u_t just applied.
+- x is the wrist position from the model's planar kinematics of q (identical to MuJoCo's site
+  position; tested), and v = J(q)·q̇. After ``mj_step`` MuJoCo's ``site_xpos`` still describes
+  the pre-step pose, so kinematics of the new q is the correct x_{t+1}.
+- A reset costs no physics call: q from inverse kinematics, q̇ = 0, activation and control 0;
+  the next step's forward pass recomputes everything else from those.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from bgcb_jax.config import EnvConfig
+from bgcb_jax.env.arm import (
+    Arm,
+    forward_kinematics,
+    inverse_kinematics,
+    load_arm,
+    mjx,
+    wrist_velocity,
+)
+
+OBS_DIM = 11
+
+
+@struct.dataclass
+class EnvState:
+    """One environment (a leading batch axis when vmapped)."""
+
+    data: object  # mjx.Data
+    target: jnp.ndarray  # (2,) x*
+    t: jnp.ndarray  # int32 step within the episode
+    ep_return: jnp.ndarray  # float32 return so far
+    key: jnp.ndarray  # PRNG key for this environment's resets
+
+
+@struct.dataclass
+class Transition:
+    """What one step hands the learner. ``next_obs`` is s_{t+1} before any reset."""
+
+    obs: jnp.ndarray
+    action: jnp.ndarray
+    reward: jnp.ndarray
+    next_obs: jnp.ndarray
+    terminal: jnp.ndarray  # always False here: episodes end by time limit (truncation)
+    valid: jnp.ndarray  # False when the physics diverged; never stored or learned from
+    done: jnp.ndarray  # episode ended at this step (time limit or divergence)
+    final_distance: jnp.ndarray  # ‖x* − x‖ at this step (the final error when done)
+    ep_return: jnp.ndarray  # return of the episode, meaningful when done
+
+
+@dataclass(frozen=True, eq=False)
+class Env:
+    """A task bound to a loaded arm: hashable by identity so jit can close over it."""
+
+    cfg: EnvConfig
+    arm: Arm
+
+    @property
+    def obs_dim(self) -> int:
+        return OBS_DIM
+
+    @property
+    def action_dim(self) -> int:
+        return self.arm.action_dim
+
+
+def make_env(cfg: EnvConfig) -> Env:
+    return Env(cfg=cfg, arm=load_arm(cfg))
+
+
+def sample_in_circle(key: jnp.ndarray, center, radius: float) -> jnp.ndarray:
+    """A point uniform by area in the circle: r = R·√u keeps the density flat."""
+    k_r, k_th = jax.random.split(key)
+    r = radius * jnp.sqrt(jax.random.uniform(k_r))
+    th = 2.0 * jnp.pi * jax.random.uniform(k_th)
+    return jnp.asarray(center, jnp.float32) + r * jnp.stack([jnp.cos(th), jnp.sin(th)])
+
+
+def wrist(env: Env, data) -> jnp.ndarray:
+    return forward_kinematics(env.arm.geometry, _q(env, data))
+
+
+def _q(env: Env, data):
+    return data.qpos[jnp.asarray(env.arm.qpos_adr)]
+
+
+def _qdot(env: Env, data):
+    return data.qvel[jnp.asarray(env.arm.dof_adr)]
+
+
+def observe(env: Env, data, target: jnp.ndarray) -> jnp.ndarray:
+    """s_t: q, q̇, x*, x, x* − x, ‖u_{t−1}‖² (11 numbers), optionally scaled (config switch)."""
+    q, qd = _q(env, data), _qdot(env, data)
+    x = forward_kinematics(env.arm.geometry, q)
+    energy = jnp.sum(data.ctrl**2)[None]
+    if env.cfg.obs_scaling:
+        c = jnp.asarray(env.cfg.center, jnp.float32)
+        r = env.cfg.radius
+        parts = [q, qd / 10.0, (target - c) / r, (x - c) / r, (target - x) * 30.0, energy / 9.0]
+    else:
+        parts = [q, qd, target, x, target - x, energy]
+    return jnp.concatenate(parts).astype(jnp.float32)
+
+
+def reward(env: Env, data, target: jnp.ndarray, u: jnp.ndarray) -> jnp.ndarray:
+    """Eqs 33–34: −w_d‖x* − x‖ − w_v‖v‖ − w_e‖u‖² − ζ, ζ = −bonus inside δ, else 0."""
+    c = env.cfg
+    q, qd = _q(env, data), _qdot(env, data)
+    dist = jnp.linalg.norm(target - forward_kinematics(env.arm.geometry, q))
+    speed = jnp.linalg.norm(wrist_velocity(env.arm.geometry, q, qd))
+    bonus = jnp.where(dist <= c.threshold, c.bonus, 0.0)
+    return -c.w_distance * dist - c.w_velocity * speed - c.w_energy * jnp.sum(u**2) + bonus
+
+
+def _initial_data(env: Env, start: jnp.ndarray):
+    """Zero-velocity, zero-activation data with the wrist at ``start`` (IK, elbow flexed)."""
+    m = env.arm.mj_model
+    q = inverse_kinematics(env.arm.geometry, start)
+    qpos = jnp.asarray(m.qpos0, jnp.float32).at[jnp.asarray(env.arm.qpos_adr)].set(q)
+    template = mjx.make_data(env.arm.mjx_model)
+    return template.replace(qpos=qpos)
+
+
+def reset(env: Env, key: jnp.ndarray) -> EnvState:
+    """A new episode: start and target uniform by area in the circle O."""
+    key, k_start, k_target = jax.random.split(key, 3)
+    c = env.cfg
+    start = sample_in_circle(k_start, c.center, c.radius)
+    target = sample_in_circle(k_target, c.center, c.radius)
+    return reset_to(env, start, target, key)
+
+
+def reset_to(env: Env, start: jnp.ndarray, target: jnp.ndarray, key: jnp.ndarray) -> EnvState:
+    """An episode from a given start and target (evaluation protocols use this)."""
+    return EnvState(
+        data=_initial_data(env, start),
+        target=jnp.asarray(target, jnp.float32),
+        t=jnp.zeros((), jnp.int32),
+        ep_return=jnp.zeros((), jnp.float32),
+        key=key,
+    )
+
+
+def _finite(data) -> jnp.ndarray:
+    leaves = (data.qpos, data.qvel, data.act)
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+
+
+def step(env: Env, state: EnvState, action: jnp.ndarray) -> tuple[EnvState, Transition]:
+    """Apply a ∈ [−1, 1]^|A| as u = (a + 1)/2 for one 1 ms physics step.
+
+    Auto-resets at the time limit and whenever the new physics state is not finite; a
+    diverged step is marked ``valid = False`` and its numbers are zeroed so nothing
+    non-finite leaves this function.
+    """
+    obs = observe(env, state.data, state.target)
+    u = jnp.clip((action + 1.0) * 0.5, 0.0, 1.0)
+    new_data = mjx.step(env.arm.mjx_model, state.data.replace(ctrl=u))
+    valid = _finite(new_data)
+    next_obs = observe(env, new_data, state.target)
+    r = reward(env, new_data, state.target, u)
+    valid = valid & jnp.all(jnp.isfinite(next_obs)) & jnp.isfinite(r)
+    next_obs = jnp.where(valid, next_obs, 0.0)
+    r = jnp.where(valid, r, 0.0)
+    dist = jnp.where(valid, next_obs_distance(env, new_data, state.target), 0.0)
+    t = state.t + 1
+    ep_return = state.ep_return + r
+    done = (t >= env.cfg.episode_steps) | ~valid
+
+    fresh = reset(env, state.key)
+    continued = EnvState(data=new_data, target=state.target, t=t, ep_return=ep_return,
+                         key=fresh.key)
+    new_state = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, continued)
+    tr = Transition(
+        obs=obs,
+        action=action,
+        reward=r * env.cfg.reward_scale,
+        next_obs=next_obs,
+        terminal=jnp.zeros((), bool),
+        valid=valid,
+        done=done,
+        final_distance=dist,
+        ep_return=ep_return,
+    )
+    return new_state, tr
+
+
+def next_obs_distance(env: Env, data, target) -> jnp.ndarray:
+    return jnp.linalg.norm(target - wrist(env, data))
+
+
+def reset_batch(env: Env, key: jnp.ndarray, n: int) -> EnvState:
+    return jax.vmap(lambda k: reset(env, k))(jax.random.split(key, n))
+
+
+def step_batch(env: Env, state: EnvState, action: jnp.ndarray) -> tuple[EnvState, Transition]:
+    return jax.vmap(lambda s, a: step(env, s, a))(state, action)
+
+
+def observe_batch(env: Env, state: EnvState) -> jnp.ndarray:
+    return jax.vmap(lambda d, t: observe(env, d, t))(state.data, state.target)
