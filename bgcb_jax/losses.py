@@ -1,0 +1,138 @@
+"""Loss functions of one update (paper eqs 4–23; SPEC §4), pure functions of parameter pytrees.
+
+Each function takes the noise ε explicitly, so one draw can be shared between objectives (eq 17
+requires J_π(φ) and J_π(φ_π) under the same ε). α enters the critic and actor objectives as a
+constant (it is learned only by the temperature loss). A batch is any object with ``obs``,
+``action``, ``reward``, ``next_obs``, ``terminal`` (see :class:`bgcb_jax.replay.Transition`).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from bgcb_jax import networks as nw
+
+_LOG_2PI = jnp.log(2.0 * jnp.pi)
+
+
+# ----------------------------------------------------------------------------- policy (eq 10)
+
+
+def squashed_gaussian(mean, log_std, eps):
+    """a = tanh(χ + σ⊙ε) and ln π(a|s) (eq 10), with the change-of-variables term of the tanh.
+
+    ln π(a|s) = Σ_j [ln N(u_j; χ_j, σ_j) − ln(1 − tanh²u_j)], u = χ + σ⊙ε; the last term is
+    written as 2(ln 2 − u − softplus(−2u)), which stays finite where tanh saturates.
+    """
+    u = mean + jnp.exp(log_std) * eps
+    log_normal = -0.5 * eps**2 - log_std - 0.5 * _LOG_2PI
+    log_det = 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+    return jnp.tanh(u), jnp.sum(log_normal - log_det, axis=-1)
+
+
+def sample_action(actor_params, obs, eps):
+    """(a, ln π(a|s)) for explicit noise ε ~ N(0, 1) of the action's shape: a = f_φ(s, ε) (eq 9)."""
+    mean, log_std = nw.actor_apply(actor_params, obs)
+    return squashed_gaussian(mean, log_std, eps)
+
+
+def draw_noise(key, obs, action_dim: int):
+    """ε ~ N(0, 1) for a batch of observations [..., obs_dim] → [..., action_dim]."""
+    return jax.random.normal(key, (*obs.shape[:-1], action_dim), obs.dtype)
+
+
+def sample_action_key(actor_params, obs, key):
+    """(a, ln π(a|s)) with ε drawn from ``key``."""
+    act_dim = actor_params["SNr_GPi"]["kernel"].shape[-1] // 2
+    return sample_action(actor_params, obs, draw_noise(key, obs, act_dim))
+
+
+def deterministic_action(actor_params, obs):
+    """The evaluation action tanh(χ_φ(s)) (SPEC §4)."""
+    return jnp.tanh(nw.actor_apply(actor_params, obs)[0])
+
+
+# ----------------------------------------------------------------------------- critics (eqs 4–6)
+
+
+def td_target(actor_params, target_critic_params, batch, eps_next, alpha, gamma):
+    """ŷ = r + γ(1 − terminal)(min_i Q_θ̄i(s′, a′) − α ln π(a′|s′)), a′ = f_φ(s′, ε′) (eqs 4, 20).
+
+    Under stop_gradient. ``terminal`` is False at a time-limit truncation, so ŷ bootstraps
+    through it (SPEC §2).
+    """
+    a_next, logp_next = sample_action(actor_params, batch.next_obs, eps_next)
+    q_next = jnp.min(nw.twin_q(target_critic_params, batch.next_obs, a_next), axis=0)
+    not_done = 1.0 - batch.terminal.astype(q_next.dtype)
+    y = batch.reward + gamma * not_done * (q_next - alpha * logp_next)
+    return jax.lax.stop_gradient(y)
+
+
+def critic_loss(critic_params, target_critic_params, actor_params, batch, eps_next, alpha, gamma):
+    """J_Q(θ1, θ2) (eqs 4–5) → (loss, (|δ| [B], Q [2, B])).
+
+    loss = mean over the batch and both critics of ½(Q_θi(s, a) − ŷ)²; its gradient is eq 5.
+    |δ| = ½ Σ_i |Q_θi(s, a) − ŷ| per sample (eq 30).
+    """
+    y = td_target(actor_params, target_critic_params, batch, eps_next, alpha, gamma)
+    q = nw.twin_q(critic_params, batch.obs, batch.action)
+    delta = q - y[None]
+    return jnp.mean(0.5 * delta**2), (jnp.mean(jnp.abs(delta), axis=0), q)
+
+
+# ----------------------------------------------------------------------------- actor (eq 11)
+
+
+def actor_objective(actor_params, critic_params, obs, eps, alpha):
+    """J_π(φ) = E[α ln π(f_φ(s, ε)|s) − min_i Q_θi(s, f_φ(s, ε))] (eqs 11, 19) → (J, H(π)).
+
+    H(π) = the batch mean of −ln π(a|s) for the same actions (SPEC §5).
+    """
+    a, logp = sample_action(actor_params, obs, eps)
+    q = jnp.min(nw.twin_q(critic_params, obs, a), axis=0)
+    return jnp.mean(alpha * logp - q), -jnp.mean(logp)
+
+
+# ----------------------------------------------------------------------------- cerebellum
+
+
+def cerebellar_step(actor_params, cb_params, s, lambda_nu):
+    """φ from φ_π (eqs 14–16): ψ ← ψ − λ_ν ∇_ψ mean_s μ_ω(ν_ψ(s)); φ∖ψ is passed through as is.
+
+    A plain gradient step, hence a differentiable function of ω (eq 18 differentiates it).
+    """
+    psi, rest = nw.split_psi(actor_params)
+
+    def cerebellar_output(psi_):
+        x = nw.actor_features(nw.merge_psi(psi_, rest), s)
+        return jnp.mean(nw.cerebellum_apply(cb_params, x))
+
+    grads = jax.grad(cerebellar_output)(psi)
+    new_psi = jax.tree.map(lambda p, g: p - lambda_nu * g, psi, grads)
+    return nw.merge_psi(new_psi, rest)
+
+
+def cerebellum_objective(cb_params, actor_params_pi, critic_params, obs, eps, alpha, lambda_nu):
+    """ΔJ_π = tanh(J_π(φ) − J_π(φ_π)) (eq 17) with φ = cerebellar_step(φ_π, ω) → (ΔJ, φ).
+
+    Same ε and critics in both terms. ∇_ω ΔJ (eq 18) flows through the cerebellar step (second
+    order); J_π(φ_π) does not depend on ω and is the baseline.
+    """
+    phi = cerebellar_step(actor_params_pi, cb_params, obs, lambda_nu)
+    j_phi, _ = actor_objective(phi, critic_params, obs, eps, alpha)
+    j_pi, _ = actor_objective(actor_params_pi, critic_params, obs, eps, alpha)
+    return jnp.tanh(j_phi - jax.lax.stop_gradient(j_pi)), phi
+
+
+# ----------------------------------------------------------------------------- temperature
+
+
+def temperature_loss(log_alpha, log_prob, target_entropy):
+    """J(α) of eq 22 on log α: mean[−log α · (ln π(a|s) + H*)], ln π detached.
+
+    Its gradient, H(π) − H*, has the sign of eq 22's gradient wrt α (α > 0), so α falls when
+    the policy entropy exceeds the target and rises when it is below (eq 23). Learning log α
+    keeps α positive (as in SAC's reference implementations).
+    """
+    return -jnp.mean(log_alpha * (jax.lax.stop_gradient(log_prob) + target_entropy))

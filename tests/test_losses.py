@@ -1,0 +1,209 @@
+"""Losses of eqs 4–23: policy density, critic target, actor objective, cerebellar step, ΔJ."""
+
+import contextlib
+
+import jax
+import jax.flatten_util
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bgcb_jax import losses as L
+from bgcb_jax import networks as nw
+from bgcb_jax.replay import Transition
+
+OBS, ACT, H, B = 11, 9, 16, 6
+
+
+@pytest.fixture(scope="module")
+def params():
+    k = jax.random.split(jax.random.PRNGKey(0), 3)
+    actor = nw.init_actor(k[0], OBS, ACT, H)
+    critic = nw.init_twin_critic(k[1], OBS, ACT, H)
+    cb = nw.init_cerebellum(k[2], H, H)
+    return actor, critic, cb
+
+
+def _batch(terminal=False, seed=1):
+    k = jax.random.split(jax.random.PRNGKey(seed), 4)
+    return Transition(
+        obs=jax.random.normal(k[0], (B, OBS)),
+        action=jnp.tanh(jax.random.normal(k[1], (B, ACT))),
+        reward=jax.random.normal(k[2], (B,)),
+        next_obs=jax.random.normal(k[3], (B, OBS)),
+        terminal=jnp.full((B,), terminal),
+    )
+
+
+def _eps(seed=2, n=B):
+    return jax.random.normal(jax.random.PRNGKey(seed), (n, ACT))
+
+
+def test_squashed_gaussian_density_integrates_to_one():
+    mean, log_std = jnp.array([[0.3]]), jnp.array([[-0.4]])
+    a = jnp.linspace(-1 + 1e-6, 1 - 1e-6, 200_001)
+    u = jnp.arctanh(a)
+    eps = (u - mean[0, 0]) / jnp.exp(log_std[0, 0])
+    act, logp = L.squashed_gaussian(mean, log_std, eps[:, None])
+    np.testing.assert_allclose(act[:, 0], a, atol=1e-5)
+    total = float(jnp.trapezoid(jnp.exp(logp), a))
+    assert total == pytest.approx(1.0, abs=2e-3)
+
+
+def test_squashed_gaussian_matches_naive_formula_and_is_finite():
+    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(0), 3)
+    mean = jax.random.normal(k1, (B, ACT))
+    log_std = 0.3 * jax.random.normal(k2, (B, ACT))
+    eps = jax.random.normal(k3, (B, ACT))
+    a, logp = L.squashed_gaussian(mean, log_std, eps)
+    u = mean + jnp.exp(log_std) * eps
+    naive = jax.scipy.stats.norm.logpdf(u, mean, jnp.exp(log_std)) - jnp.log(1 - jnp.tanh(u) ** 2)
+    np.testing.assert_allclose(logp, naive.sum(-1), rtol=1e-4, atol=1e-4)
+    assert a.shape == (B, ACT) and logp.shape == (B,)
+    # Saturated tanh: still finite.
+    _, logp_sat = L.squashed_gaussian(jnp.full((1, ACT), 30.0), jnp.zeros((1, ACT)), eps[:1])
+    assert np.all(np.isfinite(logp_sat))
+
+
+def test_sampling_helpers(params):
+    actor, _, _ = params
+    obs = _batch().obs
+    a1, lp1 = L.sample_action_key(actor, obs, jax.random.PRNGKey(5))
+    a2, lp2 = L.sample_action(actor, obs, L.draw_noise(jax.random.PRNGKey(5), obs, ACT))
+    np.testing.assert_array_equal(a1, a2)
+    np.testing.assert_array_equal(lp1, lp2)
+    assert a1.shape == (B, ACT) and np.all(np.abs(a1) <= 1)
+    det = L.deterministic_action(actor, obs)
+    np.testing.assert_allclose(det, jnp.tanh(nw.actor_apply(actor, obs)[0]))
+    # Zero noise gives the deterministic action.
+    a0, _ = L.sample_action(actor, obs, jnp.zeros((B, ACT)))
+    np.testing.assert_allclose(a0, det, rtol=1e-6)
+
+
+def _offset_target(critic, which, offset):
+    """Target critics equal to ``critic`` but critic ``which`` raised by ``offset``."""
+    bias = critic["VS_out"]["bias"].at[which].add(offset)
+    return {**critic, "VS_out": {**critic["VS_out"], "bias": bias}}
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_td_target_uses_min_and_bootstraps_through_truncation(params, which):
+    actor, critic, _ = params
+    target = _offset_target(critic, which, 100.0)
+    alpha, gamma = 0.3, 0.9
+    batch = _batch(terminal=False)
+    eps = _eps()
+    y = L.td_target(actor, target, batch, eps, alpha, gamma)
+    a_next, logp_next = L.sample_action(actor, batch.next_obs, eps)
+    q = nw.twin_q(critic, batch.next_obs, a_next)  # the unshifted values
+    low = q[1 - which]  # the critic that was not raised is the minimum
+    assert np.all(nw.twin_q(target, batch.next_obs, a_next)[which] > low + 50)
+    want = batch.reward + gamma * (low - alpha * logp_next)
+    np.testing.assert_allclose(y, want, rtol=1e-5, atol=1e-5)
+    # A true terminal gives y = r.
+    y_term = L.td_target(actor, target, _batch(terminal=True), eps, alpha, gamma)
+    np.testing.assert_array_equal(y_term, batch.reward)
+
+
+def test_critic_loss_and_td_abs(params):
+    actor, critic, _ = params
+    target = _offset_target(critic, 0, 1.0)
+    batch, eps = _batch(), _eps()
+    loss, (td, q) = L.critic_loss(critic, target, actor, batch, eps, 0.2, 0.99)
+    y = L.td_target(actor, target, batch, eps, 0.2, 0.99)
+    q_want = nw.twin_q(critic, batch.obs, batch.action)
+    np.testing.assert_allclose(q, q_want)
+    np.testing.assert_allclose(loss, np.mean(0.5 * (q_want - y) ** 2), rtol=1e-5)
+    np.testing.assert_allclose(td, 0.5 * np.abs(q_want - y).sum(0), rtol=1e-5)
+    assert td.shape == (B,)
+    # y is a constant: the gradient is ∇Q·(Q − y) only, never through the target.
+    g_target = jax.grad(lambda t: L.critic_loss(critic, t, actor, batch, eps, 0.2, 0.99)[0])(target)
+    assert all(float(jnp.abs(x).max()) == 0 for x in jax.tree.leaves(g_target))
+
+
+def test_actor_objective(params):
+    actor, critic, _ = params
+    obs, eps = _batch().obs, _eps()
+    j, ent = L.actor_objective(actor, critic, obs, eps, 0.5)
+    a, logp = L.sample_action(actor, obs, eps)
+    qmin = nw.twin_q(critic, obs, a).min(0)
+    np.testing.assert_allclose(j, np.mean(0.5 * logp - qmin), rtol=1e-5)
+    np.testing.assert_allclose(ent, -np.mean(logp), rtol=1e-5)
+    g = jax.grad(lambda p: L.actor_objective(p, critic, obs, eps, 0.5)[0])(actor)
+    assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g))
+    assert float(jnp.abs(g["SNr_GPi"]["kernel"]).max()) > 0
+
+
+def test_cerebellar_step_changes_psi_only(params):
+    actor, _, cb = params
+    obs = _batch().obs
+    phi = jax.jit(L.cerebellar_step)(actor, cb, obs, 0.1)
+    assert jax.tree.structure(phi) == jax.tree.structure(actor)
+    np.testing.assert_array_equal(phi["SNr_GPi"]["kernel"], actor["SNr_GPi"]["kernel"])
+    np.testing.assert_array_equal(phi["SNr_GPi"]["bias"], actor["SNr_GPi"]["bias"])
+    for name in nw.PSI_LAYERS:
+        assert not np.array_equal(phi[name]["kernel"], actor[name]["kernel"]), name
+    # It is a descent step on mean μ_ω(ν_ψ(s)).
+    mu = lambda p: float(jnp.mean(nw.cerebellum_apply(cb, nw.actor_features(p, obs))))  # noqa: E731
+    phi_small = L.cerebellar_step(actor, cb, obs, 1e-3)
+    assert mu(phi_small) < mu(actor)
+
+
+@contextlib.contextmanager
+def _x64():
+    old = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_x64", old)
+
+
+def test_cerebellum_gradient_matches_finite_differences():
+    with _x64():
+        f64 = lambda t: jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), t)  # noqa: E731
+        k = jax.random.split(jax.random.PRNGKey(7), 6)
+        h = 8
+        actor = f64(nw.init_actor(k[0], 4, 2, h))
+        critic = f64(nw.init_twin_critic(k[1], 4, 2, h))
+        cb = f64(nw.init_cerebellum(k[2], h, h))
+        obs = jax.random.normal(k[3], (5, 4), jnp.float64)
+        eps = jax.random.normal(k[4], (5, 2), jnp.float64)
+        lam, alpha = 0.5, 0.2
+
+        @jax.jit
+        def dj(w):
+            return L.cerebellum_objective(w, actor, critic, obs, eps, alpha, lam)[0]
+
+        g = jax.jit(jax.grad(dj))(cb)
+        flat, unravel = jax.flatten_util.ravel_pytree(cb)
+        gflat, _ = jax.flatten_util.ravel_pytree(g)
+        assert gflat.dtype == jnp.float64 and float(jnp.abs(gflat).max()) > 1e-6
+        # Central differences along a few random directions and a few coordinates.
+        rng = np.random.default_rng(0)
+        dirs = [rng.normal(size=flat.shape) for _ in range(3)]
+        dirs += [np.eye(flat.shape[0])[i] for i in np.argsort(-np.abs(gflat))[:3]]
+        step = 1e-6
+        for d in dirs:
+            d = jnp.asarray(d / np.linalg.norm(d))
+            fd = (dj(unravel(flat + step * d)) - dj(unravel(flat - step * d))) / (2 * step)
+            np.testing.assert_allclose(float(fd), float(gflat @ d), rtol=1e-4, atol=1e-9)
+
+
+def test_cerebellum_objective_value(params):
+    actor, critic, cb = params
+    obs, eps = _batch().obs, _eps()
+    dj, phi = L.cerebellum_objective(cb, actor, critic, obs, eps, 0.2, 0.05)
+    j_phi, _ = L.actor_objective(phi, critic, obs, eps, 0.2)
+    j_pi, _ = L.actor_objective(actor, critic, obs, eps, 0.2)
+    np.testing.assert_allclose(dj, np.tanh(j_phi - j_pi), rtol=1e-5, atol=1e-7)
+    assert -1 < float(dj) < 1
+
+
+def test_temperature_loss_gradient_sign():
+    logp = jnp.array([-1.0, -3.0])  # H(π) = 2
+    g = jax.grad(L.temperature_loss)(jnp.float32(0.3), logp, -5.0)
+    assert float(g) == pytest.approx(2.0 - (-5.0))  # H − H* > 0: α should fall
+    v = L.temperature_loss(jnp.float32(0.3), logp, -5.0)
+    assert float(v) == pytest.approx(-0.3 * np.mean(logp + -5.0))
+    assert float(jax.grad(L.temperature_loss)(jnp.float32(0.0), logp, 4.0)) < 0
