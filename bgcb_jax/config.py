@@ -207,3 +207,54 @@ def save(cfg: TrainConfig, path: str | Path) -> None:
 
 def load(path: str | Path) -> TrainConfig:
     return from_dict(json.loads(Path(path).read_text()))
+
+
+# ----------------------------------------------------------------------------- validation
+
+def _require(ok: bool, field_name: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{field_name}: got {value!r}; allowed: {allowed}")
+
+
+def validate(cfg: TrainConfig) -> TrainConfig:
+    """Check every field a user can set, before anything is compiled or allocated.
+
+    Raises :class:`ConfigError` naming the field, the value and what is allowed. The model
+    file itself (existence, MJCF, joint and site names) is checked by ``env.load_arm``.
+    """
+    a, e = cfg.agent, cfg.env
+    for name in ("lr_critic", "lr_actor", "lr_cerebellum", "lr_alpha"):
+        v = getattr(a, name)
+        _require(isinstance(v, (int, float)) and v > 0, f"agent.{name}", v, "a number > 0")
+    _require(a.lambda_nu >= 0, "agent.lambda_nu", a.lambda_nu, "a number ≥ 0")
+    _require(0 < a.gamma < 1, "agent.gamma", a.gamma, "0 < gamma < 1")
+    _require(0 < a.tau <= 1, "agent.tau", a.tau, "0 < tau ≤ 1")
+    _require(a.hidden >= 1, "agent.hidden", a.hidden, "an integer ≥ 1")
+    _require(a.batch_size >= 1, "agent.batch_size", a.batch_size, "an integer ≥ 1")
+    _require(a.buffer_size >= a.batch_size, "agent.batch_size", a.batch_size,
+             f"at most agent.buffer_size = {a.buffer_size}")
+    _require(2 * a.batch_size <= a.buffer_size or not a.use_daer, "agent.buffer_size",
+             a.buffer_size, f"at least 2·batch_size = {2 * a.batch_size} with DAER")
+    _require(a.recent_size >= 1, "agent.recent_size", a.recent_size, "an integer ≥ 1")
+    _require(0 < a.rho_init <= 1, "agent.rho_init", a.rho_init, "0 < rho_init ≤ 1")
+    _require(a.iota >= 1, "agent.iota", a.iota, "a number ≥ 1")
+    _require(a.kappa >= 1, "agent.kappa", a.kappa, "an integer ≥ 1")
+    _require(a.sampling_ratio >= 1, "agent.sampling_ratio", a.sampling_ratio, "a number ≥ 1")
+    _require(a.max_grad_norm >= 0, "agent.max_grad_norm", a.max_grad_norm, "≥ 0 (0 = off)")
+    _require(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "an integer ≥ 1")
+    _require(cfg.updates_per_iter >= 1, "updates_per_iter", cfg.updates_per_iter,
+             "an integer ≥ 1")
+    _require(cfg.learning_starts >= 0, "learning_starts", cfg.learning_starts, "≥ 0")
+    _require(cfg.total_env_steps >= cfg.num_envs, "total_env_steps", cfg.total_env_steps,
+             f"at least num_envs = {cfg.num_envs}")
+    _require(cfg.iters_per_chunk >= 1, "iters_per_chunk", cfg.iters_per_chunk, "≥ 1")
+    _require(cfg.checkpoint_every >= 1, "checkpoint_every", cfg.checkpoint_every, "≥ 1")
+    _require(cfg.eval_pairs >= 0, "eval_pairs", cfg.eval_pairs, "≥ 0")
+    _require(e.episode_steps >= 1, "env.episode_steps", e.episode_steps, "≥ 1")
+    _require(e.radius > 0, "env.radius", e.radius, "a number > 0")
+    _require(e.threshold > 0, "env.threshold", e.threshold, "a number > 0")
+    _require(e.reward_scale > 0, "env.reward_scale", e.reward_scale, "a number > 0")
+    _require(e.solver_iterations >= 1, "env.solver_iterations", e.solver_iterations, "≥ 1")
+    _require(len(e.center) == 2, "env.center", e.center, "two numbers (x, y)")
+    _require(cfg.preset in PRESETS, "preset", cfg.preset, str(sorted(PRESETS)))
+    return cfg

@@ -57,6 +57,7 @@ class Transition:
     valid: jnp.ndarray  # False when the physics diverged; never stored or learned from
     done: jnp.ndarray  # episode ended at this step (time limit or divergence)
     final_distance: jnp.ndarray  # ‖x* − x‖ at this step (the final error when done)
+    wrist: jnp.ndarray  # x_{t+1}, before any reset
     ep_return: jnp.ndarray  # return of the episode, meaningful when done
 
 
@@ -177,7 +178,8 @@ def step(env: Env, state: EnvState, action: jnp.ndarray) -> tuple[EnvState, Tran
     action = jnp.where(valid, action, 0.0)
     next_obs = jnp.where(valid, next_obs, 0.0)
     r = jnp.where(valid, r, 0.0)
-    dist = jnp.where(valid, next_obs_distance(env, new_data, state.target), 0.0)
+    x_next = jnp.where(valid, wrist(env, new_data), 0.0)
+    dist = jnp.where(valid, jnp.linalg.norm(state.target - x_next), 0.0)
     t = state.t + 1
     ep_return = state.ep_return + r
     done = (t >= env.cfg.episode_steps) | ~valid
@@ -195,13 +197,10 @@ def step(env: Env, state: EnvState, action: jnp.ndarray) -> tuple[EnvState, Tran
         valid=valid,
         done=done,
         final_distance=dist,
+        wrist=x_next,
         ep_return=ep_return,
     )
     return new_state, tr
-
-
-def next_obs_distance(env: Env, data, target) -> jnp.ndarray:
-    return jnp.linalg.norm(target - wrist(env, data))
 
 
 def reset_batch(env: Env, key: jnp.ndarray, n: int) -> EnvState:

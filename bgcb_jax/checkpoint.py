@@ -1,0 +1,126 @@
+"""Orbax checkpoints of the whole train state, plus the policy alone for evaluation.
+
+A run directory holds ``config.json``, ``metrics.jsonl``, TensorBoard events and
+``checkpoints/<step>/`` with three items: ``state`` (every leaf of the TrainState), ``policy``
+(the actor's parameters, so evaluation need not read the replay buffer) and ``meta`` (JSON:
+step, env steps, package version, config). Orbax writes each step into a temporary folder and
+renames it when complete, so a step is listed only once all of it is on disk; temporary
+folders left by a killed save are removed when the manager opens the directory for writing.
+"""
+
+from __future__ import annotations
+
+import json
+from importlib import metadata
+from pathlib import Path
+
+import jax
+import orbax.checkpoint as ocp
+
+from bgcb_jax import config as config_lib
+from bgcb_jax.config import ConfigError, TrainConfig
+
+CKPT_DIR = "checkpoints"
+
+
+def package_version() -> str:
+    try:
+        return metadata.version("bgcb_jax")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def manager(run_dir: str | Path, read_only: bool = False, max_to_keep: int = 3):
+    path = (Path(run_dir) / CKPT_DIR).resolve()
+    opts = ocp.CheckpointManagerOptions(
+        max_to_keep=max_to_keep,
+        create=not read_only,
+        read_only=read_only,
+        cleanup_tmp_directories=not read_only,
+        enable_async_checkpointing=False,
+    )
+    return ocp.CheckpointManager(path, options=opts, item_names=("state", "policy", "meta"))
+
+
+def save(mngr, step: int, state, cfg: TrainConfig, extra: dict | None = None) -> None:
+    """Write step ``step`` (blocking: when this returns the step is complete on disk)."""
+    meta = {
+        "step": int(step),
+        "iteration": int(jax.device_get(state.iteration)),
+        "env_steps": int(jax.device_get(state.iteration)) * cfg.num_envs,
+        "version": package_version(),
+        "config": config_lib.to_dict(cfg),
+        **(extra or {}),
+    }
+    mngr.save(
+        step,
+        args=ocp.args.Composite(
+            state=ocp.args.StandardSave(state),
+            policy=ocp.args.StandardSave(state.agent.actor_params),
+            meta=ocp.args.JsonSave(meta),
+        ),
+        force=True,
+    )
+    mngr.wait_until_finished()
+
+
+def latest_step(run_dir: str | Path) -> int | None:
+    path = Path(run_dir) / CKPT_DIR
+    if not path.is_dir():
+        return None
+    return manager(run_dir, read_only=True).latest_step()
+
+
+def read_meta(run_dir: str | Path, step: int | None = None) -> dict:
+    mngr = manager(run_dir, read_only=True)
+    step = mngr.latest_step() if step is None else step
+    if step is None:
+        raise ConfigError(f"resume: {str(run_dir)!r} holds no complete checkpoint")
+    return mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+
+
+def check_compatible(meta: dict, cfg: TrainConfig, where: str) -> None:
+    """Refuse a checkpoint written by another package version or an incompatible config."""
+    if meta.get("version") != package_version():
+        raise ConfigError(
+            f"{where}: checkpoint written by bgcb_jax {meta.get('version')!r}, this is "
+            f"{package_version()!r}; allowed: the same version"
+        )
+    if meta.get("config") != json.loads(json.dumps(config_lib.to_dict(cfg))):
+        raise ConfigError(f"{where}: checkpoint's config differs from {where}'s config.json")
+
+
+def restore_state(run_dir: str | Path, abstract_state, step: int | None = None):
+    """Every leaf of the train state, restored bit for bit into the structure given."""
+    mngr = manager(run_dir, read_only=True)
+    step = mngr.latest_step() if step is None else step
+    if step is None:
+        raise ConfigError(f"resume: {str(run_dir)!r} holds no complete checkpoint")
+    out = mngr.restore(
+        step,
+        args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(abstract_state), meta=ocp.args.JsonRestore()
+        ),
+    )
+    return out["state"], out["meta"]
+
+
+def restore_policy(ckpt_path: str | Path):
+    """(actor params, meta) from a checkpoint step folder ``.../checkpoints/<step>``, or from a
+    run directory (its newest step). Reads only the policy and meta items."""
+    p = Path(ckpt_path)
+    if (p / CKPT_DIR).is_dir():
+        run_dir, step = p, None
+    elif p.parent.name == CKPT_DIR and p.name.isdigit():
+        run_dir, step = p.parent.parent, int(p.name)
+    else:
+        raise ConfigError(f"checkpoint: {str(p)!r} is neither a run directory nor a "
+                          f"'{CKPT_DIR}/<step>' folder")
+    mngr = manager(run_dir, read_only=True)
+    step = mngr.latest_step() if step is None else step
+    if step is None:
+        raise ConfigError(f"checkpoint: {str(p)!r} holds no complete checkpoint")
+    out = mngr.restore(
+        step, args=ocp.args.Composite(policy=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore())
+    )
+    return out["policy"], out["meta"]

@@ -1,0 +1,96 @@
+"""Evaluation protocols (SPEC §8): deterministic policy, fixed (start, target) pairs.
+
+Only the actor runs, a = tanh(χ_φ(s)). The error is the wrist-to-target distance at the end of
+the 500 ms episode. Pairs come from a fixed evaluation seed, independent of the training seed,
+so every checkpoint of every run is scored on the same pairs.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from bgcb_jax.env import Env, reset_to, sample_in_circle, step
+from bgcb_jax.env.task import observe, wrist
+from bgcb_jax.losses import deterministic_action
+
+EVAL_SEED = 20240501
+
+
+class EvalResult(NamedTuple):
+    final_error: jnp.ndarray  # (P,) metres
+    ep_return: jnp.ndarray  # (P,)
+    wrist_path: jnp.ndarray | None  # (T + 1, P, 2) when recorded
+
+
+def eval_pairs(env: Env, n: int, seed: int = EVAL_SEED) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """n (start, target) pairs uniform by area in the circle, from a fixed seed."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), 2 * n)
+    c, r = env.cfg.center, env.cfg.radius
+    pts = jax.vmap(lambda k: sample_in_circle(k, c, r))(keys)
+    return pts[:n], pts[n:]
+
+
+def noise_schedule(key, steps: int, sigma: float, min_len: int = 10, max_len: int = 100):
+    """One burst of N(0, σ²) command noise of 10–100 ms at a random time (Fig. 11 protocol)."""
+    k_len, k_start, k_eps = jax.random.split(key, 3)
+    length = jax.random.randint(k_len, (), min_len, max_len + 1)
+    start = jax.random.randint(k_start, (), 0, steps - length + 1)
+    t = jnp.arange(steps)
+    on = (t >= start) & (t < start + length)
+    return on, k_eps
+
+
+def evaluate(
+    env: Env,
+    actor_params,
+    starts: jnp.ndarray,
+    targets: jnp.ndarray,
+    record_path: bool = False,
+    noise_sigma: float = 0.0,
+    noise_key: jnp.ndarray | None = None,
+) -> EvalResult:
+    """Run every pair for one episode with the deterministic policy (jit-able, vmapped).
+
+    With ``noise_sigma > 0`` a burst of Gaussian noise is added to the command before it is
+    clipped to [−1, 1] (robustness protocol).
+    """
+    steps = env.cfg.episode_steps
+    n = starts.shape[0]
+    if noise_key is None:
+        noise_key = jax.random.PRNGKey(0)
+
+    def one(start, target, key):
+        state = reset_to(env, start, target, jax.random.PRNGKey(0))
+        on, k_eps = noise_schedule(key, steps, noise_sigma)
+        eps = jax.random.normal(k_eps, (steps, env.action_dim)) * noise_sigma
+        x0 = wrist(env, state.data)
+
+        def body(carry, inp):
+            s, ret = carry
+            burst, e = inp
+            a = deterministic_action(actor_params, observe(env, s.data, s.target))
+            a = jnp.clip(a + jnp.where(burst, e, 0.0), -1.0, 1.0)
+            s2, tr = step(env, s, a)
+            return (s2, ret + tr.reward), (tr.final_distance, tr.wrist)
+
+        (_, ret), (dist, path) = jax.lax.scan(body, (state, jnp.zeros(())), (on, eps))
+        return dist[-1], ret, jnp.concatenate([x0[None], path])
+
+    keys = jax.random.split(noise_key, n)
+    err, ret, path = jax.vmap(one)(starts, targets, keys)
+    return EvalResult(err, ret, jnp.swapaxes(path, 0, 1) if record_path else None)
+
+
+def summary(final_error, threshold: float) -> dict:
+    """Mean ± std and median error in mm, success rate (≤ threshold)."""
+    e = jnp.asarray(final_error) * 1e3
+    return {
+        "mean_mm": float(jnp.mean(e)),
+        "std_mm": float(jnp.std(e)),
+        "median_mm": float(jnp.median(e)),
+        "success_rate": float(jnp.mean(e <= threshold * 1e3)),
+        "pairs": int(e.shape[0]),
+    }

@@ -1,0 +1,182 @@
+"""The learner: one iteration = step N environments, insert N transitions, n_g updates.
+
+Iterations run under ``jax.lax.scan`` in chunks; Python runs only between chunks (logging,
+checkpoints). :func:`make_train` returns a pure ``train(key, hparams=None)`` that
+``jax.jit`` and ``jax.vmap`` (over seeds and float hyperparameters) accept.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+
+from bgcb_jax import agent as agent_lib
+from bgcb_jax import replay
+from bgcb_jax.config import TrainConfig
+from bgcb_jax.env import Env, make_env, observe_batch, reset_batch, step_batch
+from bgcb_jax.evaluation import eval_pairs, evaluate
+from bgcb_jax.hparams import HParams
+from bgcb_jax.losses import sample_action_key
+from bgcb_jax.state import TrainState
+
+
+def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray, hp: HParams | None = None) -> TrainState:
+    """A fresh train state; keys split by name so each piece has its own stream."""
+    hp = HParams.from_config(cfg.agent) if hp is None else hp
+    key, k_agent, k_env = jax.random.split(key, 3)
+    i32 = lambda: jnp.zeros((), jnp.int32)  # noqa: E731
+    return TrainState(
+        agent=agent_lib.init_agent(k_agent, cfg.agent, env.obs_dim, env.action_dim),
+        buffer=replay.init(cfg.agent.buffer_size, env.obs_dim, env.action_dim),
+        env_state=reset_batch(env, k_env, cfg.num_envs),
+        key=key,
+        hparams=hp,
+        iteration=i32(),
+        inserted=i32(),
+        diverged_resets=i32(),
+        episodes=i32(),
+    )
+
+
+def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key) -> replay.Transition:
+    a = cfg.agent
+    if not a.use_daer:
+        return replay.sample_uniform(buf, key, a.batch_size)
+    k_sample, k_td = jax.random.split(key)
+    td_fn = lambda batch: agent_lib.td_abs(agent, batch, k_td, hp)  # noqa: E731
+    return replay.sample_daer(buf, k_sample, a.batch_size, agent.rho, a.recent_size,
+                              a.sampling_ratio, td_fn)
+
+
+def _updates(cfg: TrainConfig, state: TrainState, buf, key):
+    """n_g updates on minibatches from ``buf``: (agent state, mean metrics)."""
+
+    def one(agent, k):
+        k_batch, k_update = jax.random.split(k)
+        batch = _sample_batch(cfg, buf, agent, state.hparams, k_batch)
+        return agent_lib.update(agent, batch, k_update, state.hparams, cfg.agent)
+
+    agent, metrics = jax.lax.scan(one, state.agent, jax.random.split(key, cfg.updates_per_iter))
+    return agent, jax.tree.map(jnp.mean, metrics)
+
+
+def _update_metrics_template(cfg: TrainConfig, state: TrainState, buf):
+    shapes = jax.eval_shape(lambda: _updates(cfg, state, buf, jax.random.PRNGKey(0))[1])
+    return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+
+def iteration(cfg: TrainConfig, env: Env, state: TrainState) -> tuple[TrainState, dict]:
+    """One learner iteration (SPEC §7). Returns the new state and per-iteration metrics."""
+    key, k_act, k_rand, k_upd = jax.random.split(state.key, 4)
+    obs = observe_batch(env, state.env_state)
+    warm = state.inserted >= cfg.learning_starts
+    policy_a, _ = sample_action_key(state.agent.actor_params, obs, k_act)
+    random_a = jax.random.uniform(k_rand, policy_a.shape, minval=-1.0, maxval=1.0)
+    action = jnp.where(warm, policy_a, random_a)
+
+    env_state, tr = step_batch(env, state.env_state, action)
+    buf = replay.insert(
+        state.buffer,
+        replay.Transition(tr.obs, tr.action, tr.reward, tr.next_obs, tr.terminal),
+        tr.valid,
+    )
+    n_valid = jnp.sum(tr.valid).astype(jnp.int32)
+    inserted = state.inserted + n_valid
+    ready = (inserted >= cfg.learning_starts) & (buf.size >= cfg.agent.batch_size)
+
+    agent, upd = jax.lax.cond(
+        ready,
+        lambda: _updates(cfg, state, buf, k_upd),
+        lambda: (state.agent, _update_metrics_template(cfg, state, buf)),
+    )
+    done = tr.done & tr.valid
+    n_done = jnp.sum(done)
+    metrics = {
+        **upd,
+        "learning": ready.astype(jnp.float32),
+        "reward_mean": jnp.mean(jnp.where(tr.valid, tr.reward, 0.0)),
+        "episodes": n_done.astype(jnp.float32),
+        "final_error_sum": jnp.sum(jnp.where(done, tr.final_distance, 0.0)),
+        "success_sum": jnp.sum(done & (tr.final_distance <= env.cfg.threshold)).astype(jnp.float32),
+        "return_sum": jnp.sum(jnp.where(done, tr.ep_return, 0.0)),
+        "diverged": jnp.sum(~tr.valid).astype(jnp.float32),
+    }
+    new_state = state.replace(
+        agent=agent,
+        buffer=buf,
+        env_state=env_state,
+        key=key,
+        iteration=state.iteration + 1,
+        inserted=inserted,
+        diverged_resets=state.diverged_resets + jnp.sum(~tr.valid).astype(jnp.int32),
+        episodes=state.episodes + n_done.astype(jnp.int32),
+    )
+    return new_state, metrics
+
+
+def summarise_chunk(per_iter: dict) -> dict:
+    """Reduce stacked per-iteration metrics to one scalar each for the log."""
+    learn = per_iter["learning"]
+    w = jnp.maximum(jnp.sum(learn), 1.0)
+    skip = {"learning", "reward_mean", "episodes", "final_error_sum", "success_sum",
+            "return_sum", "diverged"}
+    out = {k: jnp.sum(v * learn) / w for k, v in per_iter.items() if k not in skip}
+    eps = jnp.sum(per_iter["episodes"])
+    n = jnp.maximum(eps, 1.0)
+    out.update(
+        reward_mean=jnp.mean(per_iter["reward_mean"]),
+        train_episodes=eps,
+        train_final_error_mm=1e3 * jnp.sum(per_iter["final_error_sum"]) / n,
+        train_success_rate=jnp.sum(per_iter["success_sum"]) / n,
+        episode_return=jnp.sum(per_iter["return_sum"]) / n,
+        diverged=jnp.sum(per_iter["diverged"]),
+        learning_fraction=jnp.mean(learn),
+    )
+    return out
+
+
+def make_chunk(cfg: TrainConfig, env: Env, iters: int | None = None) -> Callable:
+    """``chunk(state) -> (state, metrics)``: ``iters`` scanned iterations, then a
+    deterministic evaluation of ``cfg.eval_pairs`` fixed pairs (for the learning curves)."""
+    iters = cfg.iters_per_chunk if iters is None else iters
+    starts, targets = eval_pairs(env, cfg.eval_pairs) if cfg.eval_pairs else (None, None)
+
+    def chunk(state: TrainState):
+        state, per_iter = jax.lax.scan(lambda s, _: iteration(cfg, env, s), state, None, iters)
+        m = summarise_chunk(per_iter)
+        if starts is not None:
+            res = evaluate(env, state.agent.actor_params, starts, targets)
+            e = res.final_error * 1e3
+            m.update(eval_error_mm=jnp.mean(e), eval_median_mm=jnp.median(e),
+                     eval_success_rate=jnp.mean(e <= env.cfg.threshold * 1e3))
+        m.update(rho_state=state.agent.rho, alpha_state=jnp.exp(state.agent.log_alpha),
+                 skipped_updates=state.agent.skipped_updates.astype(jnp.float32),
+                 diverged_resets=state.diverged_resets.astype(jnp.float32))
+        return state, m
+
+    return chunk
+
+
+def num_chunks(cfg: TrainConfig) -> int:
+    return max(1, math.ceil(cfg.num_iterations / cfg.iters_per_chunk))
+
+
+def make_train(cfg: TrainConfig, env: Env | None = None) -> Callable:
+    """``train(key, hparams=None) -> (final TrainState, metrics [num_chunks])``.
+
+    A pure function of its inputs: jit it, or ``jax.vmap`` it over a batch of keys and a
+    batched :class:`HParams` to train many agents in one program. The budget is rounded up to
+    whole chunks of ``cfg.iters_per_chunk`` iterations.
+    """
+    env = make_env(cfg.env) if env is None else env
+    chunk = make_chunk(cfg, env)
+    n = num_chunks(cfg)
+
+    def train(key: jnp.ndarray, hparams: HParams | None = None):
+        state = init_state(cfg, env, key, hparams)
+        return jax.lax.scan(lambda s, _: chunk(s), state, None, n)
+
+    return train

@@ -1,0 +1,187 @@
+"""Running a training job on disk: run directory, chunk loop, logging, checkpoints, resume.
+
+The learner (``learner.py``) knows nothing of files; this module drives it chunk by chunk.
+Between chunks it writes metrics (``metrics.jsonl``, TensorBoard under ``tb/``), shows progress
+and saves checkpoints. SIGTERM and Ctrl-C finish the current chunk, save a checkpoint at the
+current step, wait until it is on disk, and return normally.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+from tqdm import tqdm
+
+from bgcb_jax import checkpoint
+from bgcb_jax import config as config_lib
+from bgcb_jax.config import ConfigError, TrainConfig
+from bgcb_jax.env import make_env
+from bgcb_jax.learner import init_state, make_chunk, num_chunks
+
+METRICS = "metrics.jsonl"
+TIMING = "timing.jsonl"
+
+
+class _StopFlag:
+    """Set by SIGTERM / SIGINT; the loop checks it between chunks."""
+
+    def __init__(self):
+        self.stop = False
+        self._old = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                self._old[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread: leave signals alone
+                pass
+        return self
+
+    def _handle(self, signum, frame):
+        self.stop = True
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def _truncate_jsonl(path: Path, upto_chunk: int) -> None:
+    """Drop log lines written after the checkpoint we resume from (keeps logs exact)."""
+    if not path.exists():
+        return
+    keep = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["chunk"] <= upto_chunk]
+    path.write_text("".join(ln + "\n" for ln in keep))
+
+
+def _check_memory(state, cfg: TrainConfig) -> int:
+    """Bytes of the replay buffer; refuses to start when it cannot fit the device."""
+    nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(
+        jax.eval_shape(lambda: state.buffer) if callable(state) else state.buffer))
+    dev = jax.devices()[0]
+    stats = dev.memory_stats() if hasattr(dev, "memory_stats") else None
+    if stats and "bytes_limit" in stats:
+        free = stats["bytes_limit"] - stats.get("bytes_in_use", 0)
+        if nbytes > 0.9 * free:
+            raise ConfigError(
+                f"agent.buffer_size: {cfg.agent.buffer_size} transitions need "
+                f"{nbytes / 2**30:.2f} GiB, more than the {free / 2**30:.2f} GiB free on {dev}"
+            )
+    return nbytes
+
+
+class Logger:
+    """metrics.jsonl (deterministic numbers only), timing.jsonl, TensorBoard, terminal."""
+
+    def __init__(self, run_dir: Path, tensorboard: bool = True):
+        self.metrics = open(run_dir / METRICS, "a")
+        self.timing = open(run_dir / TIMING, "a")
+        self.tb = None
+        if tensorboard:
+            from tensorboardX import SummaryWriter
+
+            self.tb = SummaryWriter(str(run_dir / "tb"))
+
+    def log(self, row: dict, elapsed: float) -> None:
+        self.metrics.write(json.dumps(row, sort_keys=True) + "\n")
+        self.metrics.flush()
+        self.timing.write(json.dumps({"chunk": row["chunk"], "env_steps": row["env_steps"],
+                                      "elapsed_s": round(elapsed, 3)}) + "\n")
+        self.timing.flush()
+        if self.tb is not None:
+            for k, v in row.items():
+                if isinstance(v, float | int) and k != "chunk":
+                    self.tb.add_scalar(k, v, row["env_steps"])
+            self.tb.add_scalar("wallclock_s", elapsed, row["env_steps"])
+            self.tb.flush()
+
+    def close(self) -> None:
+        self.metrics.close()
+        self.timing.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+def prepare(cfg: TrainConfig, run_dir: str | Path, resume: bool) -> tuple[TrainConfig, Path]:
+    """Validate and set up the run directory (before any compile or allocation)."""
+    run_dir = Path(run_dir)
+    if resume:
+        cfg_path = run_dir / "config.json"
+        if not cfg_path.is_file():
+            raise ConfigError(f"resume: {str(run_dir)!r} has no config.json (not a run directory)")
+        cfg = config_lib.load(cfg_path)
+        if checkpoint.latest_step(run_dir) is None:
+            raise ConfigError(f"resume: {str(run_dir)!r} holds no complete checkpoint")
+        meta = checkpoint.read_meta(run_dir)
+        checkpoint.check_compatible(meta, cfg, "resume")
+    config_lib.validate(cfg)
+    if not resume:
+        if (run_dir / "config.json").exists():
+            raise ConfigError(f"run_dir: {str(run_dir)!r} already holds a run; "
+                              f"use --resume {run_dir} or another directory")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        config_lib.save(cfg, run_dir / "config.json")
+    return cfg, run_dir
+
+
+def run(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, progress: bool = True,
+        tensorboard: bool = True, max_chunks: int | None = None) -> dict:
+    """Train to the end of the budget (or ``max_chunks`` more chunks); return the last row."""
+    cfg, run_dir = prepare(cfg, run_dir, resume)
+    env = make_env(cfg.env)
+    key = jax.random.PRNGKey(cfg.seed)
+    mngr = checkpoint.manager(run_dir)
+    if resume:
+        abstract = jax.eval_shape(lambda: init_state(cfg, env, key))
+        state, meta = checkpoint.restore_state(run_dir, abstract)
+        done_chunks = int(meta["step"])
+        _truncate_jsonl(run_dir / METRICS, done_chunks)
+        _truncate_jsonl(run_dir / TIMING, done_chunks)
+    else:
+        state = jax.jit(lambda k: init_state(cfg, env, k))(key)
+        done_chunks = 0
+    nbytes = _check_memory(state, cfg)
+    total = num_chunks(cfg)
+    steps_per_chunk = cfg.iters_per_chunk * cfg.num_envs
+    print(f"bgcb_jax: preset {cfg.preset}, N = {cfg.num_envs}, n_g = {cfg.updates_per_iter}, "
+          f"{total} chunks of {steps_per_chunk:,} env steps, replay {nbytes / 2**20:.1f} MiB "
+          f"on {jax.devices()[0].device_kind}; run dir {run_dir}")
+    chunk_fn = jax.jit(make_chunk(cfg, env), donate_argnums=0)
+    logger = Logger(run_dir, tensorboard)
+    bar = tqdm(total=total * steps_per_chunk, initial=done_chunks * steps_per_chunk,
+               unit="step", unit_scale=True, disable=not progress, dynamic_ncols=True)
+    row: dict = {}
+    t0 = time.perf_counter()
+    last = done_chunks
+    try:
+        with _StopFlag() as flag:
+            for c in range(done_chunks, total):
+                if max_chunks is not None and c - done_chunks >= max_chunks:
+                    break
+                state, m = chunk_fn(state)
+                m = {k: float(np.asarray(v)) for k, v in jax.device_get(m).items()}
+                row = {"chunk": c + 1, "env_steps": (c + 1) * steps_per_chunk,
+                       "updates": int(jax.device_get(state.agent.num_updates)), **m}
+                logger.log(row, time.perf_counter() - t0)
+                bar.update(steps_per_chunk)
+                bar.set_postfix(err=f"{m.get('eval_error_mm', float('nan')):.1f}mm",
+                                rho=f"{m['rho_state']:.3f}", alpha=f"{m['alpha_state']:.3g}")
+                last = c + 1
+                if (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or flag.stop:
+                    checkpoint.save(mngr, c + 1, state, cfg)
+                if flag.stop:
+                    bar.write(f"stopped by signal; checkpoint at chunk {c + 1} is complete")
+                    break
+            else:
+                pass
+        if last > done_chunks and checkpoint.latest_step(run_dir) != last:
+            checkpoint.save(mngr, last, state, cfg)
+    finally:
+        bar.close()
+        logger.close()
+        mngr.close()
+    return row
