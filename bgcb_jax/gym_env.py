@@ -1,0 +1,167 @@
+"""The reaching task as a Gymnasium environment, stepped by MuJoCo C (for baselines, e.g. SB3).
+
+Same asset, observation, reward, reset and time limit as the batched MJX task in
+:mod:`bgcb_jax.env.task` (tested equal within float32 tolerance in ``tests/test_gym_env.py``):
+
+- Model: ``load_arm(cfg).mj_model`` (so ``cfg.solver_iterations`` applies), one ``mj_step``
+  (1 ms) per ``step``.
+- Action a ∈ [−1, 1]^9, muscle control u = clip((a + 1)/2, 0, 1).
+- Observation (11 numbers, float32): q, q̇, x*, x, x* − x, ‖u_{t−1}‖²; scaled as in the MJX
+  env when ``cfg.obs_scaling`` is on. x is the planar kinematics of the new q (after
+  ``mj_step`` MuJoCo's ``site_xpos`` still describes the pre-step pose).
+- Reward (eqs 33–34) on the state reached with the command just applied:
+  −w_d‖x* − x‖ − w_v‖v‖ − w_e‖u‖² + bonus·[‖x* − x‖ ≤ δ], times ``cfg.reward_scale``.
+- Reset: start and target uniform by area in the circle O (from ``self.np_random``), q by
+  inverse kinematics of the start (elbow flexed), zero velocity, activation and control;
+  ``options={"start": (x, y), "target": (x, y)}`` fixes either or both.
+- Episodes end by time limit only: ``truncated=True`` at ``cfg.episode_steps``,
+  ``terminated`` is always False. A non-finite physics state also ends the episode with
+  ``truncated=True``, a zero observation and reward, and ``info["diverged"] = True``.
+
+Importing this module registers ``bgcb_jax/ArmReach-v0``; the core package never imports
+gymnasium (install the ``gym`` extra)::
+
+    import gymnasium, bgcb_jax.gym_env
+    env = gymnasium.make("bgcb_jax/ArmReach-v0")
+"""
+
+from __future__ import annotations
+
+import gymnasium
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from bgcb_jax.config import EnvConfig
+from bgcb_jax.env.arm import Geometry, load_arm
+
+ENV_ID = "bgcb_jax/ArmReach-v0"
+OBS_DIM = 11
+
+
+# ----------------------------------------------------------------------------- kinematics
+# NumPy twins of bgcb_jax.env.arm's forward_kinematics / wrist_velocity / inverse_kinematics.
+
+def fk(g: Geometry, q: np.ndarray) -> np.ndarray:
+    a1 = g.beta1 + q[0]
+    a2 = a1 + g.beta2 + q[1]
+    return np.array([g.shoulder[0] + g.l1 * np.cos(a1) + g.l2 * np.cos(a2),
+                     g.shoulder[1] + g.l1 * np.sin(a1) + g.l2 * np.sin(a2)])
+
+
+def wrist_velocity(g: Geometry, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    a1 = g.beta1 + q[0]
+    a2 = a1 + g.beta2 + q[1]
+    w1, w2 = qd[0], qd[0] + qd[1]
+    return np.array([-g.l1 * np.sin(a1) * w1 - g.l2 * np.sin(a2) * w2,
+                     g.l1 * np.cos(a1) * w1 + g.l2 * np.cos(a2) * w2])
+
+
+def ik(g: Geometry, p: np.ndarray) -> np.ndarray:
+    d = np.asarray(p, np.float64) - np.asarray(g.shoulder)
+    r2 = float(d @ d)
+    c2 = (r2 - g.l1**2 - g.l2**2) / (2 * g.l1 * g.l2)
+    phi2 = np.arccos(np.clip(c2, -1.0, 1.0))
+    phi1 = np.arctan2(d[1], d[0]) - np.arctan2(g.l2 * np.sin(phi2), g.l1 + g.l2 * np.cos(phi2))
+    q1 = np.mod(phi1 - g.beta1 + np.pi, 2 * np.pi) - np.pi
+    return np.array([q1, phi2 - g.beta2])
+
+
+class ArmReachEnv(gymnasium.Env):
+    """One 9-muscle arm reaching from a start to a target point in the circle O."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, cfg: EnvConfig | None = None, render_mode: str | None = None):
+        if render_mode is not None:
+            raise ValueError(f"render_mode: {render_mode!r} is not supported (None only)")
+        self.cfg = cfg if cfg is not None else EnvConfig()
+        arm = load_arm(self.cfg)
+        self.model: mujoco.MjModel = arm.mj_model
+        self.data = mujoco.MjData(self.model)
+        self.geometry = arm.geometry
+        self._qadr = list(arm.qpos_adr)
+        self._dadr = list(arm.dof_adr)
+        self.render_mode = None
+        self.action_space = spaces.Box(-1.0, 1.0, (arm.nu,), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.target = np.asarray(self.cfg.center, np.float64)
+        self.t = 0
+
+    # ------------------------------------------------------------------ task pieces
+    def _sample_in_circle(self) -> np.ndarray:
+        r = self.cfg.radius * np.sqrt(self.np_random.uniform())
+        th = 2.0 * np.pi * self.np_random.uniform()
+        return np.asarray(self.cfg.center, np.float64) + r * np.array([np.cos(th), np.sin(th)])
+
+    def _q(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.data.qpos[self._qadr].copy(), self.data.qvel[self._dadr].copy()
+
+    def wrist(self) -> np.ndarray:
+        return fk(self.geometry, self._q()[0])
+
+    def _observe(self) -> np.ndarray:
+        q, qd = self._q()
+        x = fk(self.geometry, q)
+        energy = np.array([np.sum(self.data.ctrl**2)])
+        tgt = self.target
+        if self.cfg.obs_scaling:
+            c = np.asarray(self.cfg.center)
+            r = self.cfg.radius
+            parts = [q, qd / 10.0, (tgt - c) / r, (x - c) / r, (tgt - x) * 30.0, energy / 9.0]
+        else:
+            parts = [q, qd, tgt, x, tgt - x, energy]
+        return np.concatenate(parts).astype(np.float32)
+
+    def _reward(self, u: np.ndarray) -> tuple[float, float]:
+        c = self.cfg
+        q, qd = self._q()
+        dist = float(np.linalg.norm(self.target - fk(self.geometry, q)))
+        speed = float(np.linalg.norm(wrist_velocity(self.geometry, q, qd)))
+        bonus = c.bonus if dist <= c.threshold else 0.0
+        r = -c.w_distance * dist - c.w_velocity * speed - c.w_energy * float(u @ u) + bonus
+        return r * c.reward_scale, dist
+
+    def _info(self, dist: float, diverged: bool = False) -> dict:
+        return {"distance": dist, "is_success": dist <= self.cfg.threshold,
+                "wrist": self.wrist(), "target": self.target.copy(), "diverged": diverged}
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        # Draw both points every time so the stream of draws does not depend on options.
+        start, target = self._sample_in_circle(), self._sample_in_circle()
+        if options.get("start") is not None:
+            start = np.asarray(options["start"], np.float64)
+        if options.get("target") is not None:
+            target = np.asarray(options["target"], np.float64)
+        mujoco.mj_resetData(self.model, self.data)  # qpos0, zero qvel / act / ctrl
+        self.data.qpos[self._qadr] = ik(self.geometry, start)
+        self.target = target
+        self.t = 0
+        dist = float(np.linalg.norm(target - self.wrist()))
+        return self._observe(), self._info(dist)
+
+    def step(self, action):
+        a = np.asarray(action, np.float64)
+        u = np.clip((a + 1.0) * 0.5, 0.0, 1.0)
+        self.data.ctrl[:] = u
+        mujoco.mj_step(self.model, self.data)
+        self.t += 1
+        obs = self._observe()
+        r, dist = self._reward(u)
+        finite = (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))
+                  and np.all(np.isfinite(self.data.act)) and np.all(np.isfinite(obs))
+                  and np.isfinite(r) and np.all(np.isfinite(a)))
+        if not finite:
+            obs = np.zeros(OBS_DIM, np.float32)
+            info = {"distance": 0.0, "is_success": False, "wrist": np.zeros(2),
+                    "target": self.target.copy(), "diverged": True}
+            return obs, 0.0, False, True, info
+        truncated = self.t >= self.cfg.episode_steps
+        return obs, float(r), False, truncated, self._info(dist)
+
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(ENV_ID, entry_point="bgcb_jax.gym_env:ArmReachEnv")
