@@ -12,7 +12,7 @@ from bgcb_jax import losses as L
 from bgcb_jax import networks as nw
 from bgcb_jax.replay import Transition
 
-OBS, ACT, H, B = 11, 9, 16, 6
+OBS, ACT, H, B = 11, 9, 16, 8
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import numpy as np
 
 from bgcb_jax import networks as nw
 
-OBS, ACT, H, B = 11, 9, 16, 5
+OBS, ACT, H, B = 11, 9, 16, 8
 
 
 def _obs(key=0):

@@ -1,0 +1,263 @@
+"""The BG–CB agent: its state pytree and one update (paper §3.2–3.3, eqs 4–27; SPEC §4–§5).
+
+One :func:`update`, in the order of SPEC §4:
+
+1. critics θ1, θ2 on J_Q (eqs 4–6), Adam;
+2. actor φ → φ_π on J_π (eqs 11–13), Adam, against the critics just updated;
+3. cerebellar step φ_π → φ: ψ ← ψ − λ_ν ∇_ψ μ_ω(ν_ψ(s)) (eqs 14–16), plain SGD;
+4. cerebellum ω on ΔJ_π (eqs 17–18), Adam, the gradient through step 3;
+5. temperature log α (eqs 22–23), Adam, target H*(ρ) (eq 26) or a fixed H*;
+6. the ρ rule (eq 27);
+7. Polyak target critics θ̄ ← τθ + (1 − τ)θ̄.
+
+Steps 3–4 run only if ``cfg.use_cerebellum``; steps 5's H*(ρ) and 6 only if
+``cfg.adaptive_entropy`` (Python switches, so each ablation compiles its own program).
+
+Choices where the paper is silent:
+
+* Steps 1, 2 and 4 share one noise draw ε for s (eq 17 needs the same ε in both J_π terms); the
+  target action a′ uses its own ε′.
+* H(π) for the temperature loss and the ρ rule is measured after steps 2–4, on the policy φ that
+  will act next, with the same ε (one extra actor forward pass).
+* Learning rates, λ_ν, γ and τ come from :class:`~bgcb_jax.hparams.HParams` at run time (so
+  ``jax.vmap`` can sweep them); Adam is ``optax.scale_by_adam()`` (β = 0.9, 0.999, ε = 1e-8) and
+  the step ``params − lr·update`` is applied here.
+* ``cfg.max_grad_norm > 0`` clips the critic, actor and cerebellum gradients (each its own global
+  norm) before Adam; the scalar log α gradient is not clipped.
+* Non-finite guard: if any loss, gradient or resulting parameter of an update is not finite, the
+  whole update is dropped (every parameter, optimiser state, log α, ρ and its counter, targets)
+  and ``skipped_updates`` grows by one. ``num_updates`` counts every call, skipped ones included.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from bgcb_jax import losses as L
+from bgcb_jax import networks as nw
+from bgcb_jax.config import AgentConfig
+from bgcb_jax.entropy import target_entropy, update_rho
+from bgcb_jax.hparams import HParams
+
+_ADAM = optax.scale_by_adam()
+
+METRIC_NAMES = (
+    "critic_loss",
+    "actor_loss",
+    "alpha_loss",
+    "cerebellum_loss",
+    "alpha",
+    "policy_entropy",
+    "target_entropy",
+    "rho",
+    "q_mean",
+    "skipped",
+)
+
+
+@struct.dataclass
+class AgentState:
+    """Everything of the learner that changes during training (SPEC §7)."""
+
+    actor_params: Any
+    """φ: DS, GPe, STN (= ψ) and SNr_GPi."""
+    critic_params: Any
+    """(θ1, θ2) stacked on a leading axis of 2."""
+    target_critic_params: Any
+    """(θ̄1, θ̄2), same layout."""
+    cerebellum_params: Any
+    """ω: MF, GC, PC, DCN (kept, unchanged, when the cerebellum is ablated)."""
+    actor_opt: Any
+    critic_opt: Any
+    cerebellum_opt: Any
+    alpha_opt: Any
+    log_alpha: jnp.ndarray
+    rho: jnp.ndarray
+    """Dopamine proportion ρ (float32)."""
+    rho_counter: jnp.ndarray
+    """Updates since ρ last changed (int32)."""
+    num_updates: jnp.ndarray
+    """Calls to :func:`update` (int32), skipped ones included."""
+    skipped_updates: jnp.ndarray
+    """Updates dropped by the non-finite guard (int32)."""
+
+
+def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
+    """Fresh parameters (flax default initialisers), Adam states, log α and ρ from ``cfg``."""
+    k_actor, k_critic, k_cb = jax.random.split(key, 3)
+    actor = nw.init_actor(k_actor, obs_dim, act_dim, cfg.hidden)
+    critic = nw.init_twin_critic(k_critic, obs_dim, act_dim, cfg.hidden, cfg.critic_layernorm)
+    cb = nw.init_cerebellum(k_cb, cfg.hidden, cfg.hidden)
+    log_alpha = jnp.asarray(cfg.init_log_alpha, jnp.float32)
+    i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+    return AgentState(
+        actor_params=actor,
+        critic_params=critic,
+        # A copy, not an alias, so a caller may donate the state's buffers.
+        target_critic_params=jax.tree.map(jnp.copy, critic),
+        cerebellum_params=cb,
+        actor_opt=_ADAM.init(actor),
+        critic_opt=_ADAM.init(critic),
+        cerebellum_opt=_ADAM.init(cb),
+        alpha_opt=_ADAM.init(log_alpha),
+        log_alpha=log_alpha,
+        rho=jnp.asarray(cfg.rho_init, jnp.float32),
+        rho_counter=i32(0),
+        num_updates=i32(0),
+        skipped_updates=i32(0),
+    )
+
+
+def _action_dim(actor_params) -> int:
+    return actor_params["SNr_GPi"]["kernel"].shape[-1] // 2
+
+
+def _clip(grads, max_norm: float):
+    if max_norm <= 0:
+        return grads
+    norm = jnp.sqrt(sum(jnp.sum(jnp.square(g)) for g in jax.tree.leaves(grads)))
+    scale = jnp.minimum(1.0, max_norm / (norm + 1e-6))
+    return jax.tree.map(lambda g: g * scale, grads)
+
+
+def _adam_step(params, grads, opt_state, lr):
+    updates, opt_state = _ADAM.update(grads, opt_state, params)
+    return jax.tree.map(lambda p, u: p - lr * u, params, updates), opt_state
+
+
+def _all_finite(*trees) -> jnp.ndarray:
+    leaves = [jnp.all(jnp.isfinite(x)) for t in trees for x in jax.tree.leaves(t)]
+    return jnp.stack(leaves).all()
+
+
+def update(
+    state: AgentState, batch, key, hp: HParams, cfg: AgentConfig
+) -> tuple[AgentState, dict[str, jnp.ndarray]]:
+    """One gradient update of every learner (SPEC §4) on a minibatch; ``cfg`` is static.
+
+    Returns the new state and scalar metrics named in :data:`METRIC_NAMES` (``skipped`` is 1.0
+    when the non-finite guard dropped this update, and the loss metrics then show why).
+    """
+    act_dim = _action_dim(state.actor_params)
+    k_next, k_pi = jax.random.split(key)
+    eps_next = L.draw_noise(k_next, batch.next_obs, act_dim)
+    eps = L.draw_noise(k_pi, batch.obs, act_dim)
+    alpha = jnp.exp(state.log_alpha)
+
+    # 1. critics (eqs 4–6)
+    (c_loss, (_, q)), g_c = jax.value_and_grad(L.critic_loss, has_aux=True)(
+        state.critic_params,
+        state.target_critic_params,
+        state.actor_params,
+        batch,
+        eps_next,
+        alpha,
+        hp.gamma,
+    )
+    g_c = _clip(g_c, cfg.max_grad_norm)
+    critic, critic_opt = _adam_step(state.critic_params, g_c, state.critic_opt, hp.lr_critic)
+
+    # 2. actor, first update → φ_π (eqs 11–13)
+    (a_loss, _), g_a = jax.value_and_grad(L.actor_objective, has_aux=True)(
+        state.actor_params, critic, batch.obs, eps, alpha
+    )
+    g_a = _clip(g_a, cfg.max_grad_norm)
+    actor_pi, actor_opt = _adam_step(state.actor_params, g_a, state.actor_opt, hp.lr_actor)
+
+    # 3–4. cerebellar correction φ_π → φ (eqs 14–16) and cerebellum learning (eqs 17–18)
+    if cfg.use_cerebellum:
+        (cb_loss, actor), g_w = jax.value_and_grad(L.cerebellum_objective, has_aux=True)(
+            state.cerebellum_params, actor_pi, critic, batch.obs, eps, alpha, hp.lambda_nu
+        )
+        g_w = _clip(g_w, cfg.max_grad_norm)
+        cb, cb_opt = _adam_step(
+            state.cerebellum_params, g_w, state.cerebellum_opt, hp.lr_cerebellum
+        )
+    else:
+        cb_loss, actor, g_w = jnp.zeros(()), actor_pi, None
+        cb, cb_opt = state.cerebellum_params, state.cerebellum_opt
+
+    # 5. temperature (eqs 22–23) against H*(ρ) (eq 26) or the fixed target
+    _, logp = L.sample_action(actor, batch.obs, eps)
+    entropy = -jnp.mean(logp)
+    if cfg.adaptive_entropy:
+        h_target = target_entropy(state.rho, act_dim)
+    else:
+        h_target = jnp.asarray(cfg.target_entropy, jnp.float32)
+    al_loss, g_al = jax.value_and_grad(L.temperature_loss)(state.log_alpha, logp, h_target)
+    log_alpha, alpha_opt = _adam_step(state.log_alpha, g_al, state.alpha_opt, hp.lr_alpha)
+
+    # 6. dopamine proportion (eq 27)
+    if cfg.adaptive_entropy:
+        rho, rho_counter = update_rho(
+            state.rho, state.rho_counter, entropy, act_dim, cfg.iota, cfg.xi, cfg.kappa
+        )
+    else:
+        rho, rho_counter = state.rho, state.rho_counter
+
+    # 7. Polyak target critics
+    target = jax.tree.map(
+        lambda t, p: hp.tau * p + (1.0 - hp.tau) * t, state.target_critic_params, critic
+    )
+
+    finite = _all_finite(
+        c_loss, a_loss, cb_loss, al_loss, g_c, g_a, g_w, g_al, critic, actor, cb, log_alpha
+    )
+    proposed = state.replace(
+        actor_params=actor,
+        critic_params=critic,
+        target_critic_params=target,
+        cerebellum_params=cb,
+        actor_opt=actor_opt,
+        critic_opt=critic_opt,
+        cerebellum_opt=cb_opt,
+        alpha_opt=alpha_opt,
+        log_alpha=log_alpha,
+        rho=rho,
+        rho_counter=rho_counter,
+    )
+    new = jax.tree.map(lambda n, o: jnp.where(finite, n, o), proposed, state)
+    new = new.replace(
+        num_updates=state.num_updates + 1,
+        skipped_updates=state.skipped_updates + (~finite).astype(jnp.int32),
+    )
+    metrics = {
+        "critic_loss": c_loss,
+        "actor_loss": a_loss,
+        "alpha_loss": al_loss,
+        "cerebellum_loss": cb_loss,
+        "alpha": jnp.exp(new.log_alpha),
+        "policy_entropy": entropy,
+        "target_entropy": h_target,
+        "rho": new.rho,
+        "q_mean": jnp.mean(q),
+        "skipped": (~finite).astype(jnp.float32),
+    }
+    return new, metrics
+
+
+def td_abs(state: AgentState, batch, key, hp: HParams) -> jnp.ndarray:
+    """Per-sample |δ| (eq 30) under the current critics, targets, actor and α; DAER's td_fn."""
+    eps_next = L.draw_noise(key, batch.next_obs, _action_dim(state.actor_params))
+    _, (td, _) = L.critic_loss(
+        state.critic_params,
+        state.target_critic_params,
+        state.actor_params,
+        batch,
+        eps_next,
+        jnp.exp(state.log_alpha),
+        hp.gamma,
+    )
+    return td
+
+
+def policy_action(actor_params, obs, key, deterministic: bool) -> jnp.ndarray:
+    """Action in [−1, 1]^|A|: tanh(χ_φ(s)) if ``deterministic`` (evaluation), else a sample."""
+    if deterministic:
+        return L.deterministic_action(actor_params, obs)
+    return L.sample_action_key(actor_params, obs, key)[0]

@@ -1,0 +1,206 @@
+"""One agent update (SPEC §4): shapes, jit, the non-finite guard, ablations, learning.
+
+Compilation dominates on a CPU, so the tests share two compiled updates: ``_update`` (full model,
+gradient clipping on but numerically inactive) and ``_update_nocb`` (no cerebellum, fixed target
+entropy, no clipping).
+"""
+
+import dataclasses
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bgcb_jax import agent as ag
+from bgcb_jax import networks as nw
+from bgcb_jax.config import AgentConfig
+from bgcb_jax.entropy import target_entropy
+from bgcb_jax.hparams import HParams
+from bgcb_jax.replay import Transition
+
+OBS, ACT, B = 11, 9, 8
+CFG = AgentConfig(hidden=16, batch_size=B, kappa=50, max_grad_norm=1e4)
+# Same target entropy as CFG's first update, so only the cerebellum differs on that update.
+NOCB = dataclasses.replace(CFG, use_cerebellum=False, adaptive_entropy=False, max_grad_norm=0.0,
+                           target_entropy=float(target_entropy(CFG.rho_init, ACT)))
+HP = HParams.from_config(CFG)
+
+_TRACES = []
+
+
+@jax.jit
+@chex.assert_max_traces(n=1)
+def _update(s, b, k, hp):
+    _TRACES.append(1)
+    return ag.update(s, b, k, hp, CFG)
+
+
+_update_nocb = jax.jit(lambda s, b, k, hp: ag.update(s, b, k, hp, NOCB))
+
+
+def _batch(seed=0, terminal=False):
+    k = jax.random.split(jax.random.PRNGKey(seed), 4)
+    return Transition(
+        obs=jax.random.normal(k[0], (B, OBS)),
+        action=jnp.tanh(jax.random.normal(k[1], (B, ACT))),
+        reward=jax.random.normal(k[2], (B,)),
+        next_obs=jax.random.normal(k[3], (B, OBS)),
+        terminal=jnp.full((B,), terminal),
+    )
+
+
+_init = jax.jit(ag.init_agent, static_argnums=(1, 2, 3))
+
+
+def _state(cfg=CFG, seed=0):
+    return _init(jax.random.PRNGKey(seed), cfg, OBS, ACT)
+
+
+def _leaves_equal(a, b):
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    return len(la) == len(lb) and all(np.array_equal(x, y) for x, y in zip(la, lb, strict=True))
+
+
+def test_init_state():
+    s = _state()
+    assert s.critic_params["VS1"]["kernel"].shape == (2, OBS + ACT, 16)
+    assert _leaves_equal(s.critic_params, s.target_critic_params)
+    assert s.actor_params["SNr_GPi"]["kernel"].shape == (32, 2 * ACT)
+    assert s.cerebellum_params["MF"]["kernel"].shape == (16, 16)
+    assert s.log_alpha.dtype == jnp.float32 and float(s.log_alpha) == 0.0
+    assert float(s.rho) == pytest.approx(0.01)
+    for f in (s.rho_counter, s.num_updates, s.skipped_updates):
+        assert f.dtype == jnp.int32 and int(f) == 0
+    # Keys split by name: different seeds, different networks; same seed, same networks.
+    assert _leaves_equal(s.actor_params, _state().actor_params)
+    assert not _leaves_equal(s.actor_params, _state(seed=1).actor_params)
+
+
+def test_update_shapes_finite_and_jit_agrees():
+    s, batch, key = _state(), _batch(), jax.random.PRNGKey(3)
+    new_j, m_j = _update(s, batch, key, HP)
+    new_n, m_n = ag.update(s, batch, key, HP, CFG)
+    assert set(m_j) == set(ag.METRIC_NAMES)
+    for k in ag.METRIC_NAMES:
+        assert m_j[k].shape == () and np.isfinite(m_j[k]), k
+        np.testing.assert_allclose(m_j[k], m_n[k], rtol=1e-4, atol=1e-5, err_msg=k)
+    jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6), new_j, new_n
+    )
+    assert jax.tree.structure(new_j) == jax.tree.structure(s)
+    assert int(new_j.num_updates) == 1 and int(new_j.skipped_updates) == 0
+    assert float(m_j["skipped"]) == 0.0
+    # Everything learned moved; targets moved by τ toward the critics.
+    for f in ("actor_params", "critic_params", "target_critic_params", "cerebellum_params"):
+        assert not _leaves_equal(getattr(new_j, f), getattr(s, f)), f
+    assert float(new_j.log_alpha) != 0.0
+    assert int(new_j.rho_counter) == 1 or float(new_j.rho) > CFG.rho_init
+    want = jax.tree.map(lambda t, c: HP.tau * c + (1 - HP.tau) * t,
+                        s.target_critic_params, new_j.critic_params)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7),
+                 new_j.target_critic_params, want)
+    h_star = 9 * np.log(2) - 0.01 * (9 * np.log(2) + 9)
+    assert float(m_j["target_entropy"]) == pytest.approx(h_star, rel=1e-6)
+
+
+@pytest.mark.parametrize("field,value", [("reward", np.nan), ("obs", np.inf)])
+def test_nonfinite_batch_skips_whole_update(field, value):
+    s = _state()
+    s, _ = _update(s, _batch(1), jax.random.PRNGKey(1), HP)  # non-trivial Adam state
+    bad = _batch(2)
+    bad = bad.replace(**{field: getattr(bad, field).at[3].set(value)})
+    new, m = _update(s, bad, jax.random.PRNGKey(2), HP)
+    assert float(m["skipped"]) == 1.0
+    assert int(new.skipped_updates) == int(s.skipped_updates) + 1
+    assert int(new.num_updates) == int(s.num_updates) + 1
+    for f in dataclasses.fields(ag.AgentState):
+        if f.name in ("num_updates", "skipped_updates"):
+            continue
+        assert _leaves_equal(getattr(new, f.name), getattr(s, f.name)), f.name
+    # A finite batch afterwards learns again.
+    new2, m2 = _update(new, _batch(3), jax.random.PRNGKey(3), HP)
+    assert float(m2["skipped"]) == 0.0 and int(new2.skipped_updates) == 1
+    assert not _leaves_equal(new2.actor_params, new.actor_params)
+
+
+def test_no_retrace_on_new_values():
+    s = _state()
+    s, _ = _update(s, _batch(0), jax.random.PRNGKey(0), HP)
+    n = len(_TRACES)
+    hp2 = HP.replace(lr_actor=jnp.float32(1e-3), gamma=jnp.float32(0.9))
+    s, m = _update(s, _batch(1), jax.random.PRNGKey(1), hp2)
+    s, m = _update(s, _batch(2, terminal=True), jax.random.PRNGKey(2), HP)
+    assert len(_TRACES) == n == 1  # chex.assert_max_traces would also raise
+    assert int(s.num_updates) == 3 and np.isfinite(m["critic_loss"])
+
+
+def test_ablations_are_static_switches():
+    s = _state(NOCB)
+    new, m = _update_nocb(s, _batch(), jax.random.PRNGKey(0), HP)
+    assert _leaves_equal(new.cerebellum_params, s.cerebellum_params)
+    assert _leaves_equal(new.cerebellum_opt, s.cerebellum_opt)
+    assert float(m["cerebellum_loss"]) == 0.0
+    assert float(m["target_entropy"]) == pytest.approx(NOCB.target_entropy)
+    assert float(new.rho) == float(s.rho) and int(new.rho_counter) == 0
+    assert not _leaves_equal(new.actor_params, s.actor_params)
+
+
+def test_cerebellum_only_moves_psi_beyond_the_actor_step():
+    s, batch, key = _state(), _batch(), jax.random.PRNGKey(0)
+    with_cb, m1 = _update(s, batch, key, HP)
+    without, m2 = _update_nocb(s, batch, key, HP)
+    assert _leaves_equal(with_cb.critic_params, without.critic_params)
+    assert _leaves_equal(with_cb.actor_params["SNr_GPi"], without.actor_params["SNr_GPi"])
+    for name in nw.PSI_LAYERS:
+        assert not _leaves_equal(with_cb.actor_params[name], without.actor_params[name]), name
+    assert float(m1["cerebellum_loss"]) != 0.0
+
+
+def test_grad_clip():
+    g = {"a": jnp.array([3.0, 4.0]), "b": jnp.array([[12.0]])}  # global norm 13
+    c = ag._clip(g, 1.3)
+    np.testing.assert_allclose(c["a"], [0.3, 0.4], rtol=1e-5)
+    np.testing.assert_allclose(c["b"], [[1.2]], rtol=1e-5)
+    assert ag._clip(g, 0.0) is g
+    np.testing.assert_array_equal(ag._clip(g, 100.0)["a"], g["a"])
+
+
+def test_td_abs_and_policy_action():
+    s, batch = _state(), _batch()
+    td = jax.jit(ag.td_abs)(s, batch, jax.random.PRNGKey(0), HP)
+    assert td.shape == (B,) and np.all(np.isfinite(td)) and np.all(td >= 0)
+    a = ag.policy_action(s.actor_params, batch.obs, jax.random.PRNGKey(0), deterministic=False)
+    d1 = ag.policy_action(s.actor_params, batch.obs, jax.random.PRNGKey(0), deterministic=True)
+    d2 = ag.policy_action(s.actor_params, batch.obs, jax.random.PRNGKey(1), deterministic=True)
+    assert a.shape == (B, ACT) and np.all(np.abs(a) <= 1)
+    np.testing.assert_array_equal(d1, d2)
+    assert not np.allclose(a, d1)
+
+
+def test_vmap_sweeps_learning_rates():
+    s, batch, key = _state(NOCB), _batch(), jax.random.PRNGKey(0)
+    hps = jax.tree.map(lambda v: jnp.stack([v, v]), HP)
+    hps = hps.replace(lr_critic=jnp.array([0.0, 1e-2], jnp.float32))
+    states = jax.tree.map(lambda v: jnp.stack([v, v]), s)
+    out, m = jax.jit(jax.vmap(lambda st, hp: ag.update(st, batch, key, hp, NOCB)))(states, hps)
+    k0 = out.critic_params["VS1"]["kernel"]
+    np.testing.assert_array_equal(k0[0], s.critic_params["VS1"]["kernel"])  # lr 0: unchanged
+    assert not np.array_equal(k0[1], s.critic_params["VS1"]["kernel"])
+    assert m["critic_loss"].shape == (2,)
+
+
+def test_update_learns_on_a_fixed_batch():
+    batch = _batch(5)
+    hp = HP.replace(lr_critic=jnp.float32(3e-3), lr_actor=jnp.float32(1e-3))
+    s = _state(seed=4)
+    losses = []
+    for k in jax.random.split(jax.random.PRNGKey(0), 200):
+        s, m = _update(s, batch, k, hp)
+        losses.append(m["critic_loss"])
+    losses = np.asarray(jnp.stack(losses))
+    first, last = losses[:10].mean(), losses[-10:].mean()
+    assert np.all(np.isfinite(losses)) and int(s.skipped_updates) == 0
+    assert last < 0.3 * first, (first, last)
+    assert int(s.num_updates) == 200
