@@ -151,7 +151,12 @@ def test_cerebellar_step_changes_psi_only(params):
 
 @contextlib.contextmanager
 def _x64():
-    old = jax.config.jax_enable_x64
+    """float64 for one test: ``jax.enable_x64`` where it exists (jax ≥ 0.8), else the flag."""
+    if hasattr(jax, "enable_x64"):
+        with jax.enable_x64(True):
+            yield
+        return
+    old = jax.config.read("jax_enable_x64")
     jax.config.update("jax_enable_x64", True)
     try:
         yield
