@@ -14,13 +14,18 @@ import json
 from importlib import metadata
 from pathlib import Path
 
+import absl.logging
 import jax
+import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError, TrainConfig
 
 CKPT_DIR = "checkpoints"
+
+# Orbax warns on every read-only open (which evaluation and resume checks do by design).
+absl.logging.set_verbosity(absl.logging.ERROR)
 
 
 def package_version() -> str:
@@ -42,6 +47,26 @@ def manager(run_dir: str | Path, read_only: bool = False, max_to_keep: int = 3):
     return ocp.CheckpointManager(path, options=opts, item_names=("state", "policy", "meta"))
 
 
+def _to_items(tree) -> dict:
+    """Leaves keyed by position. Orbax refuses zero-size arrays (MJX keeps some, e.g. an
+    empty actuator history), so those are left out and rebuilt from the abstract state."""
+    leaves = jax.tree.leaves(tree)
+    return {f"leaf{i:05d}": x for i, x in enumerate(leaves) if x.size > 0}
+
+
+def _from_items(items: dict, abstract):
+    leaves, treedef = jax.tree.flatten(abstract)
+    out = [items[f"leaf{i:05d}"] if a.size > 0 else jnp.zeros(a.shape, a.dtype)
+           for i, a in enumerate(leaves)]
+    return jax.tree.unflatten(treedef, out)
+
+
+def _abstract_items(abstract) -> dict:
+    leaves = jax.tree.leaves(abstract)
+    return {f"leaf{i:05d}": jax.ShapeDtypeStruct(a.shape, a.dtype)
+            for i, a in enumerate(leaves) if a.size > 0}
+
+
 def save(mngr, step: int, state, cfg: TrainConfig, extra: dict | None = None) -> None:
     """Write step ``step`` (blocking: when this returns the step is complete on disk)."""
     meta = {
@@ -55,7 +80,7 @@ def save(mngr, step: int, state, cfg: TrainConfig, extra: dict | None = None) ->
     mngr.save(
         step,
         args=ocp.args.Composite(
-            state=ocp.args.StandardSave(state),
+            state=ocp.args.StandardSave(_to_items(state)),
             policy=ocp.args.StandardSave(state.agent.actor_params),
             meta=ocp.args.JsonSave(meta),
         ),
@@ -99,10 +124,11 @@ def restore_state(run_dir: str | Path, abstract_state, step: int | None = None):
     out = mngr.restore(
         step,
         args=ocp.args.Composite(
-            state=ocp.args.StandardRestore(abstract_state), meta=ocp.args.JsonRestore()
+            state=ocp.args.StandardRestore(_abstract_items(abstract_state)),
+            meta=ocp.args.JsonRestore(),
         ),
     )
-    return out["state"], out["meta"]
+    return _from_items(out["state"], abstract_state), out["meta"]
 
 
 def restore_policy(ckpt_path: str | Path):
@@ -121,6 +147,7 @@ def restore_policy(ckpt_path: str | Path):
     if step is None:
         raise ConfigError(f"checkpoint: {str(p)!r} holds no complete checkpoint")
     out = mngr.restore(
-        step, args=ocp.args.Composite(policy=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore())
+        step,
+        args=ocp.args.Composite(policy=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()),
     )
     return out["policy"], out["meta"]

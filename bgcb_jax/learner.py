@@ -23,7 +23,8 @@ from bgcb_jax.losses import sample_action_key
 from bgcb_jax.state import TrainState
 
 
-def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray, hp: HParams | None = None) -> TrainState:
+def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
+               hp: HParams | None = None) -> TrainState:
     """A fresh train state; keys split by name so each piece has its own stream."""
     hp = HParams.from_config(cfg.agent) if hp is None else hp
     key, k_agent, k_env = jax.random.split(key, 3)
@@ -138,20 +139,34 @@ def summarise_chunk(per_iter: dict) -> dict:
     return out
 
 
-def make_chunk(cfg: TrainConfig, env: Env, iters: int | None = None) -> Callable:
-    """``chunk(state) -> (state, metrics)``: ``iters`` scanned iterations, then a
-    deterministic evaluation of ``cfg.eval_pairs`` fixed pairs (for the learning curves)."""
-    iters = cfg.iters_per_chunk if iters is None else iters
-    starts, targets = eval_pairs(env, cfg.eval_pairs) if cfg.eval_pairs else (None, None)
+def make_eval(cfg: TrainConfig, env: Env) -> Callable:
+    """``eval(actor_params) -> metrics``: the deterministic policy on ``cfg.eval_pairs`` fixed
+    pairs (the learning curves' accuracy)."""
+    starts, targets = eval_pairs(env, max(cfg.eval_pairs, 1))
+
+    def run_eval(actor_params) -> dict:
+        e = evaluate(env, actor_params, starts, targets).final_error * 1e3
+        return {"eval_error_mm": jnp.mean(e), "eval_median_mm": jnp.median(e),
+                "eval_success_rate": jnp.mean(e <= env.cfg.threshold * 1e3)}
+
+    return run_eval
+
+
+def make_chunk(cfg: TrainConfig, env: Env, with_eval: bool = True) -> Callable:
+    """``chunk(state) -> (state, metrics)``: ``cfg.iters_per_chunk`` scanned iterations, then
+    (``with_eval`` and ``cfg.eval_pairs`` > 0) the evaluation of :func:`make_eval`.
+
+    On a CPU, compiling the evaluation inside the chunk costs far more than compiling it
+    apart, so the runner passes ``with_eval=False`` and calls :func:`make_eval` itself.
+    """
+    run_eval = make_eval(cfg, env) if with_eval and cfg.eval_pairs else None
 
     def chunk(state: TrainState):
-        state, per_iter = jax.lax.scan(lambda s, _: iteration(cfg, env, s), state, None, iters)
+        state, per_iter = jax.lax.scan(lambda s, _: iteration(cfg, env, s), state, None,
+                                       cfg.iters_per_chunk)
         m = summarise_chunk(per_iter)
-        if starts is not None:
-            res = evaluate(env, state.agent.actor_params, starts, targets)
-            e = res.final_error * 1e3
-            m.update(eval_error_mm=jnp.mean(e), eval_median_mm=jnp.median(e),
-                     eval_success_rate=jnp.mean(e <= env.cfg.threshold * 1e3))
+        if run_eval is not None:
+            m.update(run_eval(state.agent.actor_params))
         m.update(rho_state=state.agent.rho, alpha_state=jnp.exp(state.agent.log_alpha),
                  skipped_updates=state.agent.skipped_updates.astype(jnp.float32),
                  diverged_resets=state.diverged_resets.astype(jnp.float32))

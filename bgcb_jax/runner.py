@@ -21,7 +21,8 @@ from bgcb_jax import checkpoint
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError, TrainConfig
 from bgcb_jax.env import make_env
-from bgcb_jax.learner import init_state, make_chunk, num_chunks
+from bgcb_jax.env.arm import load_arm
+from bgcb_jax.learner import init_state, make_chunk, make_eval, num_chunks
 
 METRICS = "metrics.jsonl"
 TIMING = "timing.jsonl"
@@ -54,14 +55,14 @@ def _truncate_jsonl(path: Path, upto_chunk: int) -> None:
     """Drop log lines written after the checkpoint we resume from (keeps logs exact)."""
     if not path.exists():
         return
-    keep = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["chunk"] <= upto_chunk]
+    keep = [ln for ln in path.read_text().splitlines()
+            if ln and json.loads(ln)["chunk"] <= upto_chunk]
     path.write_text("".join(ln + "\n" for ln in keep))
 
 
 def _check_memory(state, cfg: TrainConfig) -> int:
     """Bytes of the replay buffer; refuses to start when it cannot fit the device."""
-    nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(
-        jax.eval_shape(lambda: state.buffer) if callable(state) else state.buffer))
+    nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state.buffer))
     dev = jax.devices()[0]
     stats = dev.memory_stats() if hasattr(dev, "memory_stats") else None
     if stats and "bytes_limit" in stats:
@@ -106,19 +107,24 @@ class Logger:
             self.tb.close()
 
 
-def prepare(cfg: TrainConfig, run_dir: str | Path, resume: bool) -> tuple[TrainConfig, Path]:
+def prepare(cfg: TrainConfig | None, run_dir: str | Path, resume: bool) -> tuple[TrainConfig, Path]:
     """Validate and set up the run directory (before any compile or allocation)."""
     run_dir = Path(run_dir)
     if resume:
         cfg_path = run_dir / "config.json"
         if not cfg_path.is_file():
             raise ConfigError(f"resume: {str(run_dir)!r} has no config.json (not a run directory)")
-        cfg = config_lib.load(cfg_path)
+        try:
+            cfg = config_lib.load(cfg_path)
+        except (TypeError, ValueError, KeyError) as e:
+            raise ConfigError(
+                f"resume: {str(cfg_path)!r} is not a config of this version: {e}") from e
         if checkpoint.latest_step(run_dir) is None:
             raise ConfigError(f"resume: {str(run_dir)!r} holds no complete checkpoint")
         meta = checkpoint.read_meta(run_dir)
         checkpoint.check_compatible(meta, cfg, "resume")
     config_lib.validate(cfg)
+    load_arm(cfg.env)  # model file, MJCF, joint and site names: before any compile
     if not resume:
         if (run_dir / "config.json").exists():
             raise ConfigError(f"run_dir: {str(run_dir)!r} already holds a run; "
@@ -128,10 +134,15 @@ def prepare(cfg: TrainConfig, run_dir: str | Path, resume: bool) -> tuple[TrainC
     return cfg, run_dir
 
 
-def run(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, progress: bool = True,
-        tensorboard: bool = True, max_chunks: int | None = None) -> dict:
-    """Train to the end of the budget (or ``max_chunks`` more chunks); return the last row."""
+def run(cfg: TrainConfig | None, run_dir: str | Path, resume: bool = False, **kw) -> dict:
+    """Prepare and execute: train to the end of the budget; return the last metrics row."""
     cfg, run_dir = prepare(cfg, run_dir, resume)
+    return execute(cfg, run_dir, resume, **kw)
+
+
+def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool = True,
+            tensorboard: bool = True, max_chunks: int | None = None) -> dict:
+    """The chunk loop over a prepared run directory (or ``max_chunks`` more chunks)."""
     env = make_env(cfg.env)
     key = jax.random.PRNGKey(cfg.seed)
     mngr = checkpoint.manager(run_dir)
@@ -150,7 +161,8 @@ def run(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, progress: b
     print(f"bgcb_jax: preset {cfg.preset}, N = {cfg.num_envs}, n_g = {cfg.updates_per_iter}, "
           f"{total} chunks of {steps_per_chunk:,} env steps, replay {nbytes / 2**20:.1f} MiB "
           f"on {jax.devices()[0].device_kind}; run dir {run_dir}")
-    chunk_fn = jax.jit(make_chunk(cfg, env), donate_argnums=0)
+    chunk_fn = jax.jit(make_chunk(cfg, env, with_eval=False), donate_argnums=0)
+    eval_fn = jax.jit(make_eval(cfg, env)) if cfg.eval_pairs else None
     logger = Logger(run_dir, tensorboard)
     bar = tqdm(total=total * steps_per_chunk, initial=done_chunks * steps_per_chunk,
                unit="step", unit_scale=True, disable=not progress, dynamic_ncols=True)
@@ -163,6 +175,8 @@ def run(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, progress: b
                 if max_chunks is not None and c - done_chunks >= max_chunks:
                     break
                 state, m = chunk_fn(state)
+                if eval_fn is not None:
+                    m = {**m, **eval_fn(state.agent.actor_params)}
                 m = {k: float(np.asarray(v)) for k, v in jax.device_get(m).items()}
                 row = {"chunk": c + 1, "env_steps": (c + 1) * steps_per_chunk,
                        "updates": int(jax.device_get(state.agent.num_updates)), **m}
@@ -176,8 +190,6 @@ def run(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, progress: b
                 if flag.stop:
                     bar.write(f"stopped by signal; checkpoint at chunk {c + 1} is complete")
                     break
-            else:
-                pass
         if last > done_chunks and checkpoint.latest_step(run_dir) != last:
             checkpoint.save(mngr, last, state, cfg)
     finally:

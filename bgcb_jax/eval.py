@@ -1,0 +1,122 @@
+"""``python -m bgcb_jax.eval RUN_DIR`` (or ``--checkpoint RUN_DIR/checkpoints/STEP``).
+
+Restores the policy from the checkpoint alone (its config travels in the checkpoint's
+metadata), runs the 20-pair and the 1000-pair protocols of SPEC §8 with the deterministic
+policy, prints mean ± std final error in mm and the success rate, and writes ``results.json``
+and a trajectory plot like the paper's Fig. 8 (``trajectories.png``) into ``--out``. The run
+directory is only read, never written, so this works while training still writes there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from bgcb_jax import config as config_lib
+from bgcb_jax.config import ConfigError
+
+
+def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
+                        noise_sigmas: tuple[float, ...] = ()) -> tuple[dict, dict]:
+    """(results, paths): results per protocol; wrist paths of the first protocol's pairs."""
+    from bgcb_jax import checkpoint
+    from bgcb_jax.env import make_env
+    from bgcb_jax.evaluation import eval_pairs, evaluate, summary
+
+    params, meta = checkpoint.restore_policy(ckpt)
+    cfg = config_lib.from_dict(meta["config"])
+    env = make_env(cfg.env)
+    results = {"checkpoint": str(ckpt), "step": meta["step"], "env_steps": meta["env_steps"],
+               "version": meta["version"], "device": jax.devices()[0].device_kind}
+    paths = {}
+    run = jax.jit(lambda p, s, t, sig, k: evaluate(env, p, s, t, record_path=True,
+                                                   noise_sigma=sig, noise_key=k),
+                  static_argnums=3)
+    for n in pairs:
+        starts, targets = eval_pairs(env, n)
+        res = run(params, starts, targets, 0.0, jax.random.PRNGKey(1))
+        results[f"pairs_{n}"] = summary(res.final_error, env.cfg.threshold)
+        if not paths:
+            paths = {"starts": np.asarray(starts), "targets": np.asarray(targets),
+                     "wrist": np.asarray(res.wrist_path), "error": np.asarray(res.final_error)}
+    for sig in noise_sigmas:
+        starts, targets = eval_pairs(env, pairs[0])
+        res = run(params, starts, targets, float(sig), jax.random.PRNGKey(2))
+        results[f"noise_{sig:g}"] = summary(res.final_error, env.cfg.threshold)
+    return results, {**paths, "center": env.cfg.center, "radius": env.cfg.radius}
+
+
+def plot_trajectories(paths: dict, out_png: str | Path, title: str = "") -> None:
+    """Fig. 8 style: the circle O, each pair's start, target and wrist path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    c, r = paths["center"], paths["radius"]
+    ax.add_patch(plt.Circle(c, r, fill=False, ls="--", color="0.5"))
+    cmap = plt.get_cmap("tab20")
+    for i in range(paths["starts"].shape[0]):
+        col = cmap(i % 20)
+        w = paths["wrist"][:, i]
+        ax.plot(w[:, 0], w[:, 1], color=col, lw=1.2)
+        ax.plot(*paths["starts"][i], "o", color=col, ms=4)
+        ax.plot(*paths["targets"][i], "x", color=col, ms=7, mew=2)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or "wrist paths: o start, x target")
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bgcb_jax.eval", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dir", nargs="?", help="a run directory (its newest checkpoint)")
+    p.add_argument("--checkpoint", help="a checkpoint step folder RUN_DIR/checkpoints/STEP")
+    p.add_argument("--pairs", type=int, nargs="+", default=[20, 1000],
+                   help="protocol sizes (pairs from a fixed evaluation seed)")
+    p.add_argument("--noise", type=float, nargs="*", default=[],
+                   help="robustness protocol: std of one 10-100 ms command-noise burst")
+    p.add_argument("--out", help="output folder (default eval-<run>-<step> in the cwd)")
+    args = p.parse_args(argv)
+    ckpt = args.checkpoint or args.run_dir
+    try:
+        if ckpt is None:
+            raise ConfigError("checkpoint: give RUN_DIR or --checkpoint PATH")
+        if not Path(ckpt).exists():
+            raise ConfigError(f"checkpoint: {ckpt!r} does not exist")
+        if any(n < 1 for n in args.pairs):
+            raise ConfigError(f"pairs: got {args.pairs}; allowed: integers ≥ 1")
+        results, paths = evaluate_checkpoint(ckpt, tuple(args.pairs), tuple(args.noise))
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    run_name = Path(ckpt).resolve()
+    if run_name.parent.name == "checkpoints":
+        run_name = run_name.parent.parent
+    run_name = run_name.name
+    out = Path(args.out or f"eval-{run_name}-{results['step']}")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    plot_trajectories(paths, out / "trajectories.png",
+                      f"{run_name}: {results['env_steps']:,} env steps")
+    print(f"checkpoint {ckpt} (chunk {results['step']}, {results['env_steps']:,} env steps)")
+    for k, v in results.items():
+        if isinstance(v, dict):
+            print(f"  {k:12s} final error {v['mean_mm']:.3f} ± {v['std_mm']:.3f} mm "
+                  f"(median {v['median_mm']:.3f}), success ≤ 3 mm {100 * v['success_rate']:.1f}%")
+    print(f"wrote {out / 'results.json'} and {out / 'trajectories.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
