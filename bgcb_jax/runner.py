@@ -141,8 +141,10 @@ def run(cfg: TrainConfig | None, run_dir: str | Path, resume: bool = False, **kw
 
 
 def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool = True,
-            tensorboard: bool = True, max_chunks: int | None = None) -> dict:
-    """The chunk loop over a prepared run directory (or ``max_chunks`` more chunks)."""
+            tensorboard: bool = True, max_chunks: int | None = None,
+            max_seconds: float | None = None) -> dict:
+    """The chunk loop over a prepared run directory. ``max_chunks`` / ``max_seconds`` stop
+    early (after a whole chunk, with a checkpoint); neither is part of the config."""
     env = make_env(cfg.env)
     key = jax.random.PRNGKey(cfg.seed)
     mngr = checkpoint.manager(run_dir)
@@ -187,6 +189,9 @@ def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: boo
                 last = c + 1
                 if (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or flag.stop:
                     checkpoint.save(mngr, c + 1, state, cfg)
+                if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
+                    bar.write(f"time budget of {max_seconds:.0f} s reached at chunk {c + 1}")
+                    break
                 if flag.stop:
                     bar.write(f"stopped by signal; checkpoint at chunk {c + 1} is complete")
                     break
