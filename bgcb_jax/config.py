@@ -161,12 +161,13 @@ def _cpu() -> TrainConfig:
 
 def _gpu() -> TrainConfig:
     return TrainConfig(
-        num_envs=4096,
+        num_envs=2048,
         updates_per_iter=4,
-        learning_starts=100_000,
+        learning_starts=50_000,
         total_env_steps=400_000_000,
-        iters_per_chunk=200,
+        iters_per_chunk=100,
         checkpoint_every=10,
+        eval_pairs=64,
         agent=AgentConfig(batch_size=1024),
         preset="gpu",
     )
