@@ -1,8 +1,8 @@
 """One agent update (SPEC §4): shapes, jit, the non-finite guard, ablations, learning.
 
 Compilation dominates on a CPU, so the tests share two compiled updates: ``_update`` (full model,
-gradient clipping on but numerically inactive) and ``_update_nocb`` (no cerebellum, fixed target
-entropy, no clipping).
+gradient clipping on but numerically inactive) and a vmapped update of ``NOCB`` (no cerebellum,
+fixed target entropy, no clipping), which covers both the ablation switches and the HParams sweep.
 """
 
 import dataclasses
@@ -16,15 +16,13 @@ import pytest
 from bgcb_jax import agent as ag
 from bgcb_jax import networks as nw
 from bgcb_jax.config import AgentConfig
-from bgcb_jax.entropy import target_entropy
 from bgcb_jax.hparams import HParams
 from bgcb_jax.replay import Transition
 
 OBS, ACT, B = 11, 9, 8
 CFG = AgentConfig(hidden=16, batch_size=B, kappa=50, max_grad_norm=1e4)
-# Same target entropy as CFG's first update, so only the cerebellum differs on that update.
 NOCB = dataclasses.replace(CFG, use_cerebellum=False, adaptive_entropy=False, max_grad_norm=0.0,
-                           target_entropy=float(target_entropy(CFG.rho_init, ACT)))
+                           target_entropy=-4.0)
 HP = HParams.from_config(CFG)
 
 _TRACES = []
@@ -37,7 +35,6 @@ def _update(s, b, k, hp):
     return ag.update(s, b, k, hp, CFG)
 
 
-_update_nocb = jax.jit(lambda s, b, k, hp: ag.update(s, b, k, hp, NOCB))
 
 
 def _batch(seed=0, terminal=False):
@@ -51,11 +48,8 @@ def _batch(seed=0, terminal=False):
     )
 
 
-_init = jax.jit(ag.init_agent, static_argnums=(1, 2, 3))
-
-
 def _state(cfg=CFG, seed=0):
-    return _init(jax.random.PRNGKey(seed), cfg, OBS, ACT)
+    return ag.init_agent(jax.random.PRNGKey(seed), cfg, OBS, ACT)
 
 
 def _leaves_equal(a, b):
@@ -136,26 +130,40 @@ def test_no_retrace_on_new_values():
     assert int(s.num_updates) == 3 and np.isfinite(m["critic_loss"])
 
 
-def test_ablations_are_static_switches():
-    s = _state(NOCB)
-    new, m = _update_nocb(s, _batch(), jax.random.PRNGKey(0), HP)
-    assert _leaves_equal(new.cerebellum_params, s.cerebellum_params)
-    assert _leaves_equal(new.cerebellum_opt, s.cerebellum_opt)
-    assert float(m["cerebellum_loss"]) == 0.0
-    assert float(m["target_entropy"]) == pytest.approx(NOCB.target_entropy)
-    assert float(new.rho) == float(s.rho) and int(new.rho_counter) == 0
-    assert not _leaves_equal(new.actor_params, s.actor_params)
-
-
 def test_cerebellum_only_moves_psi_beyond_the_actor_step():
+    # λ_ν = 0 turns the cerebellar step into the identity within the same compiled update.
     s, batch, key = _state(), _batch(), jax.random.PRNGKey(0)
     with_cb, m1 = _update(s, batch, key, HP)
-    without, m2 = _update_nocb(s, batch, key, HP)
+    without, m2 = _update(s, batch, key, HP.replace(lambda_nu=jnp.float32(0.0)))
     assert _leaves_equal(with_cb.critic_params, without.critic_params)
     assert _leaves_equal(with_cb.actor_params["SNr_GPi"], without.actor_params["SNr_GPi"])
     for name in nw.PSI_LAYERS:
         assert not _leaves_equal(with_cb.actor_params[name], without.actor_params[name]), name
     assert float(m1["cerebellum_loss"]) != 0.0
+    # ω still learns at λ_ν = 0? No: ΔJ no longer depends on ω, so its gradient is zero.
+    assert _leaves_equal(without.cerebellum_params, s.cerebellum_params)
+    assert not _leaves_equal(with_cb.cerebellum_params, s.cerebellum_params)
+
+
+def test_ablations_and_vmap_sweep_over_hparams():
+    s, batch, key = _state(NOCB), _batch(), jax.random.PRNGKey(0)
+    hps = jax.tree.map(lambda v: jnp.stack([v, v]), HP)
+    hps = hps.replace(lr_critic=jnp.array([HP.lr_critic, 0.0], jnp.float32))
+    states = jax.tree.map(lambda v: jnp.stack([v, v]), s)
+    out, m = jax.jit(jax.vmap(lambda st, hp: ag.update(st, batch, key, hp, NOCB)))(states, hps)
+    assert m["critic_loss"].shape == (2,)
+    # The sweep: lr 0 leaves the critics as they were, the default lr moves them.
+    k0 = out.critic_params["VS1"]["kernel"]
+    np.testing.assert_array_equal(k0[1], s.critic_params["VS1"]["kernel"])
+    assert not np.array_equal(k0[0], s.critic_params["VS1"]["kernel"])
+    # The ablations: no cerebellum learning, fixed H*, ρ untouched; the actor still learns.
+    new = jax.tree.map(lambda v: v[0], out)
+    assert _leaves_equal(new.cerebellum_params, s.cerebellum_params)
+    assert _leaves_equal(new.cerebellum_opt, s.cerebellum_opt)
+    assert float(m["cerebellum_loss"][0]) == 0.0
+    assert float(m["target_entropy"][0]) == -4.0
+    assert float(new.rho) == float(s.rho) and int(new.rho_counter) == 0
+    assert not _leaves_equal(new.actor_params, s.actor_params)
 
 
 def test_grad_clip():
@@ -177,18 +185,6 @@ def test_td_abs_and_policy_action():
     assert a.shape == (B, ACT) and np.all(np.abs(a) <= 1)
     np.testing.assert_array_equal(d1, d2)
     assert not np.allclose(a, d1)
-
-
-def test_vmap_sweeps_learning_rates():
-    s, batch, key = _state(NOCB), _batch(), jax.random.PRNGKey(0)
-    hps = jax.tree.map(lambda v: jnp.stack([v, v]), HP)
-    hps = hps.replace(lr_critic=jnp.array([0.0, 1e-2], jnp.float32))
-    states = jax.tree.map(lambda v: jnp.stack([v, v]), s)
-    out, m = jax.jit(jax.vmap(lambda st, hp: ag.update(st, batch, key, hp, NOCB)))(states, hps)
-    k0 = out.critic_params["VS1"]["kernel"]
-    np.testing.assert_array_equal(k0[0], s.critic_params["VS1"]["kernel"])  # lr 0: unchanged
-    assert not np.array_equal(k0[1], s.critic_params["VS1"]["kernel"])
-    assert m["critic_loss"].shape == (2,)
 
 
 def test_update_learns_on_a_fixed_batch():

@@ -18,9 +18,9 @@ OBS, ACT, H, B = 11, 9, 16, 8
 @pytest.fixture(scope="module")
 def params():
     k = jax.random.split(jax.random.PRNGKey(0), 3)
-    actor = nw.init_actor(k[0], OBS, ACT, H)
-    critic = nw.init_twin_critic(k[1], OBS, ACT, H)
-    cb = nw.init_cerebellum(k[2], H, H)
+    actor = jax.jit(nw.init_actor, static_argnums=(1, 2, 3))(k[0], OBS, ACT, H)
+    critic = jax.jit(nw.init_twin_critic, static_argnums=(1, 2, 3))(k[1], OBS, ACT, H)
+    cb = jax.jit(nw.init_cerebellum, static_argnums=(1, 2))(k[2], H, H)
     return actor, critic, cb
 
 
@@ -169,30 +169,32 @@ def test_cerebellum_gradient_matches_finite_differences():
         f64 = lambda t: jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), t)  # noqa: E731
         k = jax.random.split(jax.random.PRNGKey(7), 6)
         h = 8
-        actor = f64(nw.init_actor(k[0], 4, 2, h))
-        critic = f64(nw.init_twin_critic(k[1], 4, 2, h))
-        cb = f64(nw.init_cerebellum(k[2], h, h))
+        actor = f64(jax.jit(nw.init_actor, static_argnums=(1, 2, 3))(k[0], 4, 2, h))
+        critic = f64(jax.jit(nw.init_twin_critic, static_argnums=(1, 2, 3))(k[1], 4, 2, h))
+        cb = f64(jax.jit(nw.init_cerebellum, static_argnums=(1, 2))(k[2], h, h))
         obs = jax.random.normal(k[3], (5, 4), jnp.float64)
         eps = jax.random.normal(k[4], (5, 2), jnp.float64)
         lam, alpha = 0.5, 0.2
 
-        @jax.jit
         def dj(w):
             return L.cerebellum_objective(w, actor, critic, obs, eps, alpha, lam)[0]
 
-        g = jax.jit(jax.grad(dj))(cb)
         flat, unravel = jax.flatten_util.ravel_pytree(cb)
-        gflat, _ = jax.flatten_util.ravel_pytree(g)
-        assert gflat.dtype == jnp.float64 and float(jnp.abs(gflat).max()) > 1e-6
-        # Central differences along a few random directions and a few coordinates.
+        # Central differences along 3 random directions and the 3 largest-gradient coordinates.
+        g0 = jax.flatten_util.ravel_pytree(jax.jit(jax.grad(dj))(cb))[0]
         rng = np.random.default_rng(0)
         dirs = [rng.normal(size=flat.shape) for _ in range(3)]
-        dirs += [np.eye(flat.shape[0])[i] for i in np.argsort(-np.abs(gflat))[:3]]
+        dirs += [np.eye(flat.shape[0])[i] for i in np.argsort(-np.abs(g0))[:3]]
+        dirs = jnp.asarray(np.stack([d / np.linalg.norm(d) for d in dirs]))
         step = 1e-6
+
+        @jax.jit
+        def fd(d):
+            return (dj(unravel(flat + step * d)) - dj(unravel(flat - step * d))) / (2 * step)
+
+        assert g0.dtype == jnp.float64 and float(jnp.abs(g0).max()) > 1e-6
         for d in dirs:
-            d = jnp.asarray(d / np.linalg.norm(d))
-            fd = (dj(unravel(flat + step * d)) - dj(unravel(flat - step * d))) / (2 * step)
-            np.testing.assert_allclose(float(fd), float(gflat @ d), rtol=1e-4, atol=1e-9)
+            np.testing.assert_allclose(float(fd(d)), float(g0 @ d), rtol=1e-4, atol=1e-9)
 
 
 def test_cerebellum_objective_value(params):

@@ -22,13 +22,19 @@ def _tr(rewards):
     )
 
 
-def _filled(cap, n, chunk=7):
-    """A buffer of capacity ``cap`` after inserting rewards 0, 1, …, n−1 in chunks."""
+_insert = jax.jit(replay.insert)
+_daer = jax.jit(replay.daer_indices, static_argnums=(2, 4, 5, 6))
+
+
+def _filled(cap, n, chunk=8):
+    """A buffer of capacity ``cap`` after inserting rewards 0, 1, …, n−1 in chunks.
+
+    The last chunk is padded with invalid rows, so one compiled insert serves every chunk.
+    """
     buf = replay.init(cap, OBS, ACT)
-    ins = jax.jit(replay.insert)
     for s in range(0, n, chunk):
-        r = np.arange(s, min(s + chunk, n))
-        buf = ins(buf, _tr(r), np.ones(len(r), bool))
+        r = np.arange(s, s + chunk, dtype=np.float32)
+        buf = _insert(buf, _tr(r), r < n)
     return buf
 
 
@@ -75,7 +81,7 @@ def test_insert_too_many_rejected():
 
 
 def test_sample_uniform_within_filled_part():
-    buf = _filled(100, 17)
+    buf = _filled(64, 17)
     b = replay.sample_uniform(buf, jax.random.PRNGKey(0), 500)
     assert b.obs.shape == (500, OBS) and b.reward.shape == (500,)
     assert set(np.asarray(b.reward).astype(int)) == set(range(17))
@@ -87,8 +93,9 @@ def test_sample_uniform_within_filled_part():
         (1000, 50, 0.01, 100, 10),    # part-full, ⌊n_D ρ⌋ binds
         (1000, 5, 0.01, 100, 5),      # part-full, |D| binds
         (1000, 500, 0.5, 100, 100),   # n_r binds
-        (100, 100, 1.0, 1000, 100),   # full
-        (100, 257, 0.3, 1000, 30),    # wrapped
+        (64, 64, 1.0, 1000, 64),      # full
+        (64, 257, 0.5, 1000, 32),     # wrapped
+        (64, 257, 1.0, 10, 10),       # wrapped, n_r binds
         (1000, 0, 0.5, 100, 1),       # empty: at least one
         (1000, 3, 0.0001, 100, 1),    # ⌊n_D ρ⌋ = 0: at least one
     ],
@@ -126,11 +133,10 @@ def test_daer_sets(cap, n):
 
     n_br = int(replay.recent_count(buf, rho, recent_cap))
     recent = set(rewards_newest[:n_br])
-    sample = jax.jit(replay.daer_indices, static_argnums=(2, 4, 5, 6))
     _, n_o = replay.daer_counts(m, rho, gamma_ratio)
     seen_opt, seen_rec = set(), set()
     for seed in range(20):
-        idx, from_opt = sample(buf, jax.random.PRNGKey(seed), m, rho, recent_cap, gamma_ratio,
+        idx, from_opt = _daer(buf, jax.random.PRNGKey(seed), m, rho, recent_cap, gamma_ratio,
                                _td_fn)
         assert idx.shape == (m,) and int(from_opt.sum()) == int(n_o)
         r = np.asarray(buf.reward[idx]).astype(int)
@@ -145,6 +151,6 @@ def test_daer_sets(cap, n):
 
 def test_daer_recent_only_when_rho_zero():
     buf = _filled(1000, 300)
-    idx, from_opt = replay.daer_indices(buf, jax.random.PRNGKey(0), 8, 0.0, 50, 3.0, _td_fn)
+    idx, from_opt = _daer(buf, jax.random.PRNGKey(0), 16, 0.0, 1000, 3.0, _td_fn)
     assert not bool(from_opt.any())
     assert set(np.asarray(buf.reward[idx]).astype(int)) <= {299}  # |B_r| = max(⌊0⌋, 1) = 1
