@@ -1,0 +1,128 @@
+"""The learner on the real arm: scan = Python loop, vmap = single run, checkpoints, eval."""
+
+import dataclasses
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bgcb_jax import checkpoint
+from bgcb_jax.config import AgentConfig, TrainConfig
+from bgcb_jax.env import make_env
+from bgcb_jax.hparams import HParams
+from bgcb_jax.learner import init_state, iteration, make_chunk, make_train
+
+TINY = TrainConfig(
+    num_envs=2,
+    updates_per_iter=2,
+    learning_starts=30,
+    total_env_steps=2 * 40,
+    iters_per_chunk=20,
+    eval_pairs=0,
+    agent=AgentConfig(hidden=16, batch_size=8, buffer_size=512, recent_size=256),
+)
+
+
+def _leaves_equal(a, b, exact=True):
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(la) == len(lb)
+    for x, y in zip(la, lb, strict=True):
+        x, y = np.asarray(x), np.asarray(y)
+        assert x.shape == y.shape and x.dtype == y.dtype
+        if exact:
+            np.testing.assert_array_equal(x, y)
+        else:
+            np.testing.assert_allclose(x, y, rtol=2e-4, atol=2e-5)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return make_env(TINY.env)
+
+
+@pytest.fixture(scope="module")
+def trained(env):
+    state, metrics = jax.jit(make_train(TINY, env))(jax.random.PRNGKey(0))
+    return state, metrics
+
+
+def test_train_runs_and_updates(trained):
+    state, metrics = trained
+    assert int(state.iteration) == 40
+    # learning starts after 30 transitions = 15 iterations; 2 updates per iteration after that
+    assert int(state.agent.num_updates) == 2 * (40 - 14)
+    assert metrics["critic_loss"].shape == (2,)
+    for k, v in metrics.items():
+        assert np.all(np.isfinite(np.asarray(v))), k
+    assert int(state.buffer.size) == 80
+
+
+def test_scan_equals_python_loop(env, trained):
+    state_scan, _ = trained
+    step = jax.jit(lambda s: iteration(TINY, env, s)[0])
+    state = init_state(TINY, env, jax.random.PRNGKey(0))
+    for _ in range(40):
+        state = step(state)
+    # Same program order; XLA may fuse the scanned body differently, so floats agree to
+    # rounding while keys, counters and the random warm-up actions agree exactly.
+    _leaves_equal(state, state_scan, exact=False)
+    np.testing.assert_array_equal(np.asarray(state.key), np.asarray(state_scan.key))
+    np.testing.assert_array_equal(np.asarray(state.buffer.action[:30]),
+                                  np.asarray(state_scan.buffer.action[:30]))
+    assert int(state.agent.num_updates) == int(state_scan.agent.num_updates)
+
+
+def test_vmap_over_seeds_and_hparams(env, trained):
+    state_one, _ = trained
+    hp = HParams.from_config(TINY.agent)
+    hp2 = jax.tree.map(lambda x: jnp.stack([x, x]), hp)
+    hp2 = hp2.replace(lr_actor=jnp.array([TINY.agent.lr_actor, 1e-3]))
+    keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
+    states, metrics = jax.jit(jax.vmap(make_train(TINY, env)))(keys, hp2)
+    first = jax.tree.map(lambda x: x[0], states)
+    _leaves_equal(first, state_one, exact=False)
+    # the second agent really is another agent (other seed, other learning rate)
+    assert not np.allclose(np.asarray(states.buffer.obs[0]), np.asarray(states.buffer.obs[1]))
+    assert metrics["critic_loss"].shape == (2, 2)
+
+
+def test_checkpoint_roundtrip_bit_for_bit(env, trained, tmp_path):
+    state, _ = trained
+    mngr = checkpoint.manager(tmp_path)
+    checkpoint.save(mngr, 2, state, TINY)
+    mngr.close()
+    abstract = jax.eval_shape(lambda: init_state(TINY, env, jax.random.PRNGKey(0)))
+    restored, meta = checkpoint.restore_state(tmp_path, abstract)
+    _leaves_equal(restored, state, exact=True)
+    assert jax.tree.structure(restored) == jax.tree.structure(state)
+    assert meta["step"] == 2 and meta["env_steps"] == 80
+    params, meta2 = checkpoint.restore_policy(tmp_path / "checkpoints" / "2")
+    _leaves_equal(params, state.agent.actor_params, exact=True)
+
+
+def test_eval_from_checkpoint_in_fresh_process(env, trained, tmp_path):
+    state, _ = trained
+    run = tmp_path / "run"
+    run.mkdir()
+    mngr = checkpoint.manager(run)
+    checkpoint.save(mngr, 2, state, TINY)
+    mngr.close()
+    before = sorted(p.relative_to(run) for p in run.rglob("*"))
+    out = tmp_path / "eval"
+    r = subprocess.run([sys.executable, "-m", "bgcb_jax.eval", str(run), "--pairs", "4",
+                        "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "pairs_4" in r.stdout and "final error" in r.stdout
+    assert (out / "results.json").is_file() and (out / "trajectories.png").is_file()
+    assert sorted(p.relative_to(run) for p in run.rglob("*")) == before  # read-only
+
+
+def test_chunk_metrics_has_eval(env):
+    cfg = dataclasses.replace(TINY, eval_pairs=3, iters_per_chunk=2)
+    chunk = make_chunk(cfg, env)
+    shapes = jax.eval_shape(chunk, jax.eval_shape(lambda: init_state(cfg, env,
+                                                                     jax.random.PRNGKey(0))))
+    assert {"eval_error_mm", "eval_success_rate", "rho_state"} <= set(shapes[1])
