@@ -21,7 +21,7 @@ from bgcb_jax import checkpoint
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError, TrainConfig
 from bgcb_jax.env import make_env
-from bgcb_jax.env.arm import load_arm
+from bgcb_jax.env.arm import check_arm
 from bgcb_jax.learner import init_state, make_chunk, make_eval, num_chunks
 
 METRICS = "metrics.jsonl"
@@ -124,7 +124,7 @@ def prepare(cfg: TrainConfig | None, run_dir: str | Path, resume: bool) -> tuple
         meta = checkpoint.read_meta(run_dir)
         checkpoint.check_compatible(meta, cfg, "resume")
     config_lib.validate(cfg)
-    load_arm(cfg.env)  # model file, MJCF, joint and site names: before any compile
+    check_arm(cfg.env)  # model file, MJCF, joint and site names: before any compile
     if not resume:
         if (run_dir / "config.json").exists():
             raise ConfigError(f"run_dir: {str(run_dir)!r} already holds a run; "

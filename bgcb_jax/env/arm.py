@@ -72,10 +72,27 @@ def validate_model_path(path: str) -> Path:
 
 def load_arm(cfg: EnvConfig) -> Arm:
     """Load and check the model named by ``cfg``; every failure names the config field."""
+    m, jids, sid = check_arm(cfg)
+    geometry = _read_geometry(m, jids, sid)
+    joint_range = np.stack([m.jnt_range[j] for j in jids])
+    return Arm(
+        mj_model=m,
+        mjx_model=mjx.put_model(m),
+        qpos_adr=tuple(int(m.jnt_qposadr[j]) for j in jids),
+        dof_adr=tuple(int(m.jnt_dofadr[j]) for j in jids),
+        geometry=geometry,
+        joint_range=joint_range,
+        nu=int(m.nu),
+    )
+
+
+def check_arm(cfg: EnvConfig) -> tuple[mujoco.MjModel, list[int], int]:
+    """MuJoCo C only (no device memory, no compile): the model compiles and has the named
+    joints (hinges about z) and wrist site. Returns (model, joint ids, site id)."""
     path = validate_model_path(cfg.model_path)
     try:
         m = mujoco.MjModel.from_xml_path(os.fspath(path))
-    except ValueError as e:
+    except (ValueError, mujoco.FatalError) as e:
         raise ConfigError(f"env.model_path: {str(path)!r} does not compile: {e}") from e
     m.opt.iterations = cfg.solver_iterations
     jids = []
@@ -97,17 +114,7 @@ def load_arm(cfg: EnvConfig) -> Arm:
                           f"it has {names}")
     if m.nu < 1:
         raise ConfigError(f"env.model_path: {str(path)!r} has no actuators")
-    geometry = _read_geometry(m, jids, sid)
-    joint_range = np.stack([m.jnt_range[j] for j in jids])
-    return Arm(
-        mj_model=m,
-        mjx_model=mjx.put_model(m),
-        qpos_adr=tuple(int(m.jnt_qposadr[j]) for j in jids),
-        dof_adr=tuple(int(m.jnt_dofadr[j]) for j in jids),
-        geometry=geometry,
-        joint_range=joint_range,
-        nu=int(m.nu),
-    )
+    return m, jids, sid
 
 
 def _read_geometry(m: mujoco.MjModel, jids: list[int], sid: int) -> Geometry:

@@ -1,0 +1,178 @@
+"""Reliability: bad input fails fast (exit 2), exact resume, determinism, signals, guards."""
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bgcb_jax import checkpoint, runner
+from bgcb_jax import config as config_lib
+from bgcb_jax.config import AgentConfig, ConfigError, TrainConfig
+from bgcb_jax.env import make_env
+from bgcb_jax.learner import init_state, iteration
+
+TINY = TrainConfig(
+    num_envs=2,
+    updates_per_iter=1,
+    learning_starts=16,
+    total_env_steps=2 * 10 * 4,
+    iters_per_chunk=10,
+    eval_pairs=0,
+    checkpoint_every=1,
+    agent=AgentConfig(hidden=16, batch_size=8, buffer_size=256, recent_size=128),
+)
+
+
+def _cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "bgcb_jax.train", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize(
+    "args, field",
+    [
+        (["--agent.lr-actor", "-1e-4"], "agent.lr_actor"),
+        (["--agent.lr-critic", "0"], "agent.lr_critic"),
+        (["--num-envs", "0"], "num_envs"),
+        (["--agent.batch-size", "4096", "--agent.buffer-size", "1000"], "agent.batch_size"),
+        (["--preset", "laptop"], "preset"),
+        (["--env.model-path", "/nonexistent/arm.xml"], "env.model_path"),
+        (["--env.wrist-site", "hand"], "env.wrist_site"),
+        (["--env.elbow-joint", "knee"], "env.elbow_joint"),
+    ],
+)
+def test_bad_input_exits_2_naming_the_field(tmp_path, args, field):
+    t0 = time.perf_counter()
+    r = _cli(*args, "--run-dir", str(tmp_path / "run"))
+    assert r.returncode == 2, r.stderr[-1500:]
+    assert field in r.stderr, r.stderr
+    assert any(w in r.stderr for w in ("allowed", "not in the model", "does not exist"))
+    assert not (tmp_path / "run").exists(), "nothing is written for a bad config"
+    assert time.perf_counter() - t0 < 60  # no compile happened
+
+
+def test_not_mjcf_and_resume_without_checkpoint(tmp_path):
+    bad = tmp_path / "arm.xml"
+    bad.write_text("<robot name='urdf'/>")
+    r = _cli("--env.model-path", str(bad), "--run-dir", str(tmp_path / "r1"))
+    assert r.returncode == 2 and "env.model_path" in r.stderr and "MJCF" in r.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    r = _cli("--resume", str(empty))
+    assert r.returncode == 2 and "resume" in r.stderr
+    config_lib.save(TINY, empty / "config.json")
+    r = _cli("--resume", str(empty))
+    assert r.returncode == 2 and "no complete checkpoint" in r.stderr
+
+
+def _run(cfg, run_dir, **kw):
+    return runner.run(cfg, run_dir, progress=False, tensorboard=False, **kw)
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory):
+    d = tmp_path_factory.mktemp("straight")
+    _run(TINY, d)
+    return d
+
+
+def _final_state(run_dir, cfg=TINY):
+    env = make_env(cfg.env)
+    abstract = jax.eval_shape(lambda: init_state(cfg, env, jax.random.PRNGKey(cfg.seed)))
+    return checkpoint.restore_state(run_dir, abstract)
+
+
+def test_exact_resume_bit_for_bit(straight, tmp_path):
+    d = tmp_path / "resumed"
+    _run(TINY, d, max_chunks=1)
+    assert checkpoint.latest_step(d) == 1
+    _run(None, d, resume=True)
+    (a, meta_a), (b, meta_b) = _final_state(straight), _final_state(d)
+    assert meta_a["step"] == meta_b["step"] == 4
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    # the metrics log of the resumed run is the straight run's, line for line
+    assert (d / "metrics.jsonl").read_text() == (straight / "metrics.jsonl").read_text()
+
+
+def test_same_seed_same_metrics(straight, tmp_path):
+    d = tmp_path / "again"
+    _run(TINY, d)
+    assert (d / "metrics.jsonl").read_bytes() == (straight / "metrics.jsonl").read_bytes()
+    rows = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
+    assert [r["chunk"] for r in rows] == [1, 2, 3, 4]
+
+
+def test_incompatible_checkpoint_refused(straight, tmp_path):
+    import shutil
+
+    d = tmp_path / "copy"
+    shutil.copytree(straight, d)
+    other = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, hidden=32))
+    config_lib.save(other, d / "config.json")
+    with pytest.raises(ConfigError, match="config"):
+        runner.prepare(None, d, resume=True)
+    r = _cli("--resume", str(d))
+    assert r.returncode == 2 and "resume" in r.stderr
+
+
+def test_existing_run_dir_refused(straight):
+    with pytest.raises(ConfigError, match="already holds a run"):
+        runner.prepare(TINY, straight, resume=False)
+
+
+def test_divergence_counted_and_kept_out_of_replay():
+    env = make_env(TINY.env)
+    state = init_state(TINY, env, jax.random.PRNGKey(0))
+    qvel = state.env_state.data.qvel.at[0, 1].set(jnp.inf)
+    state = state.replace(env_state=state.env_state.replace(
+        data=state.env_state.data.replace(qvel=qvel)))
+    step = jax.jit(lambda s: iteration(TINY, env, s))
+    s1, m = step(state)
+    assert int(s1.diverged_resets) == 1 and float(m["diverged"]) == 1.0
+    assert int(s1.buffer.size) == 1  # only the healthy environment's transition
+    for leaf in jax.tree.leaves(s1.buffer):
+        assert np.all(np.isfinite(np.asarray(leaf)))
+    assert int(s1.env_state.t[0]) == 0 and int(s1.env_state.t[1]) == 1
+    assert np.all(np.isfinite(np.asarray(s1.env_state.data.qvel)))
+
+
+def _wait_for(pred, timeout):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if pred():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def test_sigterm_checkpoints_and_exits_0(tmp_path):
+    d = tmp_path / "term"
+    cfg = dataclasses.replace(TINY, total_env_steps=2 * 10 * 1000, checkpoint_every=1000)
+    d.mkdir()
+    argv = ["--num-envs", "2", "--updates-per-iter", "1", "--learning-starts", "16",
+            "--total-env-steps", str(cfg.total_env_steps), "--iters-per-chunk", "10",
+            "--eval-pairs", "0", "--checkpoint-every", "1000", "--agent.hidden", "16",
+            "--agent.batch-size", "8", "--agent.buffer-size", "256", "--agent.recent-size",
+            "128", "--run-dir", str(d / "run")]
+    p = subprocess.Popen([sys.executable, "-m", "bgcb_jax.train", *argv],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, "TQDM_DISABLE": "1"})
+    metrics = d / "run" / "metrics.jsonl"
+    assert _wait_for(lambda: metrics.exists() and metrics.read_text().count("\n") >= 2, 240)
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err[-2000:]
+    step = checkpoint.latest_step(d / "run")
+    lines = metrics.read_text().count("\n")
+    assert step is not None and step == lines, (step, lines)
+    assert step < 1000
+    assert "stopped by signal" in out + err
