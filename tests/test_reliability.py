@@ -176,3 +176,37 @@ def test_sigterm_checkpoints_and_exits_0(tmp_path):
     assert step is not None and step == lines, (step, lines)
     assert step < 1000
     assert "stopped by signal" in out + err
+
+
+@pytest.mark.slow
+def test_kill_9_during_save_then_resume(tmp_path):
+    """SIGKILL while a checkpoint is being written; --resume continues from the newest
+    complete step, the half-written one is never listed and its temporary folder is removed.
+    A 2·10^6-transition buffer (≈ 260 MB) widens the save window. Run: pytest -m slow."""
+    run = tmp_path / "run"
+    argv = ["--num-envs", "2", "--learning-starts", "16", "--total-env-steps", "200",
+            "--iters-per-chunk", "10", "--eval-pairs", "0", "--checkpoint-every", "1",
+            "--agent.hidden", "16", "--agent.batch-size", "8", "--agent.buffer-size",
+            "2000000", "--run-dir", str(run)]
+    env = {**os.environ, "TQDM_DISABLE": "1"}
+    p = subprocess.Popen([sys.executable, "-m", "bgcb_jax.train", *argv], env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpts = run / "checkpoints"
+
+    def saving():  # a temporary folder of a step not yet committed, after one complete step
+        if not ckpts.is_dir():
+            return False
+        names = [x.name for x in ckpts.iterdir()]
+        return any("tmp" in n for n in names) and any(n.isdigit() for n in names)
+
+    assert _wait_for(saving, 600), "never saw a save in progress"
+    p.kill()
+    p.wait(timeout=60)
+    complete = checkpoint.latest_step(run)
+    assert complete is not None
+    r = _cli("--resume", str(run), timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert not any("tmp" in x.name for x in ckpts.iterdir()), "leftover temporary folders"
+    assert checkpoint.latest_step(run) == 10  # 200 steps / (2 envs · 10 iterations)
+    rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["chunk"] for r in rows] == list(range(1, 11))
