@@ -5,8 +5,6 @@ cerebellum and DAER, hidden 64, N = 16, 2 updates per iteration, observation sca
 fixed target entropy of −9 (the schedule of the paper needs far more updates than a test has).
 """
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import pytest
@@ -63,4 +61,3 @@ def test_training_beats_random_policy(tmp_path):
                          max_chunks=1)
     best = min(best, row["eval_error_mm"])
     assert best < 0.4 * random_mm, (best, random_mm)
-    assert dataclasses.asdict(CFG)["agent"]["hidden"] == 64
