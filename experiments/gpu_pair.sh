@@ -10,7 +10,7 @@ for spec in "$@"; do
   (
     python3 -m bgcb_jax.train --preset gpu --run-dir /tmp/run_$name --max-seconds "$secs" \
       $args > "$OUT/log_$name.txt" 2>&1
-    python3 -m bgcb_jax.eval /tmp/run_$name --pairs 1000 20 --out /tmp/ev_$name \
+    python3 -m bgcb_jax.eval /tmp/run_$name --pairs ${PAIRS:-1000 20} --out /tmp/ev_$name \
       >> "$OUT/log_$name.txt" 2>&1
     cp /tmp/ev_$name/results.json "$OUT/eval_$name.json"
     cat /tmp/run_$name/timing.jsonl >> "$OUT/log_$name.txt"
