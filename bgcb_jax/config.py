@@ -155,8 +155,24 @@ def _paper() -> TrainConfig:
     )
 
 
+# Departures from the paper in `cpu` and `gpu` (each measured in experiments/RESULTS.md,
+# "Accuracy study"): observation scaling, LayerNorm in the critics, and κ = 10 so that the
+# dopamine proportion ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M at κ = 2000.
+_FAST_ENV = EnvConfig(obs_scaling=True)
+
+
 def _cpu() -> TrainConfig:
-    return TrainConfig(preset="cpu")
+    return TrainConfig(
+        num_envs=16,
+        updates_per_iter=2,
+        learning_starts=5_000,
+        total_env_steps=3_000_000,
+        iters_per_chunk=1_000,
+        eval_pairs=32,
+        env=_FAST_ENV,
+        agent=AgentConfig(hidden=64, critic_layernorm=True, kappa=10),
+        preset="cpu",
+    )
 
 
 def _gpu() -> TrainConfig:
@@ -168,7 +184,8 @@ def _gpu() -> TrainConfig:
         iters_per_chunk=100,
         checkpoint_every=10,
         eval_pairs=64,
-        agent=AgentConfig(batch_size=1024),
+        env=_FAST_ENV,
+        agent=AgentConfig(batch_size=1024, critic_layernorm=True, kappa=10),
         preset="gpu",
     )
 
