@@ -16,7 +16,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-DEFAULT_MODEL = str(Path(__file__).resolve().parent.parent / "assets" / "arm9.xml")
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_MODEL = "assets/arm9.xml"
+
+
+def resolve_model_path(path: str) -> Path:
+    """An absolute path as given; a relative one from the working directory if it exists
+    there, else from the project root (so configs and checkpoints that name the bundled
+    asset stay valid on any machine)."""
+    p = Path(path)
+    if p.is_absolute() or p.exists():
+        return p
+    return PROJECT_ROOT / p
 
 
 @dataclass(frozen=True)
@@ -24,7 +35,8 @@ class EnvConfig:
     """The musculoskeletal arm and the reaching task (SPEC §1–§2)."""
 
     model_path: str = DEFAULT_MODEL
-    """MJCF file of the arm. Any planar two-joint arm with muscles can be plugged in here."""
+    """MJCF file of the arm. Any planar two-joint arm with muscles can be plugged in here.
+    Relative paths are tried from the working directory, then from the project root."""
     shoulder_joint: str = "shoulder"
     """Name of the proximal hinge joint in the MJCF."""
     elbow_joint: str = "elbow"

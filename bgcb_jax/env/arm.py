@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from bgcb_jax.config import ConfigError, EnvConfig
+from bgcb_jax.config import ConfigError, EnvConfig, resolve_model_path
 
 
 def _import_mjx():
@@ -61,7 +61,7 @@ class Arm:
 
 
 def validate_model_path(path: str) -> Path:
-    p = Path(path)
+    p = resolve_model_path(path)
     if not p.is_file():
         raise ConfigError(f"env.model_path: {path!r} does not exist; give an MJCF (.xml) file")
     head = p.read_text(errors="replace")[:4096]
