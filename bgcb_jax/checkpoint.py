@@ -16,7 +16,7 @@ from pathlib import Path
 
 import absl.logging
 import jax
-import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 from bgcb_jax import config as config_lib
@@ -54,17 +54,42 @@ def _to_items(tree) -> dict:
     return {f"leaf{i:05d}": x for i, x in enumerate(leaves) if x.size > 0}
 
 
-def _from_items(items: dict, abstract):
+def _zeros(a, sharding):
+    # Built shard by shard, so it also works where the sharding spans other processes.
+    return jax.make_array_from_callback(a.shape, sharding,
+                                        lambda idx: np.zeros(a.shape, a.dtype)[idx])
+
+
+def _one_device():
+    """Where a leaf goes when no layout is asked for: this process's first device. Always
+    given explicitly: orbax's default, the layout that wrote the checkpoint, fails when the
+    checkpoint came from another device count."""
+    return jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+
+
+def _sharding_leaves(abstract, shardings) -> list:
+    n = len(jax.tree.leaves(abstract))
+    if shardings is None:
+        return [_one_device()] * n
+    out = jax.tree.leaves(shardings)
+    if len(out) != n:
+        raise ValueError(f"shardings: {len(out)} leaves for a state of {n}")
+    return out
+
+
+def _from_items(items: dict, abstract, shardings=None):
     leaves, treedef = jax.tree.flatten(abstract)
-    out = [items[f"leaf{i:05d}"] if a.size > 0 else jnp.zeros(a.shape, a.dtype)
-           for i, a in enumerate(leaves)]
+    out = [items[f"leaf{i:05d}"] if a.size > 0 else _zeros(a, s)
+           for i, (a, s) in enumerate(zip(leaves, _sharding_leaves(abstract, shardings),
+                                          strict=True))]
     return jax.tree.unflatten(treedef, out)
 
 
-def _abstract_items(abstract) -> dict:
+def _abstract_items(abstract, shardings=None) -> dict:
     leaves = jax.tree.leaves(abstract)
-    return {f"leaf{i:05d}": jax.ShapeDtypeStruct(a.shape, a.dtype)
-            for i, a in enumerate(leaves) if a.size > 0}
+    return {f"leaf{i:05d}": jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s)
+            for i, (a, s) in enumerate(zip(leaves, _sharding_leaves(abstract, shardings),
+                                           strict=True)) if a.size > 0}
 
 
 def save(mngr, step: int, state, cfg: TrainConfig, extra: dict | None = None) -> None:
@@ -115,8 +140,14 @@ def check_compatible(meta: dict, cfg: TrainConfig, where: str) -> None:
         raise ConfigError(f"{where}: checkpoint's config differs from {where}'s config.json")
 
 
-def restore_state(run_dir: str | Path, abstract_state, step: int | None = None):
-    """Every leaf of the train state, restored bit for bit into the structure given."""
+def restore_state(run_dir: str | Path, abstract_state, step: int | None = None,
+                  shardings=None):
+    """Every leaf of the train state, restored bit for bit into the structure given.
+
+    ``shardings`` (a pytree of ``jax.sharding.Sharding`` like ``abstract_state``, e.g. from
+    ``sharding.state_shardings``) restores each leaf straight into that layout, whatever
+    layout or device count wrote the checkpoint; without it, everything on this process's
+    first device."""
     mngr = manager(run_dir, read_only=True)
     step = mngr.latest_step() if step is None else step
     if step is None:
@@ -124,11 +155,11 @@ def restore_state(run_dir: str | Path, abstract_state, step: int | None = None):
     out = mngr.restore(
         step,
         args=ocp.args.Composite(
-            state=ocp.args.StandardRestore(_abstract_items(abstract_state)),
+            state=ocp.args.StandardRestore(_abstract_items(abstract_state, shardings)),
             meta=ocp.args.JsonRestore(),
         ),
     )
-    return _from_items(out["state"], abstract_state), out["meta"]
+    return _from_items(out["state"], abstract_state, shardings), out["meta"]
 
 
 def restore_policy(ckpt_path: str | Path):
@@ -146,8 +177,14 @@ def restore_policy(ckpt_path: str | Path):
     step = mngr.latest_step() if step is None else step
     if step is None:
         raise ConfigError(f"checkpoint: {str(p)!r} holds no complete checkpoint")
+    # Shapes from the checkpoint, placed on one device whatever device count wrote it.
+    md = ocp.StandardCheckpointHandler().metadata(Path(mngr.directory) / str(step) / "policy")
+    md = md.tree if hasattr(md, "tree") else md
+    dev = _one_device()
+    target = jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=dev), md)
     out = mngr.restore(
         step,
-        args=ocp.args.Composite(policy=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()),
+        args=ocp.args.Composite(policy=ocp.args.StandardRestore(target),
+                                meta=ocp.args.JsonRestore()),
     )
     return out["policy"], out["meta"]

@@ -3,6 +3,12 @@
 Iterations run under ``jax.lax.scan`` in chunks; Python runs only between chunks (logging,
 checkpoints). :func:`make_train` returns a pure ``train(key, hparams=None)`` that
 ``jax.jit`` and ``jax.vmap`` (over seeds and float hyperparameters) accept.
+
+Data parallelism: given a ``mesh`` (``bgcb_jax.sharding``), the state keeps the layout of
+:func:`~bgcb_jax.sharding.state_shardings` through every iteration (environments and replay
+split over the devices, the rest replicated) and every minibatch is split on its sample axis,
+so XLA's partitioner spreads the per-sample work and all-reduces (averages) the gradients of
+the replicated parameters. Without a mesh (the default) no constraint is placed.
 """
 
 from __future__ import annotations
@@ -12,9 +18,11 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+from jax.sharding import Mesh
 
 from bgcb_jax import agent as agent_lib
 from bgcb_jax import replay
+from bgcb_jax import sharding as sharding_lib
 from bgcb_jax.config import TrainConfig
 from bgcb_jax.env import Env, make_env, observe_batch, reset_batch, step_batch
 from bgcb_jax.evaluation import eval_pairs, evaluate
@@ -42,22 +50,28 @@ def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
     )
 
 
-def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key) -> replay.Transition:
+def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
+                  mesh: Mesh | None = None) -> replay.Transition:
+    """A minibatch (split over the devices of ``mesh``, if any)."""
     a = cfg.agent
     if not a.use_daer:
-        return replay.sample_uniform(buf, key, a.batch_size)
+        return sharding_lib.constrain_batch(replay.sample_uniform(buf, key, a.batch_size), mesh)
     k_sample, k_td = jax.random.split(key)
-    td_fn = lambda batch: agent_lib.td_abs(agent, batch, k_td, hp)  # noqa: E731
-    return replay.sample_daer(buf, k_sample, a.batch_size, agent.rho, a.recent_size,
-                              a.sampling_ratio, td_fn)
+
+    def td_fn(batch):  # the 2m DAER candidates are scored data-parallel too
+        return agent_lib.td_abs(agent, sharding_lib.constrain_batch(batch, mesh), k_td, hp)
+
+    batch = replay.sample_daer(buf, k_sample, a.batch_size, agent.rho, a.recent_size,
+                               a.sampling_ratio, td_fn)
+    return sharding_lib.constrain_batch(batch, mesh)
 
 
-def _updates(cfg: TrainConfig, state: TrainState, buf, key):
+def _updates(cfg: TrainConfig, state: TrainState, buf, key, mesh: Mesh | None = None):
     """n_g updates on minibatches from ``buf``: (agent state, mean metrics)."""
 
     def one(agent, k):
         k_batch, k_update = jax.random.split(k)
-        batch = _sample_batch(cfg, buf, agent, state.hparams, k_batch)
+        batch = _sample_batch(cfg, buf, agent, state.hparams, k_batch, mesh)
         return agent_lib.update(agent, batch, k_update, state.hparams, cfg.agent)
 
     agent, metrics = jax.lax.scan(one, state.agent, jax.random.split(key, cfg.updates_per_iter))
@@ -69,8 +83,12 @@ def _update_metrics_template(cfg: TrainConfig, state: TrainState, buf):
     return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
 
 
-def iteration(cfg: TrainConfig, env: Env, state: TrainState) -> tuple[TrainState, dict]:
-    """One learner iteration (SPEC §7). Returns the new state and per-iteration metrics."""
+def iteration(cfg: TrainConfig, env: Env, state: TrainState,
+              mesh: Mesh | None = None) -> tuple[TrainState, dict]:
+    """One learner iteration (SPEC §7). Returns the new state and per-iteration metrics.
+
+    With a ``mesh`` the new state is constrained to the layout of
+    :func:`~bgcb_jax.sharding.state_shardings` and minibatches are split over the devices."""
     key, k_act, k_rand, k_upd = jax.random.split(state.key, 4)
     obs = observe_batch(env, state.env_state)
     warm = state.inserted >= cfg.learning_starts
@@ -90,7 +108,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState) -> tuple[TrainState
 
     agent, upd = jax.lax.cond(
         ready,
-        lambda: _updates(cfg, state, buf, k_upd),
+        lambda: _updates(cfg, state, buf, k_upd, mesh),
         lambda: (state.agent, _update_metrics_template(cfg, state, buf)),
     )
     done = tr.done & tr.valid
@@ -115,6 +133,9 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState) -> tuple[TrainState
         diverged_resets=state.diverged_resets + jnp.sum(~tr.valid).astype(jnp.int32),
         episodes=state.episodes + n_done.astype(jnp.int32),
     )
+    if mesh is not None:
+        new_state = sharding_lib.constrain(
+            new_state, sharding_lib.state_shardings(new_state, mesh, cfg.num_envs))
     return new_state, metrics
 
 
@@ -152,9 +173,12 @@ def make_eval(cfg: TrainConfig, env: Env) -> Callable:
     return run_eval
 
 
-def make_chunk(cfg: TrainConfig, env: Env, with_eval: bool = True) -> Callable:
+def make_chunk(cfg: TrainConfig, env: Env, with_eval: bool = True,
+               mesh: Mesh | None = None) -> Callable:
     """``chunk(state) -> (state, metrics)``: ``cfg.iters_per_chunk`` scanned iterations, then
-    (``with_eval`` and ``cfg.eval_pairs`` > 0) the evaluation of :func:`make_eval`.
+    (``with_eval`` and ``cfg.eval_pairs`` > 0) the evaluation of :func:`make_eval`. ``mesh``:
+    data parallelism as in :func:`iteration` (jit the chunk with
+    ``in_shardings``/``out_shardings`` from :func:`~bgcb_jax.sharding.state_shardings`).
 
     On a CPU, compiling the evaluation inside the chunk costs far more than compiling it
     apart, so the runner passes ``with_eval=False`` and calls :func:`make_eval` itself.
@@ -162,7 +186,7 @@ def make_chunk(cfg: TrainConfig, env: Env, with_eval: bool = True) -> Callable:
     run_eval = make_eval(cfg, env) if with_eval and cfg.eval_pairs else None
 
     def chunk(state: TrainState):
-        state, per_iter = jax.lax.scan(lambda s, _: iteration(cfg, env, s), state, None,
+        state, per_iter = jax.lax.scan(lambda s, _: iteration(cfg, env, s, mesh), state, None,
                                        cfg.iters_per_chunk)
         m = summarise_chunk(per_iter)
         if run_eval is not None:
@@ -179,15 +203,16 @@ def num_chunks(cfg: TrainConfig) -> int:
     return max(1, math.ceil(cfg.num_iterations / cfg.iters_per_chunk))
 
 
-def make_train(cfg: TrainConfig, env: Env | None = None) -> Callable:
+def make_train(cfg: TrainConfig, env: Env | None = None, mesh: Mesh | None = None) -> Callable:
     """``train(key, hparams=None) -> (final TrainState, metrics [num_chunks])``.
 
     A pure function of its inputs: jit it, or ``jax.vmap`` it over a batch of keys and a
     batched :class:`HParams` to train many agents in one program. The budget is rounded up to
-    whole chunks of ``cfg.iters_per_chunk`` iterations.
+    whole chunks of ``cfg.iters_per_chunk`` iterations. ``mesh``: data parallelism of one
+    run over its devices (see :func:`iteration`).
     """
     env = make_env(cfg.env) if env is None else env
-    chunk = make_chunk(cfg, env)
+    chunk = make_chunk(cfg, env, mesh=mesh)
     n = num_chunks(cfg)
 
     def train(key: jnp.ndarray, hparams: HParams | None = None):

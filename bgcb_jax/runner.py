@@ -1,6 +1,9 @@
 """Running a training job on disk: run directory, chunk loop, logging, checkpoints, resume.
 
-The learner (``learner.py``) knows nothing of files; this module drives it chunk by chunk.
+The learner (``learner.py``) knows nothing of files; this module drives it chunk by chunk,
+data-parallel over a mesh of every visible device (``sharding.py``; one device is a mesh of
+one, the same program). With several processes (``jax.distributed``) every process runs the
+same loop; only process 0 writes the logs and the run directory's config.
 Between chunks it writes metrics (``metrics.jsonl``, TensorBoard under ``tb/``), shows progress
 and saves checkpoints. SIGTERM and Ctrl-C finish the current chunk, save a checkpoint at the
 current step, wait until it is on disk, and return normally.
@@ -17,7 +20,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from bgcb_jax import checkpoint
+from bgcb_jax import checkpoint, sharding
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError, TrainConfig
 from bgcb_jax.env import make_env
@@ -60,17 +63,20 @@ def _truncate_jsonl(path: Path, upto_chunk: int) -> None:
     path.write_text("".join(ln + "\n" for ln in keep))
 
 
-def _check_memory(state, cfg: TrainConfig) -> int:
-    """Bytes of the replay buffer; refuses to start when it cannot fit the device."""
-    nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state.buffer))
-    dev = jax.devices()[0]
+def _check_memory(abstract, shardings, cfg: TrainConfig) -> int:
+    """Bytes of the replay buffer (all devices); refuses to start, before allocating, when a
+    device's share cannot fit it."""
+    nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(abstract.buffer))
+    per_dev = sharding.per_device_bytes(abstract.buffer, shardings.buffer)
+    dev = jax.local_devices()[0]
     stats = dev.memory_stats() if hasattr(dev, "memory_stats") else None
     if stats and "bytes_limit" in stats:
         free = stats["bytes_limit"] - stats.get("bytes_in_use", 0)
-        if nbytes > 0.9 * free:
+        if per_dev > 0.9 * free:
             raise ConfigError(
                 f"agent.buffer_size: {cfg.agent.buffer_size} transitions need "
-                f"{nbytes / 2**30:.2f} GiB, more than the {free / 2**30:.2f} GiB free on {dev}"
+                f"{per_dev / 2**30:.2f} GiB per device, more than the {free / 2**30:.2f} GiB "
+                f"free on {dev}"
             )
     return nbytes
 
@@ -78,7 +84,10 @@ def _check_memory(state, cfg: TrainConfig) -> int:
 class Logger:
     """metrics.jsonl (deterministic numbers only), timing.jsonl, TensorBoard, terminal."""
 
-    def __init__(self, run_dir: Path, tensorboard: bool = True):
+    def __init__(self, run_dir: Path, tensorboard: bool = True, enabled: bool = True):
+        self.enabled = enabled
+        if not enabled:  # a process other than 0 of a multi-process run
+            return
         self.metrics = open(run_dir / METRICS, "a")
         self.timing = open(run_dir / TIMING, "a")
         self.tb = None
@@ -88,6 +97,8 @@ class Logger:
             self.tb = SummaryWriter(str(run_dir / "tb"))
 
     def log(self, row: dict, elapsed: float) -> None:
+        if not self.enabled:
+            return
         self.metrics.write(json.dumps(row, sort_keys=True) + "\n")
         self.metrics.flush()
         self.timing.write(json.dumps({"chunk": row["chunk"], "env_steps": row["env_steps"],
@@ -101,6 +112,8 @@ class Logger:
             self.tb.flush()
 
     def close(self) -> None:
+        if not self.enabled:
+            return
         self.metrics.close()
         self.timing.close()
         if self.tb is not None:
@@ -108,7 +121,8 @@ class Logger:
 
 
 def prepare(cfg: TrainConfig | None, run_dir: str | Path, resume: bool) -> tuple[TrainConfig, Path]:
-    """Validate and set up the run directory (before any compile or allocation)."""
+    """Validate and set up the run directory (before any compile or allocation). Counting the
+    devices (``sharding.check_devices``) starts the JAX backend but compiles nothing."""
     run_dir = Path(run_dir)
     if resume:
         cfg_path = run_dir / "config.json"
@@ -125,7 +139,8 @@ def prepare(cfg: TrainConfig | None, run_dir: str | Path, resume: bool) -> tuple
         checkpoint.check_compatible(meta, cfg, "resume")
     config_lib.validate(cfg)
     check_arm(cfg.env)  # model file, MJCF, joint and site names: before any compile
-    if not resume:
+    sharding.check_devices(cfg)  # N and the minibatch split evenly over the devices
+    if not resume and jax.process_index() == 0:
         if (run_dir / "config.json").exists():
             raise ConfigError(f"run_dir: {str(run_dir)!r} already holds a run; "
                               f"use --resume {run_dir} or another directory")
@@ -146,28 +161,41 @@ def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: boo
     """The chunk loop over a prepared run directory. ``max_chunks`` / ``max_seconds`` stop
     early (after a whole chunk, with a checkpoint); neither is part of the config."""
     env = make_env(cfg.env)
-    key = jax.random.PRNGKey(cfg.seed)
+    n_dev = sharding.check_devices(cfg)
+    mesh = sharding.make_mesh()
+    rep = sharding.replicated(mesh)
+    primary = jax.process_index() == 0
+    abstract = jax.eval_shape(lambda: init_state(cfg, env, jax.random.PRNGKey(cfg.seed)))
+    shardings = sharding.state_shardings(abstract, mesh, cfg.num_envs)
+    nbytes = _check_memory(abstract, shardings, cfg)
     mngr = checkpoint.manager(run_dir)
     if resume:
-        abstract = jax.eval_shape(lambda: init_state(cfg, env, key))
-        state, meta = checkpoint.restore_state(run_dir, abstract)
+        state, meta = checkpoint.restore_state(run_dir, abstract, shardings=shardings)
         done_chunks = int(meta["step"])
-        _truncate_jsonl(run_dir / METRICS, done_chunks)
-        _truncate_jsonl(run_dir / TIMING, done_chunks)
+        if primary:
+            _truncate_jsonl(run_dir / METRICS, done_chunks)
+            _truncate_jsonl(run_dir / TIMING, done_chunks)
     else:
-        state = jax.jit(lambda k: init_state(cfg, env, k))(key)
+        # Built in place, already laid out over the mesh (no host copy, no inputs to place).
+        state = jax.jit(lambda: init_state(cfg, env, jax.random.PRNGKey(cfg.seed)),
+                        out_shardings=shardings)()
         done_chunks = 0
-    nbytes = _check_memory(state, cfg)
     total = num_chunks(cfg)
     steps_per_chunk = cfg.iters_per_chunk * cfg.num_envs
-    print(f"bgcb_jax: preset {cfg.preset}, N = {cfg.num_envs}, n_g = {cfg.updates_per_iter}, "
-          f"{total} chunks of {steps_per_chunk:,} env steps, replay {nbytes / 2**20:.1f} MiB "
-          f"on {jax.devices()[0].device_kind}; run dir {run_dir}")
-    chunk_fn = jax.jit(make_chunk(cfg, env, with_eval=False), donate_argnums=0)
-    eval_fn = jax.jit(make_eval(cfg, env)) if cfg.eval_pairs else None
-    logger = Logger(run_dir, tensorboard)
+    if primary:
+        print(f"bgcb_jax: preset {cfg.preset}, N = {cfg.num_envs}, n_g = "
+              f"{cfg.updates_per_iter}, {total} chunks of {steps_per_chunk:,} env steps, replay "
+              f"{nbytes / 2**20:.1f} MiB on {n_dev} × {jax.devices()[0].device_kind} "
+              f"({jax.process_count()} process(es)); run dir {run_dir}")
+    chunk_fn = jax.jit(make_chunk(cfg, env, with_eval=False, mesh=mesh),
+                       in_shardings=(shardings,), out_shardings=(shardings, rep),
+                       donate_argnums=0)
+    eval_fn = (jax.jit(make_eval(cfg, env), in_shardings=(rep,), out_shardings=rep)
+               if cfg.eval_pairs else None)
+    logger = Logger(run_dir, tensorboard, enabled=primary)
     bar = tqdm(total=total * steps_per_chunk, initial=done_chunks * steps_per_chunk,
-               unit="step", unit_scale=True, disable=not progress, dynamic_ncols=True)
+               unit="step", unit_scale=True, disable=not progress or not primary,
+               dynamic_ncols=True)
     row: dict = {}
     t0 = time.perf_counter()
     last = done_chunks
