@@ -33,14 +33,21 @@ from bgcb_jax.state import TrainState
 
 def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
                hp: HParams | None = None) -> TrainState:
-    """A fresh train state; keys split by name so each piece has its own stream."""
+    """A fresh train state; keys split by name so each piece has its own stream.
+
+    The N environments start at staggered times within their first episode (environment i
+    at step ⌊i·T/N⌋), so episodes end spread over the iterations instead of all at once: in
+    lockstep, every minibatch of DAER's recent set would come from one phase of the episode.
+    """
     hp = HParams.from_config(cfg.agent) if hp is None else hp
     key, k_agent, k_env = jax.random.split(key, 3)
     i32 = lambda: jnp.zeros((), jnp.int32)  # noqa: E731
+    env_state = reset_batch(env, k_env, cfg.num_envs)
+    t0 = (jnp.arange(cfg.num_envs) * env.cfg.episode_steps) // cfg.num_envs
     return TrainState(
         agent=agent_lib.init_agent(k_agent, cfg.agent, env.obs_dim, env.action_dim),
         buffer=replay.init(cfg.agent.buffer_size, env.obs_dim, env.action_dim),
-        env_state=reset_batch(env, k_env, cfg.num_envs),
+        env_state=env_state.replace(t=t0.astype(jnp.int32)),
         key=key,
         hparams=hp,
         iteration=i32(),
@@ -203,16 +210,18 @@ def num_chunks(cfg: TrainConfig) -> int:
     return max(1, math.ceil(cfg.num_iterations / cfg.iters_per_chunk))
 
 
-def make_train(cfg: TrainConfig, env: Env | None = None, mesh: Mesh | None = None) -> Callable:
+def make_train(cfg: TrainConfig, env: Env | None = None, mesh: Mesh | None = None,
+               with_eval: bool = True) -> Callable:
     """``train(key, hparams=None) -> (final TrainState, metrics [num_chunks])``.
 
     A pure function of its inputs: jit it, or ``jax.vmap`` it over a batch of keys and a
     batched :class:`HParams` to train many agents in one program. The budget is rounded up to
     whole chunks of ``cfg.iters_per_chunk`` iterations. ``mesh``: data parallelism of one
-    run over its devices (see :func:`iteration`).
+    run over its devices (see :func:`iteration`). ``with_eval=False`` leaves the per-chunk
+    evaluation out (much cheaper to compile on a CPU).
     """
     env = make_env(cfg.env) if env is None else env
-    chunk = make_chunk(cfg, env, mesh=mesh)
+    chunk = make_chunk(cfg, env, with_eval=with_eval, mesh=mesh)
     n = num_chunks(cfg)
 
     def train(key: jnp.ndarray, hparams: HParams | None = None):

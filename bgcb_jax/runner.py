@@ -208,6 +208,9 @@ def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: boo
                 if eval_fn is not None:
                     m = {**m, **eval_fn(state.agent.actor_params)}
                 m = {k: float(np.asarray(v)) for k, v in jax.device_get(m).items()}
+                if m["train_episodes"] == 0:  # no episode ended: no training-episode stats
+                    for k in ("train_final_error_mm", "train_success_rate", "episode_return"):
+                        m.pop(k)
                 row = {"chunk": c + 1, "env_steps": (c + 1) * steps_per_chunk,
                        "updates": int(jax.device_get(state.agent.num_updates)), **m}
                 logger.log(row, time.perf_counter() - t0)

@@ -136,12 +136,13 @@ def test_divergence_counted_and_kept_out_of_replay():
     state = state.replace(env_state=state.env_state.replace(
         data=state.env_state.data.replace(qvel=qvel)))
     step = jax.jit(lambda s: iteration(TINY, env, s))
+    t_before = np.asarray(state.env_state.t)
     s1, m = step(state)
     assert int(s1.diverged_resets) == 1 and float(m["diverged"]) == 1.0
     assert int(s1.buffer.size) == 1  # only the healthy environment's transition
     for leaf in jax.tree.leaves(s1.buffer):
         assert np.all(np.isfinite(np.asarray(leaf)))
-    assert int(s1.env_state.t[0]) == 0 and int(s1.env_state.t[1]) == 1
+    assert int(s1.env_state.t[0]) == 0 and int(s1.env_state.t[1]) == t_before[1] + 1
     assert np.all(np.isfinite(np.asarray(s1.env_state.data.qvel)))
 
 
