@@ -12,23 +12,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tiny import TINY
 
 from bgcb_jax import checkpoint, runner
 from bgcb_jax import config as config_lib
-from bgcb_jax.config import AgentConfig, ConfigError, TrainConfig
+from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
 from bgcb_jax.learner import init_state, iteration
-
-TINY = TrainConfig(
-    num_envs=2,
-    updates_per_iter=1,
-    learning_starts=16,
-    total_env_steps=2 * 10 * 4,
-    iters_per_chunk=10,
-    eval_pairs=0,
-    checkpoint_every=1,
-    agent=AgentConfig(hidden=16, batch_size=8, buffer_size=256, recent_size=128),
-)
 
 
 def _cli(*args, timeout=120):
