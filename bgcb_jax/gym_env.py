@@ -33,38 +33,10 @@ import numpy as np
 from gymnasium import spaces
 
 from bgcb_jax.config import EnvConfig
-from bgcb_jax.env.arm import Geometry, load_arm
+from bgcb_jax.env.arm import forward_kinematics, inverse_kinematics, load_arm, wrist_velocity
 
 ENV_ID = "bgcb_jax/ArmReach-v0"
 OBS_DIM = 11
-
-
-# ----------------------------------------------------------------------------- kinematics
-# NumPy twins of bgcb_jax.env.arm's forward_kinematics / wrist_velocity / inverse_kinematics.
-
-def fk(g: Geometry, q: np.ndarray) -> np.ndarray:
-    a1 = g.beta1 + q[0]
-    a2 = a1 + g.beta2 + q[1]
-    return np.array([g.shoulder[0] + g.l1 * np.cos(a1) + g.l2 * np.cos(a2),
-                     g.shoulder[1] + g.l1 * np.sin(a1) + g.l2 * np.sin(a2)])
-
-
-def wrist_velocity(g: Geometry, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-    a1 = g.beta1 + q[0]
-    a2 = a1 + g.beta2 + q[1]
-    w1, w2 = qd[0], qd[0] + qd[1]
-    return np.array([-g.l1 * np.sin(a1) * w1 - g.l2 * np.sin(a2) * w2,
-                     g.l1 * np.cos(a1) * w1 + g.l2 * np.cos(a2) * w2])
-
-
-def ik(g: Geometry, p: np.ndarray) -> np.ndarray:
-    d = np.asarray(p, np.float64) - np.asarray(g.shoulder)
-    r2 = float(d @ d)
-    c2 = (r2 - g.l1**2 - g.l2**2) / (2 * g.l1 * g.l2)
-    phi2 = np.arccos(np.clip(c2, -1.0, 1.0))
-    phi1 = np.arctan2(d[1], d[0]) - np.arctan2(g.l2 * np.sin(phi2), g.l1 + g.l2 * np.cos(phi2))
-    q1 = np.mod(phi1 - g.beta1 + np.pi, 2 * np.pi) - np.pi
-    return np.array([q1, phi2 - g.beta2])
 
 
 class ArmReachEnv(gymnasium.Env):
@@ -98,11 +70,11 @@ class ArmReachEnv(gymnasium.Env):
         return self.data.qpos[self._qadr].copy(), self.data.qvel[self._dadr].copy()
 
     def wrist(self) -> np.ndarray:
-        return fk(self.geometry, self._q()[0])
+        return forward_kinematics(self.geometry, self._q()[0], np)
 
     def _observe(self) -> np.ndarray:
         q, qd = self._q()
-        x = fk(self.geometry, q)
+        x = forward_kinematics(self.geometry, q, np)
         energy = np.array([np.sum(self.data.ctrl**2)])
         tgt = self.target
         if self.cfg.obs_scaling:
@@ -116,8 +88,8 @@ class ArmReachEnv(gymnasium.Env):
     def _reward(self, u: np.ndarray) -> tuple[float, float]:
         c = self.cfg
         q, qd = self._q()
-        dist = float(np.linalg.norm(self.target - fk(self.geometry, q)))
-        speed = float(np.linalg.norm(wrist_velocity(self.geometry, q, qd)))
+        dist = float(np.linalg.norm(self.target - forward_kinematics(self.geometry, q, np)))
+        speed = float(np.linalg.norm(wrist_velocity(self.geometry, q, qd, np)))
         bonus = c.bonus if dist <= c.threshold else 0.0
         r = -c.w_distance * dist - c.w_velocity * speed - c.w_energy * float(u @ u) + bonus
         return r * c.reward_scale, dist
@@ -137,7 +109,7 @@ class ArmReachEnv(gymnasium.Env):
         if options.get("target") is not None:
             target = np.asarray(options["target"], np.float64)
         mujoco.mj_resetData(self.model, self.data)  # qpos0, zero qvel / act / ctrl
-        self.data.qpos[self._qadr] = ik(self.geometry, start)
+        self.data.qpos[self._qadr] = inverse_kinematics(self.geometry, start, np)
         self.target = target
         self.t = 0
         dist = float(np.linalg.norm(target - self.wrist()))

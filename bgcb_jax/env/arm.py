@@ -131,34 +131,35 @@ def _read_geometry(m: mujoco.MjModel, jids: list[int], sid: int) -> Geometry:
                     float(np.linalg.norm(u2)), b1, b2)
 
 
-def forward_kinematics(g: Geometry, q: jnp.ndarray) -> jnp.ndarray:
-    """Wrist position (x, y) for joint angles q = (shoulder, elbow), radians."""
+def forward_kinematics(g: Geometry, q, xp=jnp):
+    """Wrist position (x, y) for joint angles q = (shoulder, elbow), radians. ``xp`` is the
+    array module (``jax.numpy``, or ``numpy`` for the MuJoCo-C Gymnasium env)."""
     a1 = g.beta1 + q[..., 0]
     a2 = a1 + g.beta2 + q[..., 1]
-    x = g.shoulder[0] + g.l1 * jnp.cos(a1) + g.l2 * jnp.cos(a2)
-    y = g.shoulder[1] + g.l1 * jnp.sin(a1) + g.l2 * jnp.sin(a2)
-    return jnp.stack([x, y], axis=-1)
+    x = g.shoulder[0] + g.l1 * xp.cos(a1) + g.l2 * xp.cos(a2)
+    y = g.shoulder[1] + g.l1 * xp.sin(a1) + g.l2 * xp.sin(a2)
+    return xp.stack([x, y], axis=-1)
 
 
-def wrist_velocity(g: Geometry, q: jnp.ndarray, qdot: jnp.ndarray) -> jnp.ndarray:
+def wrist_velocity(g: Geometry, q, qdot, xp=jnp):
     """Linear wrist velocity J(q)·q̇ (analytic Jacobian of :func:`forward_kinematics`)."""
     a1 = g.beta1 + q[..., 0]
     a2 = a1 + g.beta2 + q[..., 1]
     w1, w2 = qdot[..., 0], qdot[..., 0] + qdot[..., 1]
-    vx = -g.l1 * jnp.sin(a1) * w1 - g.l2 * jnp.sin(a2) * w2
-    vy = g.l1 * jnp.cos(a1) * w1 + g.l2 * jnp.cos(a2) * w2
-    return jnp.stack([vx, vy], axis=-1)
+    vx = -g.l1 * xp.sin(a1) * w1 - g.l2 * xp.sin(a2) * w2
+    vy = g.l1 * xp.cos(a1) * w1 + g.l2 * xp.cos(a2) * w2
+    return xp.stack([vx, vy], axis=-1)
 
 
-def inverse_kinematics(g: Geometry, p: jnp.ndarray) -> jnp.ndarray:
+def inverse_kinematics(g: Geometry, p, xp=jnp):
     """Joint angles putting the wrist at p, elbow-flexed branch (relative elbow angle ≥ 0)."""
-    d = p - jnp.asarray(g.shoulder)
-    r2 = jnp.sum(d * d, axis=-1)
+    d = p - xp.asarray(g.shoulder)
+    r2 = xp.sum(d * d, axis=-1)
     c2 = (r2 - g.l1**2 - g.l2**2) / (2 * g.l1 * g.l2)
-    phi2 = jnp.arccos(jnp.clip(c2, -1.0, 1.0))
-    phi1 = jnp.arctan2(d[..., 1], d[..., 0]) - jnp.arctan2(
-        g.l2 * jnp.sin(phi2), g.l1 + g.l2 * jnp.cos(phi2)
+    phi2 = xp.arccos(xp.clip(c2, -1.0, 1.0))
+    phi1 = xp.arctan2(d[..., 1], d[..., 0]) - xp.arctan2(
+        g.l2 * xp.sin(phi2), g.l1 + g.l2 * xp.cos(phi2)
     )
     q1 = phi1 - g.beta1
-    q1 = jnp.mod(q1 + jnp.pi, 2 * jnp.pi) - jnp.pi
-    return jnp.stack([q1, phi2 - g.beta2], axis=-1)
+    q1 = xp.mod(q1 + xp.pi, 2 * xp.pi) - xp.pi
+    return xp.stack([q1, phi2 - g.beta2], axis=-1)
