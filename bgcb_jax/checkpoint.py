@@ -121,11 +121,17 @@ def latest_step(run_dir: str | Path) -> int | None:
     return manager(run_dir, read_only=True).latest_step()
 
 
-def read_meta(run_dir: str | Path, step: int | None = None) -> dict:
+def _open_step(run_dir: str | Path, step: int | None, where: str, shown: str | Path):
+    """(read-only manager, step): the step given, else the newest complete one."""
     mngr = manager(run_dir, read_only=True)
     step = mngr.latest_step() if step is None else step
     if step is None:
-        raise ConfigError(f"resume: {str(run_dir)!r} holds no complete checkpoint")
+        raise ConfigError(f"{where}: {str(shown)!r} holds no complete checkpoint")
+    return mngr, step
+
+
+def read_meta(run_dir: str | Path, step: int | None = None) -> dict:
+    mngr, step = _open_step(run_dir, step, "resume", run_dir)
     return mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
 
 
@@ -148,10 +154,7 @@ def restore_state(run_dir: str | Path, abstract_state, step: int | None = None,
     ``sharding.state_shardings``) restores each leaf straight into that layout, whatever
     layout or device count wrote the checkpoint; without it, everything on this process's
     first device."""
-    mngr = manager(run_dir, read_only=True)
-    step = mngr.latest_step() if step is None else step
-    if step is None:
-        raise ConfigError(f"resume: {str(run_dir)!r} holds no complete checkpoint")
+    mngr, step = _open_step(run_dir, step, "resume", run_dir)
     out = mngr.restore(
         step,
         args=ocp.args.Composite(
@@ -173,10 +176,7 @@ def restore_policy(ckpt_path: str | Path):
     else:
         raise ConfigError(f"checkpoint: {str(p)!r} is neither a run directory nor a "
                           f"'{CKPT_DIR}/<step>' folder")
-    mngr = manager(run_dir, read_only=True)
-    step = mngr.latest_step() if step is None else step
-    if step is None:
-        raise ConfigError(f"checkpoint: {str(p)!r} holds no complete checkpoint")
+    mngr, step = _open_step(run_dir, step, "checkpoint", p)
     # Shapes from the checkpoint, placed on one device whatever device count wrote it.
     md = ocp.StandardCheckpointHandler().metadata(Path(mngr.directory) / str(step) / "policy")
     md = md.tree if hasattr(md, "tree") else md

@@ -109,8 +109,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
         replay.Transition(tr.obs, tr.action, tr.reward, tr.next_obs, tr.terminal),
         tr.valid,
     )
-    n_valid = jnp.sum(tr.valid).astype(jnp.int32)
-    inserted = state.inserted + n_valid
+    inserted = state.inserted + jnp.sum(tr.valid).astype(jnp.int32)
     ready = (inserted >= cfg.learning_starts) & (buf.size >= cfg.agent.batch_size)
 
     agent, upd = jax.lax.cond(
@@ -120,6 +119,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     )
     done = tr.done & tr.valid
     n_done = jnp.sum(done)
+    n_diverged = jnp.sum(~tr.valid).astype(jnp.int32)
     metrics = {
         **upd,
         "learning": ready.astype(jnp.float32),
@@ -128,7 +128,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
         "final_error_sum": jnp.sum(jnp.where(done, tr.final_distance, 0.0)),
         "success_sum": jnp.sum(done & (tr.final_distance <= env.cfg.threshold)).astype(jnp.float32),
         "return_sum": jnp.sum(jnp.where(done, tr.ep_return, 0.0)),
-        "diverged": jnp.sum(~tr.valid).astype(jnp.float32),
+        "diverged": n_diverged.astype(jnp.float32),
     }
     new_state = state.replace(
         agent=agent,
@@ -137,7 +137,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
         key=key,
         iteration=state.iteration + 1,
         inserted=inserted,
-        diverged_resets=state.diverged_resets + jnp.sum(~tr.valid).astype(jnp.int32),
+        diverged_resets=state.diverged_resets + n_diverged,
         episodes=state.episodes + n_done.astype(jnp.int32),
     )
     if mesh is not None:

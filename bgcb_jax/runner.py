@@ -226,7 +226,7 @@ def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: boo
                 if flag.stop:
                     bar.write(f"stopped by signal; checkpoint at chunk {c + 1} is complete")
                     break
-        if last > done_chunks and checkpoint.latest_step(run_dir) != last:
+        if last > done_chunks and mngr.latest_step() != last:
             checkpoint.save(mngr, last, state, cfg)
     finally:
         bar.close()
