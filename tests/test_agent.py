@@ -12,12 +12,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tiny import random_batch
 
 from bgcb_jax import agent as ag
 from bgcb_jax import networks as nw
 from bgcb_jax.config import AgentConfig
 from bgcb_jax.hparams import HParams
-from bgcb_jax.replay import Transition
 
 OBS, ACT, B = 11, 9, 8
 CFG = AgentConfig(hidden=16, batch_size=B, kappa=50, max_grad_norm=1e4)
@@ -38,14 +38,7 @@ def _update(s, b, k, hp):
 
 
 def _batch(seed=0, terminal=False):
-    k = jax.random.split(jax.random.PRNGKey(seed), 4)
-    return Transition(
-        obs=jax.random.normal(k[0], (B, OBS)),
-        action=jnp.tanh(jax.random.normal(k[1], (B, ACT))),
-        reward=jax.random.normal(k[2], (B,)),
-        next_obs=jax.random.normal(k[3], (B, OBS)),
-        terminal=jnp.full((B,), terminal),
-    )
+    return random_batch(B, OBS, ACT, seed, terminal)
 
 
 def _state(cfg=CFG, seed=0):

@@ -7,10 +7,10 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tiny import random_batch
 
 from bgcb_jax import losses as L
 from bgcb_jax import networks as nw
-from bgcb_jax.replay import Transition
 
 OBS, ACT, H, B = 11, 9, 16, 8
 
@@ -25,14 +25,7 @@ def params():
 
 
 def _batch(terminal=False, seed=1):
-    k = jax.random.split(jax.random.PRNGKey(seed), 4)
-    return Transition(
-        obs=jax.random.normal(k[0], (B, OBS)),
-        action=jnp.tanh(jax.random.normal(k[1], (B, ACT))),
-        reward=jax.random.normal(k[2], (B,)),
-        next_obs=jax.random.normal(k[3], (B, OBS)),
-        terminal=jnp.full((B,), terminal),
-    )
+    return random_batch(B, OBS, ACT, seed, terminal)
 
 
 def _eps(seed=2, n=B):
