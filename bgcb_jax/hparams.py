@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from flax import struct
 
-from bgcb_jax.config import AgentConfig
+from bgcb_jax.config import AgentConfig, EnvConfig
 
 
 @struct.dataclass
@@ -19,9 +19,18 @@ class HParams:
     lr_alpha: jnp.ndarray
     gamma: jnp.ndarray
     tau: jnp.ndarray
+    rho_init: jnp.ndarray
+    """Initial dopamine proportion; 1 gives the fixed target entropy H* = −|A| from the start."""
+    bonus: jnp.ndarray
+    """Reward per step inside the threshold (the environment's −ζ)."""
+    reward_scale: jnp.ndarray
+    """Factor on the reward before it is stored."""
 
     @classmethod
-    def from_config(cls, cfg: AgentConfig) -> HParams:
+    def from_config(cls, cfg: AgentConfig, env: EnvConfig | None = None) -> HParams:
+        """The config's values; the task's (``bonus``, ``reward_scale``) from ``env``, else
+        from :class:`EnvConfig`'s defaults."""
+        env = EnvConfig() if env is None else env
         f = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
         return cls(
             lr_critic=f(cfg.lr_critic),
@@ -31,4 +40,7 @@ class HParams:
             lr_alpha=f(cfg.lr_alpha),
             gamma=f(cfg.gamma),
             tau=f(cfg.tau),
+            rho_init=f(cfg.rho_init),
+            bonus=f(env.bonus),
+            reward_scale=f(env.reward_scale),
         )

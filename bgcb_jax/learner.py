@@ -39,13 +39,14 @@ def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
     at step ⌊i·T/N⌋), so episodes end spread over the iterations instead of all at once: in
     lockstep, every minibatch of DAER's recent set would come from one phase of the episode.
     """
-    hp = HParams.from_config(cfg.agent) if hp is None else hp
+    hp = HParams.from_config(cfg.agent, cfg.env) if hp is None else hp
     key, k_agent, k_env = jax.random.split(key, 3)
     i32 = lambda: jnp.zeros((), jnp.int32)  # noqa: E731
     env_state = reset_batch(env, k_env, cfg.num_envs)
     t0 = (jnp.arange(cfg.num_envs) * env.cfg.episode_steps) // cfg.num_envs
+    agent = agent_lib.init_agent(k_agent, cfg.agent, env.obs_dim, env.action_dim)
     return TrainState(
-        agent=agent_lib.init_agent(k_agent, cfg.agent, env.obs_dim, env.action_dim),
+        agent=agent.replace(rho=jnp.asarray(hp.rho_init, jnp.float32)),
         buffer=replay.init(cfg.agent.buffer_size, env.obs_dim, env.action_dim),
         env_state=env_state.replace(t=t0.astype(jnp.int32)),
         key=key,
@@ -103,7 +104,8 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     random_a = jax.random.uniform(k_rand, policy_a.shape, minval=-1.0, maxval=1.0)
     action = jnp.where(warm, policy_a, random_a)
 
-    env_state, tr = step_batch(env, state.env_state, action)
+    hp = state.hparams
+    env_state, tr = step_batch(env, state.env_state, action, hp.bonus, hp.reward_scale)
     buf = replay.insert(
         state.buffer,
         replay.Transition(tr.obs, tr.action, tr.reward, tr.next_obs, tr.terminal),

@@ -1,19 +1,28 @@
-"""An example sweep: λ_ν × seeds trained as one vmapped, jitted program.
+"""Sweeps: many agents (seeds × float hyperparameters) trained as one vmapped, jitted program.
 
-Every agent runs the whole training budget of the chosen preset (with any overrides) inside
-``jax.jit(jax.vmap(make_train(cfg)))(keys, hparams)``: the seeds give the keys (seed s uses
-``PRNGKey(s)``, as ``python -m bgcb_jax.train --seed s`` does) and the λ_ν values a batched
-:class:`bgcb_jax.hparams.HParams` whose other fields are the config's. Agents are ordered
-λ_ν-major (all seeds of the first λ_ν, then the next).
+Every agent runs the chosen preset (with any overrides) through
+``jax.jit(jax.vmap(chunk))`` over a batch of train states: the seeds give the keys (seed s uses
+``PRNGKey(s)``, as ``python -m bgcb_jax.train --seed s`` does) and the variants a batched
+:class:`bgcb_jax.hparams.HParams`, each field the config's unless the variant sets it. Any
+HParams field can vary: learning rates, λ_ν, γ, τ, ``rho_init`` (1 = the fixed target entropy
+H* = −|A| from the start), ``bonus`` and ``reward_scale`` (the task's reward). Agents are
+ordered variant-major (all seeds of the first variant, then the next).
+
+Variants come from ``--grid FIELD=v1,v2,...`` (the product of all grids; default: the λ_ν
+example grid) or from ``--variant NAME:FIELD=v,FIELD=v`` (listed one by one; ``NAME`` alone
+is the config). Python loops over chunks only to log: after every chunk the per-agent
+metrics are appended and OUT.json rewritten, so a run stopped by ``--max-seconds`` (checked
+between chunks) or by a crash keeps what it measured.
 
 The table gives, per agent, the last chunk's deterministic evaluation on the fixed pairs
 (``eval_error_mm`` mean and median, ``eval_success_rate``), ρ, α and H(π), and for the whole
-program the compile time, the run time and the throughput: environment steps per second over
-all agents and per agent. Only the metrics leave the program (the final train states, replay
-buffers included, are dropped), so memory is that of the running states.
+program the compile time, the run time and the throughput: environment steps and updates per
+second over all agents and per agent.
 
     python experiments/sweep.py --preset gpu --total-env-steps 20_000_000
-    python experiments/sweep.py --num-envs 4 --hidden 32 --batch-size 64 --buffer-size 20000 \\
+    python experiments/sweep.py --preset gpu --seeds 0 1 --max-seconds 400 \
+        --variant base --variant "bonus10:bonus=10" --variant "fixedH:rho_init=1"
+    python experiments/sweep.py --num-envs 4 --hidden 32 --batch-size 64 --buffer-size 20000 \
         --total-env-steps 4000 --iters-per-chunk 250 --learning-starts 500 --eval-pairs 8
 """
 
@@ -22,6 +31,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import itertools
 import json
 import time
 
@@ -30,8 +40,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from bgcb_jax import config as config_lib
+from bgcb_jax.env import make_env
 from bgcb_jax.hparams import HParams
-from bgcb_jax.learner import make_train, num_chunks
+from bgcb_jax.learner import init_state, make_chunk, num_chunks
 
 try:  # run as a script (experiments/ on sys.path) or as a module
     from bench_env import hardware
@@ -44,6 +55,8 @@ AGENT_FIELDS = ("hidden", "batch_size", "buffer_size", "recent_size")
 SUMMARY_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "train_final_error_mm",
                 "episode_return", "policy_entropy", "target_entropy", "rho_state",
                 "alpha_state", "skipped_updates", "diverged_resets")
+CURVE_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "critic_loss",
+              "alpha_state", "rho_state", "policy_entropy", "episode_return")
 
 
 def build_config(args) -> config_lib.TrainConfig:
@@ -58,13 +71,45 @@ def build_config(args) -> config_lib.TrainConfig:
     return config_lib.validate(cfg)
 
 
-def batched_hparams(cfg: config_lib.TrainConfig, lambdas: list[float],
+HP_FIELDS = tuple(f.name for f in dataclasses.fields(HParams))
+
+
+def _assignment(piece: str, what: str) -> tuple[str, list[float]]:
+    """``"field=v1,v2"`` → (field, [v1, v2]), the field checked against HParams."""
+    name, sep, values = piece.partition("=")
+    if not sep or name not in HP_FIELDS:
+        raise SystemExit(f"sweep: {what} {piece!r}: expected FIELD=VALUE[,VALUE...] with "
+                         f"FIELD one of {list(HP_FIELDS)}")
+    try:
+        return name, [float(v) for v in values.split(",") if v]
+    except ValueError:
+        raise SystemExit(f"sweep: {what} {piece!r}: values must be numbers") from None
+
+
+def build_variants(grids: list[str] | None, variants: list[str] | None) -> list[dict]:
+    """[{'name', 'set': {field: value}}]: the listed variants, then the product of the grids
+    (the λ_ν example grid when neither is given)."""
+    out = []
+    for v in variants or []:
+        name, _, rest = v.partition(":")
+        sets = dict(_assignment(p, "--variant") for p in rest.split(",") if p)
+        out.append({"name": name, "set": {k: vals[0] for k, vals in sets.items()}})
+    if grids or not out:
+        axes = dict(_assignment(g, "--grid") for g in grids or ["lambda_nu=0,3e-4,3e-3"])
+        for combo in itertools.product(*axes.values()):
+            sets = dict(zip(axes, combo, strict=True))
+            out.append({"name": " ".join(f"{k}={v:g}" for k, v in sets.items()), "set": sets})
+    return out
+
+
+def batched_hparams(cfg: config_lib.TrainConfig, variants: list[dict],
                     n_seeds: int) -> HParams:
-    """HParams with a leading agent axis: λ_ν-major, the other fields from the config."""
-    n = len(lambdas) * n_seeds
-    hp = HParams.from_config(cfg.agent)
-    lam = jnp.repeat(jnp.asarray(lambdas, jnp.float32), n_seeds)
-    return jax.tree.map(lambda x: jnp.broadcast_to(x, (n,)), hp).replace(lambda_nu=lam)
+    """HParams with a leading agent axis, variant-major; unset fields from the config."""
+    base = HParams.from_config(cfg.agent, cfg.env)
+    cols = {f: jnp.repeat(jnp.asarray([v["set"].get(f, float(getattr(base, f)))
+                                       for v in variants], jnp.float32), n_seeds)
+            for f in HP_FIELDS}
+    return HParams(**cols)
 
 
 def markdown(rows: list[dict], info: dict) -> str:
@@ -74,107 +119,131 @@ def markdown(rows: list[dict], info: dict) -> str:
         f"cores; JAX {hw['jax']}; {hw['date']}; load average {hw['loadavg_start']} at start",
         f"Config: preset {info['preset']}, N = {info['num_envs']} envs/agent, n_g = "
         f"{info['updates_per_iter']}, hidden {info['hidden']}, batch {info['batch_size']}, "
-        f"{info['chunks']} chunks × {info['iters_per_chunk']} iterations = "
-        f"{info['env_steps_per_agent']:,} env steps/agent, {info['agents']} agents",
+        f"{info['chunks_done']} of {info['chunks']} chunks × {info['iters_per_chunk']} "
+        f"iterations = {info['env_steps_per_agent']:,} env steps/agent, {info['agents']} agents",
         f"Program: compile {info['compile_s']:.1f} s, run {info['run_s']:.1f} s; "
         f"{info['env_steps_total']:,} env steps → {info['steps_per_s_total']:,.0f} env steps/s "
         f"total, {info['steps_per_s_per_agent']:,.0f} per agent; "
-        f"{info['updates_per_s_total']:,.0f} updates/s total",
+        f"{info['updates_per_s_total']:,.0f} updates/s total, "
+        f"{info['updates_per_s_per_agent']:,.0f} per agent",
         "",
-        "| agent | λ_ν | seed | eval error mm (mean) | median | success ≤ 3 mm | train error mm "
-        "| ρ | α | H(π) | H* | skipped |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| agent | variant | seed | eval error mm (mean) | median | success ≤ 3 mm "
+        "| best mean mm (chunk) | ρ | α | H(π) | H* | skipped |",
+        "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in rows:
         lines.append(
-            f"| {r['agent']} | {r['lambda_nu']:g} | {r['seed']} | {r['eval_error_mm']:.1f} | "
+            f"| {r['agent']} | {r['variant']} | {r['seed']} | {r['eval_error_mm']:.1f} | "
             f"{r['eval_median_mm']:.1f} | {100 * r['eval_success_rate']:.0f} % | "
-            f"{r['train_final_error_mm']:.1f} | {r['rho_state']:.4f} | {r['alpha_state']:.3g} | "
-            f"{r['policy_entropy']:.2f} | {r['target_entropy']:.2f} | "
+            f"{r['best_eval_error_mm']:.1f} ({r['best_chunk']}) | {r['rho_state']:.4f} | "
+            f"{r['alpha_state']:.3g} | {r['policy_entropy']:.2f} | {r['target_entropy']:.2f} | "
             f"{r['skipped_updates']:.0f} |")
-    # Mean over seeds per λ_ν.
-    lines += ["", "| λ_ν | seeds | eval error mm (mean over seeds) | success ≤ 3 mm |",
-              "| ---: | ---: | ---: | ---: |"]
-    for lam in dict.fromkeys(r["lambda_nu"] for r in rows):
-        sel = [r for r in rows if r["lambda_nu"] == lam]
-        err = np.mean([r["eval_error_mm"] for r in sel])
-        sd = np.std([r["eval_error_mm"] for r in sel])
-        suc = np.mean([r["eval_success_rate"] for r in sel])
-        lines.append(f"| {lam:g} | {len(sel)} | {err:.1f} ± {sd:.1f} | {100 * suc:.0f} % |")
+    lines += ["", "| variant | seeds | eval error mm (mean ± sd over seeds) | median mm "
+              "| success ≤ 3 mm |", "| --- | ---: | ---: | ---: | ---: |"]
+    for name in dict.fromkeys(r["variant"] for r in rows):
+        sel = [r for r in rows if r["variant"] == name]
+        err = [r["eval_error_mm"] for r in sel]
+        lines.append(f"| {name} | {len(sel)} | {np.mean(err):.1f} ± {np.std(err):.1f} | "
+                     f"{np.mean([r['eval_median_mm'] for r in sel]):.1f} | "
+                     f"{100 * np.mean([r['eval_success_rate'] for r in sel]):.0f} % |")
     return "\n".join(lines)
+
+
+def summarise(metrics: dict, cfg, variants, seeds, n_seeds, hw, compile_s, run_s) -> tuple:
+    """Rows per agent and program info from stacked metrics {key: [agents, chunks]}."""
+    n, done = len(seeds), metrics["eval_error_mm"].shape[1]
+    per_agent = done * cfg.iters_per_chunk * cfg.num_envs
+    # Updates actually made: every iteration after learning starts runs n_g updates.
+    updates = float(np.sum(metrics["learning_fraction"].mean(axis=1) * done
+                           * cfg.iters_per_chunk * cfg.updates_per_iter))
+    info = {
+        "hardware": hw, "preset": cfg.preset, "agents": n, "num_envs": cfg.num_envs,
+        "updates_per_iter": cfg.updates_per_iter, "hidden": cfg.agent.hidden,
+        "batch_size": cfg.agent.batch_size, "chunks": num_chunks(cfg), "chunks_done": done,
+        "iters_per_chunk": cfg.iters_per_chunk, "env_steps_per_agent": per_agent,
+        "env_steps_total": per_agent * n, "compile_s": compile_s, "run_s": run_s,
+        "steps_per_s_total": per_agent * n / run_s, "steps_per_s_per_agent": per_agent / run_s,
+        "updates_total": updates, "updates_per_s_total": updates / run_s,
+        "updates_per_s_per_agent": updates / n / run_s, "variants": variants,
+        "config": config_lib.to_dict(cfg),
+    }
+    rows = []
+    for i in range(n):
+        curve = metrics["eval_error_mm"][i]
+        row = {"agent": i, "variant": variants[i // n_seeds]["name"], "seed": seeds[i],
+               "env_steps": per_agent, "wall_s": run_s, "device": hw["jax_device"],
+               "best_eval_error_mm": float(np.min(curve)), "best_chunk": int(np.argmin(curve))}
+        row.update({k: float(metrics[k][i, -1]) for k in SUMMARY_KEYS if k in metrics})
+        row["curves"] = {k: [float(x) for x in metrics[k][i]] for k in CURVE_KEYS
+                         if k in metrics}
+        rows.append(row)
+    return rows, info
+
+
+def write(out: str, rows: list[dict], info: dict) -> None:
+    with open(out + ".json", "w") as f:
+        json.dump({"info": info, "rows": rows}, f, indent=2)
+    flat = [{k: v for k, v in r.items() if k != "curves"} for r in rows]
+    with open(out + ".csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(flat[0]))
+        w.writeheader()
+        w.writerows(flat)
 
 
 def main(argv=None) -> tuple[list[dict], dict]:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--preset", default="cpu", choices=sorted(config_lib.PRESETS))
-    p.add_argument("--lambda-nu", type=float, nargs="+", default=[0.0, 3e-4, 3e-3],
-                   help="λ_ν values of the cerebellar correction (eq 16)")
+    p.add_argument("--grid", action="append", default=None, metavar="FIELD=v1,v2",
+                   help="an axis of the variant grid (repeat for a product); default "
+                        "lambda_nu=0,3e-4,3e-3 when no --variant is given")
+    p.add_argument("--variant", action="append", default=None, metavar="NAME:FIELD=v,...",
+                   help="one variant (repeatable); NAME alone is the config as it is")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="seed values")
     for f in TRAIN_FIELDS + AGENT_FIELDS:
         p.add_argument("--" + f.replace("_", "-"), type=int, default=None,
                        help=f"override {'agent.' if f in AGENT_FIELDS else ''}{f}")
     p.add_argument("--obs-scaling", action="store_true", help="env.obs_scaling = True")
+    p.add_argument("--max-seconds", type=float, default=None,
+                   help="stop after the chunk that ends past this many seconds of running")
     p.add_argument("--out", default="sweep_results",
-                   help="write OUT.json (rows, program info, config) and OUT.csv (rows)")
+                   help="write OUT.json (rows with curves, program info, config) and OUT.csv")
     args = p.parse_args(argv)
 
     cfg = build_config(args)
     if cfg.eval_pairs < 1:
         raise SystemExit("sweep: --eval-pairs must be ≥ 1 (the table is the evaluation error)")
+    variants = build_variants(args.grid, args.variant)
     hw = hardware()
-    n_seeds, n = len(args.seeds), len(args.lambda_nu) * len(args.seeds)
-    seeds = [s for _ in args.lambda_nu for s in args.seeds]
+    n_seeds = len(args.seeds)
+    seeds = [s for _ in variants for s in args.seeds]
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
-    hps = batched_hparams(cfg, args.lambda_nu, n_seeds)
+    hps = batched_hparams(cfg, variants, n_seeds)
 
-    train = make_train(cfg)
-    program = jax.jit(jax.vmap(lambda k, h: train(k, h)[1]))  # metrics only leave the program
-    print(f"sweep: {n} agents (λ_ν {args.lambda_nu} × seeds {args.seeds}), preset "
-          f"{cfg.preset}, N = {cfg.num_envs}, {num_chunks(cfg)} chunks of "
+    env = make_env(cfg.env)
+    init = jax.jit(jax.vmap(lambda k, h: init_state(cfg, env, k, h)))
+    chunk = jax.jit(jax.vmap(make_chunk(cfg, env)), donate_argnums=0)
+    print(f"sweep: {len(seeds)} agents ({[v['name'] for v in variants]} × seeds {args.seeds}), "
+          f"preset {cfg.preset}, N = {cfg.num_envs}, {num_chunks(cfg)} chunks of "
           f"{cfg.iters_per_chunk} iterations, on {hw['jax_device']}; compiling…", flush=True)
     t0 = time.perf_counter()
-    compiled = program.lower(keys, hps).compile()
+    state = init(keys, hps)
+    compiled = chunk.lower(state).compile()
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    metrics = jax.block_until_ready(compiled(keys, hps))
-    run_s = time.perf_counter() - t0
-    metrics = {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}  # [agents, chunks]
-
-    chunks = num_chunks(cfg)
-    per_agent = chunks * cfg.iters_per_chunk * cfg.num_envs
-    iters = chunks * cfg.iters_per_chunk
-    # Updates actually made: every iteration after learning starts runs n_g updates.
-    learn_frac = metrics["learning_fraction"].mean(axis=1) if "learning_fraction" in metrics \
-        else np.ones(n)
-    updates = float(np.sum(learn_frac * iters * cfg.updates_per_iter))
-    info = {
-        "hardware": hw, "preset": cfg.preset, "agents": n, "num_envs": cfg.num_envs,
-        "updates_per_iter": cfg.updates_per_iter, "hidden": cfg.agent.hidden,
-        "batch_size": cfg.agent.batch_size, "chunks": chunks,
-        "iters_per_chunk": cfg.iters_per_chunk, "env_steps_per_agent": per_agent,
-        "env_steps_total": per_agent * n, "compile_s": compile_s, "run_s": run_s,
-        "steps_per_s_total": per_agent * n / run_s, "steps_per_s_per_agent": per_agent / run_s,
-        "updates_total": updates, "updates_per_s_total": updates / run_s,
-        "config": config_lib.to_dict(cfg),
-    }
-    rows = []
-    for i in range(n):
-        row = {"agent": i, "lambda_nu": float(args.lambda_nu[i // n_seeds]), "seed": seeds[i],
-               "env_steps": per_agent, "wall_s": run_s, "device": hw["jax_device"]}
-        for k in SUMMARY_KEYS:
-            row[k] = float(metrics[k][i, -1]) if k in metrics else float("nan")
-        row["eval_error_mm_curve"] = [float(v) for v in metrics["eval_error_mm"][i]]
-        rows.append(row)
-
+    per_chunk: list[dict] = []
+    for c in range(num_chunks(cfg)):
+        state, m = compiled(state)
+        per_chunk.append({k: np.asarray(v) for k, v in jax.device_get(m).items()})
+        run_s = time.perf_counter() - t0
+        metrics = {k: np.stack([pc[k] for pc in per_chunk], axis=1) for k in per_chunk[0]}
+        rows, info = summarise(metrics, cfg, variants, seeds, n_seeds, hw, compile_s, run_s)
+        write(args.out, rows, info)
+        print(f"chunk {c + 1}: {run_s:7.1f} s  eval mm per agent "
+              f"{np.round(metrics['eval_error_mm'][:, -1], 1).tolist()}", flush=True)
+        if args.max_seconds is not None and run_s >= args.max_seconds:
+            break
     print()
     print(markdown(rows, info))
-    with open(args.out + ".json", "w") as f:
-        json.dump({"info": info, "rows": rows}, f, indent=2)
-    flat = [{k: v for k, v in r.items() if k != "eval_error_mm_curve"} for r in rows]
-    with open(args.out + ".csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(flat[0]))
-        w.writeheader()
-        w.writerows(flat)
     print(f"\nwrote {args.out}.json and {args.out}.csv")
     return rows, info
 

@@ -2,10 +2,18 @@
 
 The clock starts before the first compile (compile time included). After every chunk the
 deterministic policy is evaluated on ``--pairs`` pairs drawn from a seed disjoint from the
-training and logging pairs. Prints a table with the hardware named and writes JSON.
+training and logging pairs (evaluation time is inside the clock). Prints a table with the
+hardware named and writes JSON. ``--run-dir`` also saves the final train state as a run
+directory that ``python -m bgcb_jax.eval RUN_DIR`` reads.
 
-    python experiments/time_to_accuracy.py --preset gpu --budget-s 600
+``--system sb3`` times Stable-Baselines3 SAC at the paper's settings instead (as in
+``bench_train.py``: 2 × 256, lr 3e-4, batch 256, one update per step, automatic α with target
+−9) on the Gymnasium version of the task, evaluated every ``--sb3-eval-every`` steps on the
+same held-out pairs with MuJoCo C (needs the ``baselines`` extra).
+
+    python experiments/time_to_accuracy.py --preset gpu --budget-s 600 --run-dir runs/gpu
     python experiments/time_to_accuracy.py --preset cpu --budget-s 1800 --out tta_cpu.json
+    python experiments/time_to_accuracy.py --system sb3 --budget-s 1800 --out tta_sb3.json
 """
 
 from __future__ import annotations
@@ -15,11 +23,13 @@ import json
 import platform
 import sys
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
 import tyro
 
+from bgcb_jax import checkpoint
 from bgcb_jax import config as config_lib
 from bgcb_jax.env import make_env
 from bgcb_jax.evaluation import eval_pairs, evaluate
@@ -34,30 +44,96 @@ def hardware() -> str:
     return f"{d.device_kind} ({d.platform}), host {platform.processor() or platform.machine()}"
 
 
-def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int) -> dict:
-    t0 = time.perf_counter()
+class Clock:
+    """Wall-clock since construction and the first time each threshold was beaten."""
+
+    def __init__(self, budget_s: float):
+        self.t0, self.budget_s = time.perf_counter(), budget_s
+        self.reached: dict[str, float | None] = {f"{t:g}mm": None for t in THRESHOLDS_MM}
+        self.curve: list[dict] = []
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def running(self) -> bool:
+        return (self.elapsed() < self.budget_s
+                and self.reached[f"{THRESHOLDS_MM[-1]:g}mm"] is None)
+
+    def record(self, env_steps: int, err_mm: float) -> None:
+        elapsed = self.elapsed()
+        self.curve.append({"elapsed_s": round(elapsed, 2), "env_steps": env_steps,
+                           "error_mm": err_mm})
+        print(f"{elapsed:8.1f} s  {env_steps:>13,} env steps  {err_mm:8.2f} mm", flush=True)
+        for t in THRESHOLDS_MM:
+            if self.reached[f"{t:g}mm"] is None and err_mm < t:
+                self.reached[f"{t:g}mm"] = elapsed
+
+    def result(self, system: str, pairs: int) -> dict:
+        return {"preset": system, "hardware": hardware(), "budget_s": self.budget_s,
+                "pairs": pairs, "reached_s": self.reached, "curve": self.curve,
+                "best_mm": min(c["error_mm"] for c in self.curve) if self.curve else None}
+
+
+def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
+        run_dir: str | None = None) -> dict:
+    clock = Clock(budget_s)
     env = make_env(cfg.env)
     starts, targets = eval_pairs(env, pairs, seed=HELD_OUT_SEED)
     chunk = jax.jit(make_chunk(cfg, env, with_eval=False), donate_argnums=0)
     score = jax.jit(lambda p: evaluate(env, p, starts, targets).final_error)
     state = jax.jit(lambda k: init_state(cfg, env, k))(jax.random.PRNGKey(cfg.seed))
-    reached: dict[str, float | None] = {f"{t:g}mm": None for t in THRESHOLDS_MM}
-    curve = []
-    while time.perf_counter() - t0 < budget_s:
+    chunks = 0
+    while clock.running():
         state, _ = chunk(state)
+        chunks += 1
         err_mm = float(np.mean(np.asarray(score(state.agent.actor_params)))) * 1e3
-        elapsed = time.perf_counter() - t0
-        steps = int(state.iteration) * cfg.num_envs
-        curve.append({"elapsed_s": round(elapsed, 2), "env_steps": steps, "error_mm": err_mm})
-        print(f"{elapsed:8.1f} s  {steps:>13,} env steps  {err_mm:8.2f} mm", flush=True)
-        for t in THRESHOLDS_MM:
-            if reached[f"{t:g}mm"] is None and err_mm < t:
-                reached[f"{t:g}mm"] = elapsed
-        if reached[f"{THRESHOLDS_MM[-1]:g}mm"] is not None:
-            break
-    return {"preset": cfg.preset, "hardware": hardware(), "budget_s": budget_s,
-            "pairs": pairs, "reached_s": reached, "curve": curve,
-            "best_mm": min(c["error_mm"] for c in curve) if curve else None}
+        clock.record(int(state.iteration) * cfg.num_envs, err_mm)
+    if run_dir is not None:
+        Path(run_dir).mkdir(parents=True, exist_ok=True)
+        config_lib.save(cfg, Path(run_dir) / "config.json")
+        mngr = checkpoint.manager(run_dir)
+        checkpoint.save(mngr, chunks, state, cfg, {"elapsed_s": clock.elapsed()})
+        mngr.close()
+    return clock.result(cfg.preset, pairs)
+
+
+def run_sb3(budget_s: float, pairs: int, eval_every: int, seed: int = 0) -> dict:
+    """SB3 SAC (paper settings) on the Gymnasium task, scored like :func:`run`."""
+    import gymnasium
+    import torch
+    from stable_baselines3 import SAC
+
+    import bgcb_jax.gym_env  # noqa: F401  (registers bgcb_jax/ArmReach-v0)
+
+    clock = Clock(budget_s)
+    torch.set_num_threads(1)
+    env = make_env(config_lib.EnvConfig())
+    starts, targets = (np.asarray(a) for a in eval_pairs(env, pairs, seed=HELD_OUT_SEED))
+    train_env = gymnasium.make("bgcb_jax/ArmReach-v0")
+    eval_env = gymnasium.make("bgcb_jax/ArmReach-v0")
+    model = SAC("MlpPolicy", train_env, learning_rate=3e-4, buffer_size=1_000_000,
+                learning_starts=10_000, batch_size=256, tau=0.005, gamma=0.99, train_freq=1,
+                gradient_steps=1, ent_coef="auto", target_entropy=-9.0,
+                policy_kwargs={"net_arch": [256, 256]}, device="cpu", seed=seed, verbose=0)
+
+    def score() -> float:
+        errs = []
+        for start, target in zip(starts, targets, strict=True):
+            obs, _ = eval_env.reset(options={"start": start, "target": target})
+            done = False
+            while not done:
+                action, _ = model.predict(obs, deterministic=True)
+                obs, _, term, trunc, info = eval_env.step(action)
+                done = term or trunc
+            errs.append(info["distance"])
+        return float(np.mean(errs)) * 1e3
+
+    steps = 0
+    while clock.running():
+        model.learn(total_timesteps=eval_every, reset_num_timesteps=False, progress_bar=False)
+        steps += eval_every
+        clock.record(steps, score())
+    return clock.result("SB3 SAC (paper settings)", pairs)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,10 +143,17 @@ def main(argv: list[str] | None = None) -> int:
     pre.add_argument("--budget-s", type=float, default=600.0)
     pre.add_argument("--pairs", type=int, default=100)
     pre.add_argument("--out", default=None)
+    pre.add_argument("--run-dir", default=None)
+    pre.add_argument("--system", default="bgcb", choices=("bgcb", "sb3"))
+    pre.add_argument("--sb3-eval-every", type=int, default=10_000)
     known, rest = pre.parse_known_args(argv)
-    cfg = tyro.cli(config_lib.TrainConfig, default=config_lib.preset(known.preset), args=rest)
-    cfg = config_lib.validate(cfg)
-    res = run(cfg, known.budget_s, known.pairs)
+    if known.system == "sb3":
+        res = run_sb3(known.budget_s, known.pairs, known.sb3_eval_every)
+    else:
+        cfg = tyro.cli(config_lib.TrainConfig, default=config_lib.preset(known.preset),
+                       args=rest)
+        cfg = config_lib.validate(cfg)
+        res = run(cfg, known.budget_s, known.pairs, known.run_dir)
     print("\n| preset | hardware | budget s | best mm | "
           + " | ".join(f"< {t:g} mm at s" for t in THRESHOLDS_MM) + " |")
     print("| --- | --- | ---: | ---: |" + " ---: |" * len(THRESHOLDS_MM))

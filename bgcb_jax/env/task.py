@@ -115,14 +115,18 @@ def observe(env: Env, data, target: jnp.ndarray) -> jnp.ndarray:
     return jnp.concatenate(parts).astype(jnp.float32)
 
 
-def reward(env: Env, data, target: jnp.ndarray, u: jnp.ndarray) -> jnp.ndarray:
-    """Eqs 33–34: −w_d‖x* − x‖ − w_v‖v‖ − w_e‖u‖² − ζ, ζ = −bonus inside δ, else 0."""
+def reward(env: Env, data, target: jnp.ndarray, u: jnp.ndarray, bonus=None) -> jnp.ndarray:
+    """Eqs 33–34: −w_d‖x* − x‖ − w_v‖v‖ − w_e‖u‖² − ζ, ζ = −bonus inside δ, else 0.
+
+    ``bonus`` (a float or traced scalar) overrides ``env.cfg.bonus``, so a vmapped sweep can
+    give each agent its own."""
     c = env.cfg
+    bonus = c.bonus if bonus is None else bonus
     q, qd = _q(env, data), _qdot(env, data)
     dist = jnp.linalg.norm(target - forward_kinematics(env.arm.geometry, q))
     speed = jnp.linalg.norm(wrist_velocity(env.arm.geometry, q, qd))
-    bonus = jnp.where(dist <= c.threshold, c.bonus, 0.0)
-    return -c.w_distance * dist - c.w_velocity * speed - c.w_energy * jnp.sum(u**2) + bonus
+    hit = jnp.where(dist <= c.threshold, bonus, 0.0)
+    return -c.w_distance * dist - c.w_velocity * speed - c.w_energy * jnp.sum(u**2) + hit
 
 
 def _initial_data(env: Env, start: jnp.ndarray):
@@ -159,8 +163,12 @@ def _finite(data) -> jnp.ndarray:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
-def step(env: Env, state: EnvState, action: jnp.ndarray) -> tuple[EnvState, Transition]:
+def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
+         reward_scale=None) -> tuple[EnvState, Transition]:
     """Apply a ∈ [−1, 1]^|A| as u = (a + 1)/2 for one 1 ms physics step.
+
+    ``bonus`` and ``reward_scale`` override the config's (per-agent values in a sweep); the
+    episode return accumulates the unscaled reward.
 
     Auto-resets at the time limit and whenever the new physics state is not finite; a
     diverged step is marked ``valid = False`` and its numbers are zeroed so nothing
@@ -171,7 +179,7 @@ def step(env: Env, state: EnvState, action: jnp.ndarray) -> tuple[EnvState, Tran
     new_data = mjx.step(env.arm.mjx_model, state.data.replace(ctrl=u))
     valid = _finite(new_data)
     next_obs = observe(env, new_data, state.target)
-    r = reward(env, new_data, state.target, u)
+    r = reward(env, new_data, state.target, u, bonus)
     valid = (valid & jnp.all(jnp.isfinite(obs)) & jnp.all(jnp.isfinite(next_obs))
              & jnp.isfinite(r) & jnp.all(jnp.isfinite(action)))
     obs = jnp.where(valid, obs, 0.0)
@@ -191,7 +199,7 @@ def step(env: Env, state: EnvState, action: jnp.ndarray) -> tuple[EnvState, Tran
     tr = Transition(
         obs=obs,
         action=action,
-        reward=r * env.cfg.reward_scale,
+        reward=r * (env.cfg.reward_scale if reward_scale is None else reward_scale),
         next_obs=next_obs,
         terminal=jnp.zeros((), bool),
         valid=valid,
@@ -207,8 +215,9 @@ def reset_batch(env: Env, key: jnp.ndarray, n: int) -> EnvState:
     return jax.vmap(lambda k: reset(env, k))(jax.random.split(key, n))
 
 
-def step_batch(env: Env, state: EnvState, action: jnp.ndarray) -> tuple[EnvState, Transition]:
-    return jax.vmap(lambda s, a: step(env, s, a))(state, action)
+def step_batch(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
+               reward_scale=None) -> tuple[EnvState, Transition]:
+    return jax.vmap(lambda s, a: step(env, s, a, bonus, reward_scale))(state, action)
 
 
 def observe_batch(env: Env, state: EnvState) -> jnp.ndarray:
