@@ -68,8 +68,8 @@ class Clock:
             if self.reached[f"{t:g}mm"] is None and err_mm < t:
                 self.reached[f"{t:g}mm"] = elapsed
 
-    def result(self, system: str, pairs: int) -> dict:
-        return {"preset": system, "hardware": hardware(), "budget_s": self.budget_s,
+    def result(self, system: str, pairs: int, hw: str | None = None) -> dict:
+        return {"preset": system, "hardware": hw or hardware(), "budget_s": self.budget_s,
                 "pairs": pairs, "reached_s": self.reached, "curve": self.curve,
                 "best_mm": min(c["error_mm"] for c in self.curve) if self.curve else None}
 
@@ -83,7 +83,7 @@ def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
     score = jax.jit(lambda p: evaluate(env, p, starts, targets).final_error)
     state = jax.jit(lambda k: init_state(cfg, env, k))(jax.random.PRNGKey(cfg.seed))
     chunks = 0
-    while clock.running():
+    while chunks == 0 or clock.running():  # at least one chunk, whatever the budget
         state, _ = chunk(state)
         chunks += 1
         err_mm = float(np.mean(np.asarray(score(state.agent.actor_params)))) * 1e3
@@ -129,11 +129,12 @@ def run_sb3(budget_s: float, pairs: int, eval_every: int, seed: int = 0) -> dict
         return float(np.mean(errs)) * 1e3
 
     steps = 0
-    while clock.running():
+    while steps == 0 or clock.running():
         model.learn(total_timesteps=eval_every, reset_num_timesteps=False, progress_bar=False)
         steps += eval_every
         clock.record(steps, score())
-    return clock.result("SB3 SAC (paper settings)", pairs)
+    hw = f"torch {torch.__version__} on 1 CPU thread, host {platform.processor() or 'cpu'}"
+    return clock.result("SB3 SAC (paper settings)", pairs, hw)
 
 
 def main(argv: list[str] | None = None) -> int:
