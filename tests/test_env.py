@@ -127,6 +127,9 @@ def test_reward_formula(env, inside):
     expect = -10 * np.linalg.norm(offset) - np.linalg.norm(v) - 0.01 * np.sum(u**2)
     expect += 1000.0 if inside else 0.0
     assert r == pytest.approx(expect, rel=1e-4, abs=1e-3)
+    # A per-agent bonus (a sweep's HParams) replaces the config's inside δ only.
+    r10 = float(E.reward(env, d, tgt, jnp.asarray(u, jnp.float32), jnp.float32(10.0)))
+    assert r10 == pytest.approx(expect - (990.0 if inside else 0.0), rel=1e-4, abs=1e-3)
 
 
 def test_diverged_environment_resets_and_is_invalid(env):
