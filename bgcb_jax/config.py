@@ -58,7 +58,8 @@ class EnvConfig:
     w_energy: float = 0.01
     """Weight of the muscle energy ‖u‖² in the reward (eq 33)."""
     bonus: float = 1000.0
-    """Reward added per step inside the threshold (−ζ of eq 34)."""
+    """Reward added per step inside the threshold (−ζ of eq 34). The `cpu` and `gpu` presets
+    use 10 (a departure from the paper, measured in experiments/RESULTS.md)."""
     obs_scaling: bool = False
     """Departure from the paper: feed the network scaled observations (positions relative to
     the circle over its radius, x* − x ×30, velocities ÷10). Off in the `paper` preset."""
@@ -168,9 +169,11 @@ def _paper() -> TrainConfig:
 
 
 # Departures from the paper in `cpu` and `gpu` (each measured in experiments/RESULTS.md,
-# "Accuracy study"): observation scaling, LayerNorm in the critics, and κ = 10 so that the
-# dopamine proportion ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M at κ = 2000.
-_FAST_ENV = EnvConfig(obs_scaling=True)
+# "Accuracy study"): observation scaling, LayerNorm in the critics, κ = 10 so that the
+# dopamine proportion ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M at κ = 2000, and a
+# success bonus of 10 instead of 1000 per step (the critic loss stays ≈ 10^4 times smaller and
+# the far-off failures that dominate the mean error become rarer: study S1).
+_FAST_ENV = EnvConfig(obs_scaling=True, bonus=10.0)
 
 
 def _cpu() -> TrainConfig:
