@@ -1,0 +1,39 @@
+"""The sweep CLI's variant parsing and per-agent HParams (no compile)."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import sweep  # noqa: E402
+
+from bgcb_jax.config import preset  # noqa: E402
+
+
+def test_variants_listed_then_grid_product():
+    v = sweep.build_variants(["lambda_nu=0,1e-3", "gamma=0.9,0.99"],
+                             ["base", "b10:bonus=10,rho_init=1"])
+    assert [x["name"] for x in v[:2]] == ["base", "b10"]
+    assert v[0]["set"] == {} and v[1]["set"] == {"bonus": 10.0, "rho_init": 1.0}
+    grid = [x["set"] for x in v[2:]]
+    assert grid == [{"lambda_nu": a, "gamma": g} for a in (0.0, 1e-3) for g in (0.9, 0.99)]
+    # Neither given: the λ_ν example grid.
+    assert [x["set"]["lambda_nu"] for x in sweep.build_variants(None, None)] == [0.0, 3e-4, 3e-3]
+
+
+@pytest.mark.parametrize("bad", ["bonus", "nosuch=1", "bonus=ten"])
+def test_bad_variant_names_the_problem(bad):
+    with pytest.raises(SystemExit, match="sweep: --variant"):
+        sweep.build_variants(None, [f"x:{bad}"])
+
+
+def test_batched_hparams_variant_major_with_config_defaults():
+    cfg = preset("cpu")
+    v = sweep.build_variants(None, ["base", "b1000:bonus=1000,lr_actor=1e-3"])
+    hp = sweep.batched_hparams(cfg, v, n_seeds=2)
+    np.testing.assert_allclose(np.asarray(hp.bonus), [cfg.env.bonus] * 2 + [1000.0] * 2)
+    np.testing.assert_allclose(np.asarray(hp.lr_actor), [cfg.agent.lr_actor] * 2 + [1e-3] * 2)
+    np.testing.assert_allclose(np.asarray(hp.gamma), [cfg.agent.gamma] * 4)
+    assert all(np.asarray(leaf).shape == (4,) for leaf in vars(hp).values())
