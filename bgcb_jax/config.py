@@ -181,7 +181,7 @@ def _cpu() -> TrainConfig:
         num_envs=16,
         updates_per_iter=2,
         learning_starts=5_000,
-        total_env_steps=1_600_000,  # ≈ 30 min on a 2-core laptop (≈ 1,070 env steps/s)
+        total_env_steps=1_600_000,  # 18–25 min on a 2-core laptop (1,070–1,450 env steps/s)
         iters_per_chunk=1_000,
         eval_pairs=32,
         env=_FAST_ENV,
