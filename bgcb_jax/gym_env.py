@@ -34,9 +34,9 @@ from gymnasium import spaces
 
 from bgcb_jax.config import EnvConfig
 from bgcb_jax.env.arm import forward_kinematics, inverse_kinematics, load_arm, wrist_velocity
+from bgcb_jax.env.task import OBS_DIM, observation, reward_terms
 
 ENV_ID = "bgcb_jax/ArmReach-v0"
-OBS_DIM = 11
 
 
 class ArmReachEnv(gymnasium.Env):
@@ -76,23 +76,14 @@ class ArmReachEnv(gymnasium.Env):
         q, qd = self._q()
         x = forward_kinematics(self.geometry, q, np)
         energy = np.array([np.sum(self.data.ctrl**2)])
-        tgt = self.target
-        if self.cfg.obs_scaling:
-            c = np.asarray(self.cfg.center)
-            r = self.cfg.radius
-            parts = [q, qd / 10.0, (tgt - c) / r, (x - c) / r, (tgt - x) * 30.0, energy / 9.0]
-        else:
-            parts = [q, qd, tgt, x, tgt - x, energy]
-        return np.concatenate(parts).astype(np.float32)
+        return observation(self.cfg, q, qd, x, self.target, energy, np)
 
     def _reward(self, u: np.ndarray) -> tuple[float, float]:
-        c = self.cfg
         q, qd = self._q()
         dist = float(np.linalg.norm(self.target - forward_kinematics(self.geometry, q, np)))
         speed = float(np.linalg.norm(wrist_velocity(self.geometry, q, qd, np)))
-        bonus = c.bonus if dist <= c.threshold else 0.0
-        r = -c.w_distance * dist - c.w_velocity * speed - c.w_energy * float(u @ u) + bonus
-        return r * c.reward_scale, dist
+        r = float(reward_terms(self.cfg, dist, speed, u, xp=np))
+        return r * self.cfg.reward_scale, dist
 
     def _info(self, dist: float, diverged: bool = False) -> dict:
         return {"distance": dist, "is_success": dist <= self.cfg.threshold,

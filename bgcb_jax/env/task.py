@@ -101,32 +101,42 @@ def _qdot(env: Env, data):
     return data.qvel[jnp.asarray(env.arm.dof_adr)]
 
 
-def observe(env: Env, data, target: jnp.ndarray) -> jnp.ndarray:
-    """s_t: q, q̇, x*, x, x* − x, ‖u_{t−1}‖² (11 numbers), optionally scaled (config switch)."""
-    q, qd = _q(env, data), _qdot(env, data)
-    x = forward_kinematics(env.arm.geometry, q)
-    energy = jnp.sum(data.ctrl**2)[None]
-    if env.cfg.obs_scaling:
-        c = jnp.asarray(env.cfg.center, jnp.float32)
-        r = env.cfg.radius
+def observation(cfg: EnvConfig, q, qd, x, target, energy, xp=jnp):
+    """s_t from its pieces: q, q̇, x*, x, x* − x, ‖u_{t−1}‖² (11 numbers), optionally scaled
+    (config switch). ``xp`` is the array module (``numpy`` for the Gymnasium env)."""
+    if cfg.obs_scaling:
+        c = xp.asarray(cfg.center, target.dtype)
+        r = cfg.radius
         parts = [q, qd / 10.0, (target - c) / r, (x - c) / r, (target - x) * 30.0, energy / 9.0]
     else:
         parts = [q, qd, target, x, target - x, energy]
-    return jnp.concatenate(parts).astype(jnp.float32)
+    return xp.concatenate(parts).astype(xp.float32)
+
+
+def reward_terms(cfg: EnvConfig, dist, speed, u, bonus=None, xp=jnp):
+    """Eqs 33–34 from the distance, the wrist speed and the command:
+    −w_d‖x* − x‖ − w_v‖v‖ − w_e‖u‖² − ζ, ζ = −bonus inside δ, else 0 (unscaled).
+
+    ``bonus`` (a float or traced scalar) overrides ``cfg.bonus``, so a vmapped sweep can give
+    each agent its own. ``xp`` is the array module (``numpy`` for the Gymnasium env)."""
+    bonus = cfg.bonus if bonus is None else bonus
+    hit = xp.where(dist <= cfg.threshold, bonus, 0.0)
+    return -cfg.w_distance * dist - cfg.w_velocity * speed - cfg.w_energy * xp.sum(u**2) + hit
+
+
+def observe(env: Env, data, target: jnp.ndarray) -> jnp.ndarray:
+    """s_t of one environment (:func:`observation` of its MJX data)."""
+    q, qd = _q(env, data), _qdot(env, data)
+    x = forward_kinematics(env.arm.geometry, q)
+    return observation(env.cfg, q, qd, x, target, jnp.sum(data.ctrl**2)[None])
 
 
 def reward(env: Env, data, target: jnp.ndarray, u: jnp.ndarray, bonus=None) -> jnp.ndarray:
-    """Eqs 33–34: −w_d‖x* − x‖ − w_v‖v‖ − w_e‖u‖² − ζ, ζ = −bonus inside δ, else 0.
-
-    ``bonus`` (a float or traced scalar) overrides ``env.cfg.bonus``, so a vmapped sweep can
-    give each agent its own."""
-    c = env.cfg
-    bonus = c.bonus if bonus is None else bonus
+    """r(s_t, a_t) on the MJX data the step reached (:func:`reward_terms`)."""
     q, qd = _q(env, data), _qdot(env, data)
     dist = jnp.linalg.norm(target - forward_kinematics(env.arm.geometry, q))
     speed = jnp.linalg.norm(wrist_velocity(env.arm.geometry, q, qd))
-    hit = jnp.where(dist <= c.threshold, bonus, 0.0)
-    return -c.w_distance * dist - c.w_velocity * speed - c.w_energy * jnp.sum(u**2) + hit
+    return reward_terms(env.cfg, dist, speed, u, bonus)
 
 
 def _initial_data(env: Env, start: jnp.ndarray):
