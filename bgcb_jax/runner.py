@@ -120,9 +120,11 @@ class Logger:
             self.tb.close()
 
 
-def prepare(cfg: TrainConfig | None, run_dir: str | Path, resume: bool) -> tuple[TrainConfig, Path]:
+def prepare(cfg: TrainConfig | None, run_dir: str | Path, resume: bool,
+            devices=None) -> tuple[TrainConfig, Path]:
     """Validate and set up the run directory (before any compile or allocation). Counting the
-    devices (``sharding.check_devices``) starts the JAX backend but compiles nothing."""
+    devices (``sharding.check_devices``; ``devices`` as in :func:`execute`) starts the JAX
+    backend but compiles nothing."""
     run_dir = Path(run_dir)
     if resume:
         cfg_path = run_dir / "config.json"
@@ -139,7 +141,8 @@ def prepare(cfg: TrainConfig | None, run_dir: str | Path, resume: bool) -> tuple
         checkpoint.check_compatible(meta, cfg, "resume")
     config_lib.validate(cfg)
     check_arm(cfg.env)  # model file, MJCF, joint and site names: before any compile
-    sharding.check_devices(cfg)  # N and the minibatch split evenly over the devices
+    # N and the minibatch split evenly over the devices
+    sharding.check_devices(cfg, None if devices is None else len(devices))
     if not resume and jax.process_index() == 0:
         if (run_dir / "config.json").exists():
             raise ConfigError(f"run_dir: {str(run_dir)!r} already holds a run; "
@@ -149,20 +152,23 @@ def prepare(cfg: TrainConfig | None, run_dir: str | Path, resume: bool) -> tuple
     return cfg, run_dir
 
 
-def run(cfg: TrainConfig | None, run_dir: str | Path, resume: bool = False, **kw) -> dict:
+def run(cfg: TrainConfig | None, run_dir: str | Path, resume: bool = False, devices=None,
+        **kw) -> dict:
     """Prepare and execute: train to the end of the budget; return the last metrics row."""
-    cfg, run_dir = prepare(cfg, run_dir, resume)
-    return execute(cfg, run_dir, resume, **kw)
+    cfg, run_dir = prepare(cfg, run_dir, resume, devices)
+    return execute(cfg, run_dir, resume, devices=devices, **kw)
 
 
 def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool = True,
             tensorboard: bool = True, max_chunks: int | None = None,
-            max_seconds: float | None = None) -> dict:
+            max_seconds: float | None = None, devices=None) -> dict:
     """The chunk loop over a prepared run directory. ``max_chunks`` / ``max_seconds`` stop
-    early (after a whole chunk, with a checkpoint); neither is part of the config."""
+    early (after a whole chunk, with a checkpoint); neither is part of the config.
+    ``devices`` (default: every device) is the list the mesh spans, so a scaling benchmark
+    can compare device counts in one process."""
     env = make_env(cfg.env)
-    n_dev = sharding.check_devices(cfg)
-    mesh = sharding.make_mesh()
+    n_dev = sharding.check_devices(cfg, None if devices is None else len(devices))
+    mesh = sharding.make_mesh(devices)
     rep = sharding.replicated(mesh)
     primary = jax.process_index() == 0
     abstract = jax.eval_shape(lambda: init_state(cfg, env, jax.random.PRNGKey(cfg.seed)))

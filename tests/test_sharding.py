@@ -7,7 +7,9 @@ results computed in this process. The environment (and so the persistent compila
 ``conftest.py``) is passed through.
 """
 
+import contextlib
 import dataclasses
+import io
 import json
 import os
 import subprocess
@@ -20,6 +22,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from tiny import TINY
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import bench_devices  # noqa: E402
 
 from bgcb_jax import agent as agent_lib
 from bgcb_jax import checkpoint, replay, runner
@@ -128,6 +133,12 @@ def _child(out: Path) -> None:
     leaves = [x for x in jax.tree.leaves(before) if x.size > 0]
     report["donated"] = sum(x.is_deleted() for x in leaves)
     report["leaves"] = len(leaves)
+
+    # 4. the runner on a mesh of the first device only (what bench_devices compares against)
+    said = io.StringIO()
+    with contextlib.redirect_stdout(said):
+        _run_quiet(TINY, out / "first_device", devices=jax.devices()[:1], max_chunks=2)
+    report["first_device_banner"] = said.getvalue()
     (out / "report.json").write_text(json.dumps(report))
 
 
@@ -146,6 +157,24 @@ def two_devices(tmp_path_factory):
     return out, json.loads((out / "report.json").read_text())
 
 
+@pytest.fixture(scope="module")
+def one_device_run(tmp_path_factory):
+    """Two chunks of TINY in this (1-device) process; its warnings in warnings.json."""
+    d = tmp_path_factory.mktemp("one_device") / "run"
+    msgs = _run_quiet(TINY, d, max_chunks=2)
+    (d / "warnings.json").write_text(json.dumps(msgs))
+    return d
+
+
+def _assert_same_metrics(dir_a: Path, dir_b: Path) -> None:
+    rows = [[json.loads(x) for x in (p / "metrics.jsonl").read_text().splitlines()]
+            for p in (dir_a, dir_b)]
+    assert [r["chunk"] for r in rows[1]] == [1, 2]
+    for r1, r2 in zip(*rows, strict=True):
+        for k, v in r1.items():
+            assert r2[k] == pytest.approx(v, rel=1e-4, abs=1e-5), k
+
+
 def test_update_on_two_devices_equals_one(two_devices):
     out, report = two_devices
     assert report["batch_shard_rows"] == [8, 8]
@@ -160,7 +189,7 @@ def test_update_on_two_devices_equals_one(two_devices):
         np.testing.assert_allclose(np.asarray(a), b, rtol=1e-5, atol=1e-6)
 
 
-def test_sharded_training_layout_and_equality(two_devices, tmp_path):
+def test_sharded_training_layout_and_equality(two_devices, one_device_run):
     out, report = two_devices
     lay = report["layout"]
     assert report["step"] == 2
@@ -174,9 +203,8 @@ def test_sharded_training_layout_and_equality(two_devices, tmp_path):
     assert not [m for m in report["warnings"] if "donat" in m], report["warnings"]
 
     # the same two chunks on one device
-    d = tmp_path / "one"
-    msgs = _run_quiet(TINY, d, max_chunks=2)
-    assert not [m for m in msgs if "donat" in m], msgs
+    d, msgs = one_device_run, (one_device_run / "warnings.json").read_text()
+    assert "donat" not in msgs, msgs
     env = make_env(TINY.env)
     abstract = jax.eval_shape(lambda: init_state(TINY, env, jax.random.PRNGKey(TINY.seed)))
     one, _ = checkpoint.restore_state(d, abstract)
@@ -193,12 +221,22 @@ def test_sharded_training_layout_and_equality(two_devices, tmp_path):
         else:  # keys, counters, replay pointer, terminal flags
             np.testing.assert_array_equal(a, b)
     # the metrics logs agree too (the 2-device run wrote them once, resumed included)
-    rows = [[json.loads(x) for x in (p / "metrics.jsonl").read_text().splitlines()]
-            for p in (d, out / "run")]
-    assert [r["chunk"] for r in rows[1]] == [1, 2]
-    for r1, r2 in zip(*rows, strict=True):
-        for k, v in r1.items():
-            assert r2[k] == pytest.approx(v, rel=1e-4, abs=1e-5), k
+    _assert_same_metrics(d, out / "run")
+
+
+def test_runner_on_a_chosen_device_subset(two_devices, one_device_run):
+    """``devices=`` gives a 1-device mesh inside a 2-device process, with the 1-device result;
+    bench_devices reads the runs' logs."""
+    out, report = two_devices
+    assert " on 1 × cpu " in report["first_device_banner"], report["first_device_banner"]
+    d = one_device_run
+    one, sub = bench_devices.read_run(d), bench_devices.read_run(out / "first_device")
+    assert one["env_steps"] == sub["env_steps"] == [TINY.iters_per_chunk * TINY.num_envs * c
+                                                    for c in (1, 2)]
+    assert one["updates"] == sub["updates"] > 0
+    assert sub["env_steps_per_s"] > 0 and sub["updates_per_s"] > 0
+    _assert_same_metrics(d, out / "first_device")
+    assert bench_devices.curve_gap([1.0, None, 5.0], [2.0, 3.0, 1.0]) == 4.0
 
 
 def test_donation_consumes_the_whole_state(two_devices):

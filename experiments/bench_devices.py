@@ -1,0 +1,137 @@
+"""Scaling over devices: one config trained on 1 device and on several, in one process.
+
+For each device count k in ``--devices`` (default: 1 and every visible device) the trainer
+(``runner.run``, the code path of ``python -m bgcb_jax.train``) runs on a mesh of the first k
+devices with the same config, seed and global batch, ``--chunks`` chunks, each into its own
+run directory. Throughput is read from the run's ``timing.jsonl`` over the chunks after the
+first (the first holds the compile): env steps/s, updates/s and the scaling efficiency
+``rate_k / (k · rate_1)``. The learning curves (``eval_error_mm`` of every chunk, the same
+evaluation pairs) are compared at equal env steps, against the seed-to-seed spread of a second
+1-device run with seed + 1 (``--no-spread`` skips it).
+
+    python experiments/bench_devices.py --preset gpu --chunks 30 --out bench_devices
+    XLA_FLAGS=--xla_force_host_platform_device_count=2 JAX_PLATFORMS=cpu \\
+        python experiments/bench_devices.py --preset cpu --num-envs 16 --chunks 3 \\
+        --iters-per-chunk 100 --learning-starts 64
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import tempfile
+from pathlib import Path
+
+import jax
+
+from bgcb_jax import config as config_lib
+from bgcb_jax import runner
+
+try:  # run as a script (experiments/ on sys.path) or as a module
+    from bench_env import hardware
+except ImportError:  # pragma: no cover
+    from experiments.bench_env import hardware
+
+
+def read_run(run_dir: Path) -> dict:
+    """Curve and throughput of a finished run directory (chunks after the first)."""
+    metrics = [json.loads(x) for x in (run_dir / runner.METRICS).read_text().splitlines()]
+    timing = [json.loads(x) for x in (run_dir / runner.TIMING).read_text().splitlines()]
+    if len(timing) < 2:
+        raise ValueError(f"{run_dir}: {len(timing)} chunk(s); throughput needs 2 or more")
+    dt = timing[-1]["elapsed_s"] - timing[0]["elapsed_s"]
+    steps = timing[-1]["env_steps"] - timing[0]["env_steps"]
+    updates = metrics[-1]["updates"] - metrics[0]["updates"]
+    return {
+        "env_steps": [m["env_steps"] for m in metrics],
+        "eval_error_mm": [m.get("eval_error_mm") for m in metrics],
+        "first_chunk_s": timing[0]["elapsed_s"],
+        "timed_s": dt,
+        "env_steps_per_s": steps / dt,
+        "updates_per_s": updates / dt,
+        "updates": metrics[-1]["updates"],
+    }
+
+
+def curve_gap(a: list, b: list) -> float:
+    """Largest |a − b| over the chunks both logged (mm)."""
+    pairs = [(x, y) for x, y in zip(a, b, strict=True) if x is not None and y is not None]
+    return max(abs(x - y) for x, y in pairs) if pairs else float("nan")
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--preset", default="gpu", choices=sorted(config_lib.PRESETS))
+    p.add_argument("--devices", type=int, nargs="+", default=None,
+                   help="device counts to compare (default: 1 and all)")
+    p.add_argument("--chunks", type=int, default=20)
+    p.add_argument("--iters-per-chunk", type=int, default=None)
+    p.add_argument("--num-envs", type=int, default=None)
+    p.add_argument("--learning-starts", type=int, default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-spread", action="store_true", help="skip the seed + 1 run")
+    p.add_argument("--work-dir", default=None, help="run directories (default: a temp dir)")
+    p.add_argument("--out", default=None, help="write OUT.json and OUT.txt")
+    a = p.parse_args(argv)
+
+    cfg = config_lib.preset(a.preset)
+    over = {k: v for k, v in (("iters_per_chunk", a.iters_per_chunk), ("num_envs", a.num_envs),
+                              ("learning_starts", a.learning_starts)) if v is not None}
+    cfg = dataclasses.replace(cfg, seed=a.seed, **over)
+    cfg = dataclasses.replace(cfg, total_env_steps=a.chunks * cfg.iters_per_chunk * cfg.num_envs,
+                              checkpoint_every=a.chunks)
+    config_lib.validate(cfg)
+    n_all = jax.device_count()
+    counts = a.devices or sorted({1, n_all})
+    bad = [k for k in counts if not 1 <= k <= n_all]
+    if bad:
+        raise SystemExit(f"--devices: {bad} not in 1..{n_all} (the visible devices)")
+
+    work = Path(a.work_dir or tempfile.mkdtemp(prefix="bench_devices_"))
+    runs = [(k, cfg.seed) for k in counts] + ([] if a.no_spread else [(1, cfg.seed + 1)])
+    res = []
+    for k, seed in runs:
+        d = work / f"dev{k}_seed{seed}"
+        shutil.rmtree(d, ignore_errors=True)
+        runner.run(dataclasses.replace(cfg, seed=seed), d, devices=jax.devices()[:k],
+                   progress=False, tensorboard=False)
+        res.append({"devices": k, "seed": seed, **read_run(d)})
+        print(f"{k} device(s), seed {seed}: {res[-1]['updates_per_s']:.0f} updates/s", flush=True)
+
+    base = res[0]
+    for r in res:
+        r["speedup"] = r["updates_per_s"] / base["updates_per_s"]
+        r["efficiency"] = r["speedup"] / r["devices"]
+        r["curve_gap_mm_vs_1dev"] = curve_gap(r["eval_error_mm"], base["eval_error_mm"])
+    hw = hardware()
+    lines = [f"hardware: {n_all} × {hw['jax_device']} ({hw['jax_platform']}), host {hw['cpu']}, "
+             f"{hw['cores']} cores; JAX {hw['jax']}; preset {a.preset}: N = {cfg.num_envs}, "
+             f"n_g = {cfg.updates_per_iter}, batch {cfg.agent.batch_size} (global), "
+             f"{a.chunks} chunks of {cfg.iters_per_chunk} iterations",
+             "",
+             "| devices | seed | first chunk s (compile) | env steps/s | updates/s | speed-up | "
+             "efficiency | max curve gap vs 1 device, seed 0 (mm) | final eval mm |",
+             "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in res:
+        final = r["eval_error_mm"][-1]
+        lines.append(f"| {r['devices']} | {r['seed']} | {r['first_chunk_s']:.1f} | "
+                     f"{r['env_steps_per_s']:,.0f} | {r['updates_per_s']:,.0f} | "
+                     f"{r['speedup']:.2f} | {r['efficiency']:.0%} | "
+                     f"{r['curve_gap_mm_vs_1dev']:.2f} | "
+                     f"{'n/a' if final is None else f'{final:.1f}'} |")
+    text = "\n".join(lines)
+    print(text)
+    out = {"hardware": hw, "config": config_lib.to_dict(cfg), "runs": res,
+           "spread_gap_mm": None if a.no_spread else res[-1]["curve_gap_mm_vs_1dev"]}
+    if a.out:
+        Path(a.out).with_suffix(".json").write_text(json.dumps(out, indent=1))
+        Path(a.out).with_suffix(".txt").write_text(text + "\n")
+    if a.work_dir is None:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+if __name__ == "__main__":
+    main()
