@@ -181,7 +181,7 @@ def _cpu() -> TrainConfig:
         num_envs=16,
         updates_per_iter=2,
         learning_starts=5_000,
-        total_env_steps=1_600_000,  # 18–25 min on a 2-core laptop (1,070–1,450 env steps/s)
+        total_env_steps=2_400_000,  # ≈ 28 min on a 2-core laptop (≈ 1,450 env steps/s)
         iters_per_chunk=1_000,
         eval_pairs=32,
         env=_FAST_ENV,
@@ -191,18 +191,12 @@ def _cpu() -> TrainConfig:
 
 
 def _gpu() -> TrainConfig:
-    return TrainConfig(
-        num_envs=2048,
-        updates_per_iter=4,
-        learning_starts=50_000,
-        total_env_steps=400_000_000,
-        iters_per_chunk=100,
-        checkpoint_every=10,
-        eval_pairs=64,
-        env=_FAST_ENV,
-        agent=AgentConfig(batch_size=1024, critic_layernorm=True, kappa=10),
-        preset="gpu",
-    )
+    # The cpu preset's small agent with a larger budget: one GPU runs it at ≈ 1,400 updates/s
+    # (11 k env steps/s on an H100) against ≈ 130 on 2 CPU cores. Wider and larger-N agents
+    # (N = 2048, 3 × 256, batch 1024: ≈ 1,100 updates/s) plateaued at 40–90 mm where this one
+    # reached millimetres (experiments/RESULTS.md, S3-GPU and S4-GPU). 4 M steps ≈ 6 min.
+    return dataclasses.replace(_cpu(), total_env_steps=4_000_000, iters_per_chunk=2_000,
+                               checkpoint_every=5, preset="gpu")
 
 
 PRESETS = {"paper": _paper, "cpu": _cpu, "gpu": _gpu}

@@ -6,6 +6,12 @@ training and logging pairs (evaluation time is inside the clock). Prints a table
 hardware named and writes JSON. ``--run-dir`` also saves the final train state as a run
 directory that ``python -m bgcb_jax.eval RUN_DIR`` reads.
 
+``--score-run RUN_DIR`` scores a run the trainer already made (``python -m bgcb_jax.train``,
+on any machine): every checkpoint's policy on the same held-out pairs, at the wall-clock its
+``timing.jsonl`` gives for that chunk (from the start of the chunk loop, the first compile
+included). A threshold's time is then that of the first checkpoint below it, an upper bound
+on the crossing (checkpoints are kept every ``checkpoint_every`` chunks, the last 3 only).
+
 ``--system sb3`` times Stable-Baselines3 SAC at the paper's settings instead (as in
 ``bench_train.py``: 2 × 256, lr 3e-4, batch 256, one update per step, automatic α with target
 −9) on the Gymnasium version of the task, evaluated every ``--sb3-eval-every`` steps on the
@@ -14,6 +20,7 @@ same held-out pairs with MuJoCo C (needs the ``baselines`` extra).
     python experiments/time_to_accuracy.py --preset gpu --budget-s 600 --run-dir runs/gpu
     python experiments/time_to_accuracy.py --preset cpu --budget-s 1800 --out tta_cpu.json
     python experiments/time_to_accuracy.py --system sb3 --budget-s 1800 --out tta_sb3.json
+    python experiments/time_to_accuracy.py --score-run runs/gpu --out tta_gpu.json
 """
 
 from __future__ import annotations
@@ -59,8 +66,9 @@ class Clock:
         return (self.elapsed() < self.budget_s
                 and self.reached[f"{THRESHOLDS_MM[-1]:g}mm"] is None)
 
-    def record(self, env_steps: int, err_mm: float) -> None:
-        elapsed = self.elapsed()
+    def record(self, env_steps: int, err_mm: float, elapsed: float | None = None) -> None:
+        """One evaluation; ``elapsed`` defaults to now on this clock."""
+        elapsed = self.elapsed() if elapsed is None else elapsed
         self.curve.append({"elapsed_s": round(elapsed, 2), "env_steps": env_steps,
                            "error_mm": err_mm})
         print(f"{elapsed:8.1f} s  {env_steps:>13,} env steps  {err_mm:8.2f} mm", flush=True)
@@ -95,6 +103,28 @@ def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
         checkpoint.save(mngr, chunks, state, cfg, {"elapsed_s": clock.elapsed()})
         mngr.close()
     return clock.result(cfg.preset, pairs)
+
+
+def score_run(run_dir: str, pairs: int) -> dict:
+    """Every checkpoint of a finished run directory on the held-out pairs (module docstring)."""
+    run_dir = Path(run_dir)
+    steps = sorted(int(p.name) for p in (run_dir / checkpoint.CKPT_DIR).iterdir()
+                   if p.name.isdigit())
+    if not steps:
+        raise SystemExit(f"--score-run: {str(run_dir)!r} holds no checkpoint")
+    timing = {r["chunk"]: r for r in map(json.loads, (run_dir / "timing.jsonl").open())}
+    cfg = config_lib.load(run_dir / "config.json")
+    env = make_env(cfg.env)
+    starts, targets = eval_pairs(env, pairs, seed=HELD_OUT_SEED)
+    score = jax.jit(lambda p: evaluate(env, p, starts, targets).final_error)
+    clock = Clock(budget_s=float("inf"))
+    for step in steps:
+        params, _ = checkpoint.restore_policy(run_dir / checkpoint.CKPT_DIR / str(step))
+        err_mm = float(np.mean(np.asarray(score(params)))) * 1e3
+        clock.record(timing[step]["env_steps"], err_mm, elapsed=timing[step]["elapsed_s"])
+    clock.budget_s = timing[max(timing)]["elapsed_s"]
+    return clock.result(f"{cfg.preset} (run {run_dir.name}, checkpoints {steps})", pairs,
+                        hw="as the run's (see its log)")
 
 
 def run_sb3(budget_s: float, pairs: int, eval_every: int, seed: int = 0) -> dict:
@@ -147,8 +177,11 @@ def main(argv: list[str] | None = None) -> int:
     pre.add_argument("--run-dir", default=None)
     pre.add_argument("--system", default="bgcb", choices=("bgcb", "sb3"))
     pre.add_argument("--sb3-eval-every", type=int, default=10_000)
+    pre.add_argument("--score-run", default=None)
     known, rest = pre.parse_known_args(argv)
-    if known.system == "sb3":
+    if known.score_run:
+        res = score_run(known.score_run, known.pairs)
+    elif known.system == "sb3":
         res = run_sb3(known.budget_s, known.pairs, known.sb3_eval_every)
     else:
         cfg = tyro.cli(config_lib.TrainConfig, default=config_lib.preset(known.preset),
