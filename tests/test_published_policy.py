@@ -1,11 +1,12 @@
-"""The policy behind the README's accuracy claim (G1, trained on an H100) still scores it.
+"""The policies behind the README's accuracy claims still score them.
 
-``experiments/results/g1_run`` holds the last checkpoint of G1 (policy and meta; the train
-state is left out) with the run's config and logs; ``gpu_small.eval.json`` holds what
-``python -m bgcb_jax.eval`` gave for it on the development CPU. This restores it as the CLI
-does and re-runs the paper's 20-pair protocol (and, marked slow, the 1000 pairs). The
-evaluation is deterministic, but a 500-step closed loop amplifies float differences between
-CPUs, so the comparison allows a little slack.
+``experiments/results/g1_run`` (G1, the ``gpu`` preset's config on an H100) and ``p5_run``
+(P5, the ``cpu`` preset on the 2-core development CPU) hold each run's last checkpoint (policy
+and meta; the train state is left out) with its config and logs; ``gpu_small.eval.json`` and
+``cpu_preset_s3.eval.json`` hold what ``python -m bgcb_jax.eval`` gave for them on that CPU.
+This restores each as the CLI does and re-runs the paper's 20-pair protocol (and, marked slow,
+the 1000 pairs). The evaluation is deterministic, but a 500-step closed loop amplifies float
+differences between CPUs, so the comparison allows a little slack.
 """
 
 import json
@@ -17,10 +18,15 @@ from bgcb_jax.eval import evaluate_checkpoint, main
 
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
 RUN = RESULTS / "g1_run"
+# run folder, its recorded evaluation, (step, env steps) of its checkpoint
+PUBLISHED = {
+    "G1": ("g1_run", "gpu_small.eval.json", (48, 1_536_000)),
+    "P5": ("p5_run", "cpu_preset_s3.eval.json", (148, 2_368_000)),
+}
 
 
-def _recorded(n: int) -> dict:
-    return json.loads((RESULTS / "gpu_small.eval.json").read_text())[f"pairs_{n}"]
+def _recorded(run: str, n: int) -> dict:
+    return json.loads((RESULTS / PUBLISHED[run][1]).read_text())[f"pairs_{n}"]
 
 
 def _check(got: dict, want: dict) -> None:
@@ -30,18 +36,21 @@ def _check(got: dict, want: dict) -> None:
     assert got["mean_mm"] < 1.25 * want["mean_mm"]
 
 
-def test_g1_policy_scores_the_20_pair_protocol(tmp_path):
-    assert main([str(RUN), "--pairs", "20", "--out", str(tmp_path)]) == 0
+@pytest.mark.parametrize("run", sorted(PUBLISHED))
+def test_published_policy_scores_the_20_pair_protocol(run, tmp_path):
+    folder, _, (step, env_steps) = PUBLISHED[run]
+    assert main([str(RESULTS / folder), "--pairs", "20", "--out", str(tmp_path)]) == 0
     got = json.loads((tmp_path / "results.json").read_text())
-    assert got["step"] == 48 and got["env_steps"] == 1_536_000
-    _check(got["pairs_20"], _recorded(20))
+    assert got["step"] == step and got["env_steps"] == env_steps
+    _check(got["pairs_20"], _recorded(run, 20))
     assert got["pairs_20"]["mean_mm"] < 5.0 and got["pairs_20"]["success_rate"] >= 0.8
 
 
 @pytest.mark.slow
-def test_g1_policy_scores_the_1000_pair_protocol():
-    results, _ = evaluate_checkpoint(RUN, pairs=(1000,))
-    _check(results["pairs_1000"], _recorded(1000))
+@pytest.mark.parametrize("run", sorted(PUBLISHED))
+def test_published_policy_scores_the_1000_pair_protocol(run):
+    results, _ = evaluate_checkpoint(RESULTS / PUBLISHED[run][0], pairs=(1000,))
+    _check(results["pairs_1000"], _recorded(run, 1000))
 
 
 def test_time_to_accuracy_scores_a_finished_run():
