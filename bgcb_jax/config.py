@@ -192,7 +192,7 @@ def _cpu() -> TrainConfig:
 
 def _gpu() -> TrainConfig:
     # The cpu preset's small agent with a larger budget: one GPU runs it at ≈ 1,400 updates/s
-    # (11 k env steps/s on an H100) against ≈ 130 on 2 CPU cores. Wider and larger-N agents
+    # (11 k env steps/s on an H100) against ≈ 130–180 on 2 CPU cores. Wider and larger-N agents
     # (N = 2048, 3 × 256, batch 1024: ≈ 1,100 updates/s) plateaued at 40–90 mm where this one
     # reached millimetres (experiments/RESULTS.md, S3-GPU and S4-GPU). 4 M steps ≈ 6 min.
     return dataclasses.replace(_cpu(), total_env_steps=4_000_000, iters_per_chunk=2_000,
