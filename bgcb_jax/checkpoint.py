@@ -121,6 +121,14 @@ def latest_step(run_dir: str | Path) -> int | None:
     return manager(run_dir, read_only=True).latest_step()
 
 
+def all_steps(run_dir: str | Path) -> list[int]:
+    """The complete checkpoint steps of a run directory, oldest first."""
+    path = Path(run_dir) / CKPT_DIR
+    if not path.is_dir():
+        return []
+    return sorted(manager(run_dir, read_only=True).all_steps())
+
+
 def _open_step(run_dir: str | Path, step: int | None, where: str, shown: str | Path):
     """(read-only manager, step): the step given, else the newest complete one."""
     mngr = manager(run_dir, read_only=True)

@@ -54,6 +54,11 @@ class _StopFlag:
             signal.signal(sig, old)
 
 
+def read_jsonl(path: str | Path) -> list[dict]:
+    """The rows of a log this module writes (``metrics.jsonl``, ``timing.jsonl``)."""
+    return [json.loads(ln) for ln in Path(path).read_text().splitlines() if ln.strip()]
+
+
 def _truncate_jsonl(path: Path, upto_chunk: int) -> None:
     """Drop log lines written after the checkpoint we resume from (keeps logs exact)."""
     if not path.exists():

@@ -37,8 +37,8 @@ except ImportError:  # pragma: no cover
 
 def read_run(run_dir: Path) -> dict:
     """Curve and throughput of a finished run directory (chunks after the first)."""
-    metrics = [json.loads(x) for x in (run_dir / runner.METRICS).read_text().splitlines()]
-    timing = [json.loads(x) for x in (run_dir / runner.TIMING).read_text().splitlines()]
+    metrics = runner.read_jsonl(run_dir / runner.METRICS)
+    timing = runner.read_jsonl(run_dir / runner.TIMING)
     if len(timing) < 2:
         raise ValueError(f"{run_dir}: {len(timing)} chunk(s); throughput needs 2 or more")
     dt = timing[-1]["elapsed_s"] - timing[0]["elapsed_s"]

@@ -19,7 +19,6 @@ named ``metricsX.jsonl`` the timing is read from ``timingX.jsonl`` beside it.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 
@@ -30,14 +29,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
-
-def read_jsonl(path: Path) -> list[dict]:
-    rows = []
-    for ln in path.read_text().splitlines():
-        ln = ln.strip()
-        if ln:
-            rows.append(json.loads(ln))
-    return rows
+from bgcb_jax.runner import read_jsonl  # noqa: E402
 
 
 def resolve(run: str) -> tuple[Path, Path | None, str]:

@@ -36,7 +36,7 @@ import jax
 import numpy as np
 import tyro
 
-from bgcb_jax import checkpoint
+from bgcb_jax import checkpoint, runner
 from bgcb_jax import config as config_lib
 from bgcb_jax.env import make_env
 from bgcb_jax.evaluation import eval_pairs, evaluate
@@ -108,11 +108,10 @@ def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
 def score_run(run_dir: str, pairs: int) -> dict:
     """Every checkpoint of a finished run directory on the held-out pairs (module docstring)."""
     run_dir = Path(run_dir)
-    steps = sorted(int(p.name) for p in (run_dir / checkpoint.CKPT_DIR).iterdir()
-                   if p.name.isdigit())
+    steps = checkpoint.all_steps(run_dir)
     if not steps:
         raise SystemExit(f"--score-run: {str(run_dir)!r} holds no checkpoint")
-    timing = {r["chunk"]: r for r in map(json.loads, (run_dir / "timing.jsonl").open())}
+    timing = {r["chunk"]: r for r in runner.read_jsonl(run_dir / runner.TIMING)}
     cfg = config_lib.load(run_dir / "config.json")
     env = make_env(cfg.env)
     starts, targets = eval_pairs(env, pairs, seed=HELD_OUT_SEED)

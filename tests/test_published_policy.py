@@ -17,12 +17,12 @@ import pytest
 from bgcb_jax.eval import evaluate_checkpoint, main
 
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
-RUN = RESULTS / "g1_run"
 # run folder, its recorded evaluation, (step, env steps) of its checkpoint
 PUBLISHED = {
     "G1": ("g1_run", "gpu_small.eval.json", (48, 1_536_000)),
     "P5": ("p5_run", "cpu_preset_s3.eval.json", (148, 2_368_000)),
 }
+RUN = RESULTS / PUBLISHED["G1"][0]
 
 
 def _recorded(run: str, n: int) -> dict:

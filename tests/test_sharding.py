@@ -167,8 +167,7 @@ def one_device_run(tmp_path_factory):
 
 
 def _assert_same_metrics(dir_a: Path, dir_b: Path) -> None:
-    rows = [[json.loads(x) for x in (p / "metrics.jsonl").read_text().splitlines()]
-            for p in (dir_a, dir_b)]
+    rows = [runner.read_jsonl(p / runner.METRICS) for p in (dir_a, dir_b)]
     assert [r["chunk"] for r in rows[1]] == [1, 2]
     for r1, r2 in zip(*rows, strict=True):
         for k, v in r1.items():
