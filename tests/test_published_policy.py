@@ -70,3 +70,29 @@ def test_time_to_accuracy_scores_a_finished_run():
             assert when == pytest.approx(172.02, abs=0.01), t
         else:
             assert when is None, t
+
+
+def test_failure_modes_splits_the_pairs_of_a_real_policy():
+    """``failure_modes.py``: the three classes partition the pairs, their parts add up to the
+    mean error, and the success share equals the evaluation's success rate on those pairs."""
+    import sys
+
+    import numpy as np
+
+    sys.path.insert(0, str(RESULTS.parent))
+    import failure_modes as fm
+
+    out = fm.analyse(str(RUN), pairs=20, far_mm=20.0)
+    classes = out["classes"]
+    assert sum(c["share"] for c in classes.values()) == pytest.approx(1.0)
+    assert sum(c["part_of_mean_mm"] for c in classes.values()) == pytest.approx(out["mean_mm"])
+    want = _recorded("G1", 20)
+    assert classes["success"]["share"] == pytest.approx(want["success_rate"], abs=0.051)
+    assert out["mean_mm"] == pytest.approx(want["mean_mm"], rel=0.25)
+    for key in ("by_start_sector", "by_target_sector"):
+        assert sum(r["pairs"] for r in out[key]) == 20
+    for c in classes.values():
+        if c["share"]:
+            d = c["median_dist_mm_at_ms"]
+            assert list(d) == list(fm.TIMES) and np.isfinite(list(d.values())).all()
+    assert "| success |" in fm.report(out)

@@ -1,0 +1,127 @@
+"""Where a policy fails: its evaluation pairs split by outcome, start and target sector.
+
+Runs the deterministic policy of a checkpoint on the 1000-pair protocol (the evaluation seed
+of ``python -m bgcb_jax.eval``) and sorts the pairs into three classes by final error:
+success (≤ the task's threshold, 3 mm), near miss (up to ``--far-mm``) and far off. For each
+class it prints the share of pairs, its part of the mean error, where its starts and targets
+lie (relative to the circle, in radii: x forward, y up), how far the path rises, and the
+median distance to the target along the episode; then the failure rates by the start's and
+the target's angular sector around the circle's centre.
+
+    python experiments/failure_modes.py experiments/results/p5_run --out p5_failures.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import jax
+import numpy as np
+
+from bgcb_jax import checkpoint
+from bgcb_jax import config as config_lib
+from bgcb_jax.env import make_env
+from bgcb_jax.evaluation import eval_pairs, evaluate
+
+SECTORS_DEG = 45
+TIMES = (0, 50, 100, 200, 300, 400, 500)
+
+
+def classify(error_mm: np.ndarray, threshold_mm: float, far_mm: float) -> dict[str, np.ndarray]:
+    return {"success": error_mm <= threshold_mm,
+            "near_miss": (error_mm > threshold_mm) & (error_mm <= far_mm),
+            "far": error_mm > far_mm}
+
+
+def sector_rates(rel: np.ndarray, fail: np.ndarray, far: np.ndarray) -> list[dict]:
+    """Failure and far-off rates per angular sector of ``rel`` (positions in radii)."""
+    ang = np.degrees(np.arctan2(rel[:, 1], rel[:, 0]))
+    rows = []
+    for lo in range(-180, 180, SECTORS_DEG):
+        m = (ang >= lo) & (ang < lo + SECTORS_DEG)
+        rows.append({"sector_deg": [lo, lo + SECTORS_DEG], "pairs": int(m.sum()),
+                     "fail": float(fail[m].mean()) if m.any() else None,
+                     "far": float(far[m].mean()) if m.any() else None})
+    return rows
+
+
+def analyse(run: str, pairs: int = 1000, far_mm: float = 20.0) -> dict:
+    params, meta = checkpoint.restore_policy(run)
+    cfg = config_lib.from_dict(meta["config"])
+    env = make_env(cfg.env)
+    starts, targets = eval_pairs(env, pairs)
+    res = jax.jit(lambda p: evaluate(env, p, starts, targets, record_path=True))(params)
+    err = np.asarray(res.final_error) * 1e3
+    path = np.asarray(res.wrist_path)
+    s, t = np.asarray(starts), np.asarray(targets)
+    c, r = np.asarray(cfg.env.center), cfg.env.radius
+    rel_s, rel_t = (s - c) / r, (t - c) / r
+    dist = np.linalg.norm(path - t[None], axis=2) * 1e3  # (T + 1, P) mm
+    times = [k for k in TIMES if k < dist.shape[0]]
+    classes = classify(err, cfg.env.threshold * 1e3, far_mm)
+    out = {"checkpoint": run, "step": meta["step"], "env_steps": meta["env_steps"],
+           "pairs": pairs, "mean_mm": float(err.mean()), "median_mm": float(np.median(err)),
+           "far_mm": far_mm, "classes": {}}
+    for name, m in classes.items():
+        out["classes"][name] = {
+            "share": float(m.mean()),
+            "part_of_mean_mm": float(err[m].sum() / pairs),
+            "start_rel_mean": rel_s[m].mean(0).round(3).tolist() if m.any() else None,
+            "target_rel_mean": rel_t[m].mean(0).round(3).tolist() if m.any() else None,
+            "start_target_mm": float(np.linalg.norm(s - t, axis=1)[m].mean() * 1e3)
+            if m.any() else None,
+            "path_top_rel": float(((path[:, m, 1].max(0) - c[1]) / r).mean())
+            if m.any() else None,
+            "median_dist_mm_at_ms": {k: float(np.median(dist[k, m])) for k in times}
+            if m.any() else None,
+        }
+    fail = ~classes["success"]
+    out["by_start_sector"] = sector_rates(rel_s, fail, classes["far"])
+    out["by_target_sector"] = sector_rates(rel_t, fail, classes["far"])
+    return out
+
+
+def report(out: dict) -> str:
+    lines = [f"{out['checkpoint']} (step {out['step']}, {out['env_steps']:,} env steps), "
+             f"{out['pairs']} pairs: mean {out['mean_mm']:.2f} mm, median {out['median_mm']:.2f}",
+             "", "| class | share | part of mean mm | start (radii) | target (radii) | "
+             "start–target mm | path top (radii) | median distance mm at "
+             + ", ".join(f"{k}" for k in TIMES) + " ms |",
+             "| --- | ---: | ---: | --- | --- | ---: | ---: | --- |"]
+    for name, c in out["classes"].items():
+        if c["start_rel_mean"] is None:
+            lines.append(f"| {name} | 0 % | 0 | | | | | |")
+            continue
+        d = ", ".join(f"{v:.1f}" for v in c["median_dist_mm_at_ms"].values())
+        lines.append(f"| {name} | {100 * c['share']:.1f} % | {c['part_of_mean_mm']:.2f} | "
+                     f"{c['start_rel_mean']} | {c['target_rel_mean']} | "
+                     f"{c['start_target_mm']:.0f} | {c['path_top_rel']:.2f} | {d} |")
+    for key in ("by_start_sector", "by_target_sector"):
+        lines += ["", f"| {key.replace('_', ' ')} (deg) | pairs | failed | far off |",
+                  "| --- | ---: | ---: | ---: |"]
+        for row in out[key]:
+            lo, hi = row["sector_deg"]
+            f = "" if row["fail"] is None else f"{100 * row['fail']:.0f} %"
+            g = "" if row["far"] is None else f"{100 * row['far']:.0f} %"
+            lines.append(f"| {lo}..{hi} | {row['pairs']} | {f} | {g} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("run", help="a run directory (newest checkpoint) or RUN/checkpoints/STEP")
+    p.add_argument("--pairs", type=int, default=1000)
+    p.add_argument("--far-mm", type=float, default=20.0, help="near miss up to this error")
+    p.add_argument("--out", default=None, help="write the analysis as JSON here")
+    args = p.parse_args(argv)
+    out = analyse(args.run, args.pairs, args.far_mm)
+    print(report(out))
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(out, f, indent=1)
+    return out
+
+
+if __name__ == "__main__":
+    main()
