@@ -2,15 +2,17 @@
 
 Five panels against environment steps per agent: mean and median final error on the fixed
 evaluation pairs (log scale, 3 mm line), success rate, critic loss (log scale), α. One colour
-per variant, one line style per seed.
+per variant (and file, when several sweeps are given), one line style per seed.
 
     python experiments/plot_sweep.py experiments/results/study_cpu_bonus.json --out curves.png
+    python experiments/plot_sweep.py A.json B.json --x updates --out curves.png
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import matplotlib
 
@@ -26,21 +28,31 @@ PANELS = (("eval_error_mm", "mean final error, mm", "log"),
 STYLES = ("-", "--", ":", "-.")
 
 
-def plot(path: str, out: str, title: str | None = None) -> None:
-    data = json.loads(open(path).read())
-    info, rows = data["info"], data["rows"]
-    steps_per_chunk = info["iters_per_chunk"] * info["num_envs"]
-    variants = list(dict.fromkeys(r["variant"] for r in rows))
-    seeds = list(dict.fromkeys(r["seed"] for r in rows))
+def _x_per_chunk(info: dict, x: str) -> int:
+    """Environment steps or updates (every iteration's n_g, learning starts ignored) per
+    agent and chunk."""
+    steps = info["iters_per_chunk"] * info["num_envs"]
+    return steps if x == "env_steps" else info["iters_per_chunk"] * info["updates_per_iter"]
+
+
+def plot(paths: list[str], out: str, title: str | None = None, x: str = "env_steps") -> None:
+    """One sweep's agents, or several sweeps' (labelled by file stem, coloured per variant
+    and file) on one axis: environment steps or updates per agent."""
+    runs = [(Path(p).stem, json.loads(Path(p).read_text())) for p in paths]
+    colours = list(dict.fromkeys((name, r["variant"]) for name, d in runs for r in d["rows"]))
+    seeds = list(dict.fromkeys(r["seed"] for _, d in runs for r in d["rows"]))
     fig, axes = plt.subplots(len(PANELS), 1, figsize=(7, 2.2 * len(PANELS)), sharex=True)
-    for r in rows:
-        colour = f"C{variants.index(r['variant'])}"
-        style = STYLES[seeds.index(r["seed"]) % len(STYLES)]
-        for ax, (key, _, _) in zip(axes, PANELS, strict=True):
-            y = np.asarray(r["curves"].get(key, []), float)
-            x = steps_per_chunk * np.arange(1, len(y) + 1)
-            ax.plot(x, y, style, color=colour, lw=1.2,
-                    label=f"{r['variant']} (seed {r['seed']})")
+    for name, data in runs:
+        per_chunk = _x_per_chunk(data["info"], x)
+        for r in data["rows"]:
+            colour = f"C{colours.index((name, r['variant'])) % 10}"
+            style = STYLES[seeds.index(r["seed"]) % len(STYLES)]
+            label = f"{r['variant']} (seed {r['seed']})"
+            label = label if len(runs) == 1 else f"{name}: {label}"
+            for ax, (key, _, _) in zip(axes, PANELS, strict=True):
+                y = np.asarray(r["curves"].get(key, []), float)
+                ax.plot(per_chunk * np.arange(1, len(y) + 1), y, style, color=colour, lw=1.2,
+                        label=label)
     for ax, (key, label, scale) in zip(axes, PANELS, strict=True):
         ax.set_ylabel(label)
         ax.set_yscale(scale)
@@ -48,10 +60,14 @@ def plot(path: str, out: str, title: str | None = None) -> None:
         if key in ("eval_error_mm", "eval_median_mm"):
             ax.axhline(3.0, color="k", lw=0.8, ls=":")
     axes[0].legend(fontsize=7, ncol=2)
-    axes[-1].set_xlabel("environment steps per agent")
+    axes[-1].set_xlabel("environment steps per agent" if x == "env_steps"
+                        else "updates per agent")
+    info = runs[0][1]["info"]
     hw = info["hardware"]
-    fig.suptitle(title or f"sweep: {info['agents']} agents, preset {info['preset']}, "
-                 f"{hw['jax_device']}, {info['run_s']:.0f} s", fontsize=10)
+    default = (f"sweep: {info['agents']} agents, preset {info['preset']}, {hw['jax_device']}, "
+               f"{info['run_s']:.0f} s" if len(runs) == 1
+               else f"{len(runs)} sweeps, {hw['jax_device']}")
+    fig.suptitle(title or default, fontsize=10)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")
@@ -59,11 +75,13 @@ def plot(path: str, out: str, title: str | None = None) -> None:
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("sweep_json", help="OUT.json written by experiments/sweep.py")
+    p.add_argument("sweep_json", nargs="+", help="OUT.json written by experiments/sweep.py")
     p.add_argument("--out", default="sweep_curves.png")
     p.add_argument("--title", default=None)
+    p.add_argument("--x", default="env_steps", choices=("env_steps", "updates"),
+                   help="horizontal axis, per agent")
     args = p.parse_args(argv)
-    plot(args.sweep_json, args.out, args.title)
+    plot(args.sweep_json, args.out, args.title, args.x)
 
 
 if __name__ == "__main__":

@@ -37,3 +37,19 @@ def test_batched_hparams_variant_major_with_config_defaults():
     np.testing.assert_allclose(np.asarray(hp.lr_actor), [cfg.agent.lr_actor] * 2 + [1e-3] * 2)
     np.testing.assert_allclose(np.asarray(hp.gamma), [cfg.agent.gamma] * 4)
     assert all(np.asarray(leaf).shape == (4,) for leaf in vars(hp).values())
+
+
+def test_plot_sweep_overlays_committed_sweeps_against_updates(tmp_path):
+    """Two recorded sweeps of different N on one updates axis (the Session-4 N figure)."""
+    import json
+
+    import plot_sweep
+
+    results = Path(__file__).resolve().parents[1] / "experiments" / "results"
+    files = [results / "study_cpu_n128.json", results / "study_cpu_n128_lr1e-3.json"]
+    info = json.loads(files[0].read_text())["info"]
+    assert plot_sweep._x_per_chunk(info, "updates") == 1000 * 2
+    assert plot_sweep._x_per_chunk(info, "env_steps") == 1000 * 128
+    out = tmp_path / "curves.png"
+    plot_sweep.main([*map(str, files), "--x", "updates", "--out", str(out)])
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
