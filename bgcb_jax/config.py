@@ -172,7 +172,9 @@ def _paper() -> TrainConfig:
 # "Accuracy study"): observation scaling, LayerNorm in the critics, κ = 10 so that the
 # dopamine proportion ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M at κ = 2000, and a
 # success bonus of 10 instead of 1000 per step (the critic loss stays ≈ 10^4 times smaller and
-# the far-off failures that dominate the mean error become rarer: study S1).
+# the far-off failures that dominate the mean error become rarer: study S1); and learning rates
+# 1e-3 for actor and critics instead of 3e-4 (N16-lr and P6: the millimetre regime in ≈ 80 k
+# instead of ≈ 140 k updates on seed 0, fewer far-off pairs on seed 1).
 _FAST_ENV = EnvConfig(obs_scaling=True, bonus=10.0)
 
 
@@ -185,7 +187,8 @@ def _cpu() -> TrainConfig:
         iters_per_chunk=1_000,
         eval_pairs=32,
         env=_FAST_ENV,
-        agent=AgentConfig(hidden=64, critic_layernorm=True, kappa=10),
+        agent=AgentConfig(hidden=64, critic_layernorm=True, kappa=10, lr_critic=1e-3,
+                          lr_actor=1e-3),
         preset="cpu",
     )
 
