@@ -23,7 +23,8 @@ from bgcb_jax.config import ConfigError
 
 def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
                         noise_sigmas: tuple[float, ...] = ()) -> tuple[dict, dict]:
-    """(results, paths): results per protocol; wrist paths of the first protocol's pairs."""
+    """(results, paths): results per protocol; the first protocol's pairs, wrist paths and
+    final errors, with the task's circle and success threshold."""
     from bgcb_jax import checkpoint
     from bgcb_jax.env import make_env
     from bgcb_jax.evaluation import eval_pairs, evaluate, summary
@@ -48,7 +49,8 @@ def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
         starts, targets = eval_pairs(env, pairs[0])
         res = run(params, starts, targets, float(sig), jax.random.PRNGKey(2))
         results[f"noise_{sig:g}"] = summary(res.final_error, env.cfg.threshold)
-    return results, {**paths, "center": env.cfg.center, "radius": env.cfg.radius}
+    return results, {**paths, "center": env.cfg.center, "radius": env.cfg.radius,
+                     "threshold": env.cfg.threshold}
 
 
 def plot_trajectories(paths: dict, out_png: str | Path, title: str = "") -> None:

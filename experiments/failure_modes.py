@@ -16,13 +16,9 @@ from __future__ import annotations
 import argparse
 import json
 
-import jax
 import numpy as np
 
-from bgcb_jax import checkpoint
-from bgcb_jax import config as config_lib
-from bgcb_jax.env import make_env
-from bgcb_jax.evaluation import eval_pairs, evaluate
+from bgcb_jax.eval import evaluate_checkpoint
 
 SECTORS_DEG = 45
 TIMES = (0, 50, 100, 200, 300, 400, 500)
@@ -46,36 +42,37 @@ def sector_rates(rel: np.ndarray, fail: np.ndarray, far: np.ndarray) -> list[dic
     return rows
 
 
+def _class_stats(m: np.ndarray, err, rel_s, rel_t, start_target_mm, top_rel, dist,
+                 times) -> dict:
+    """One class's share, part of the mean error and, when it has pairs, where they lie."""
+    stats = {"share": float(m.mean()), "part_of_mean_mm": float(err[m].sum() / err.size)}
+    if not m.any():
+        return {**stats, "start_rel_mean": None, "target_rel_mean": None,
+                "start_target_mm": None, "path_top_rel": None, "median_dist_mm_at_ms": None}
+    return {**stats,
+            "start_rel_mean": rel_s[m].mean(0).round(3).tolist(),
+            "target_rel_mean": rel_t[m].mean(0).round(3).tolist(),
+            "start_target_mm": float(start_target_mm[m].mean()),
+            "path_top_rel": float(top_rel[m].mean()),
+            "median_dist_mm_at_ms": {k: float(np.median(dist[k, m])) for k in times}}
+
+
 def analyse(run: str, pairs: int = 1000, far_mm: float = 20.0) -> dict:
-    params, meta = checkpoint.restore_policy(run)
-    cfg = config_lib.from_dict(meta["config"])
-    env = make_env(cfg.env)
-    starts, targets = eval_pairs(env, pairs)
-    res = jax.jit(lambda p: evaluate(env, p, starts, targets, record_path=True))(params)
-    err = np.asarray(res.final_error) * 1e3
-    path = np.asarray(res.wrist_path)
-    s, t = np.asarray(starts), np.asarray(targets)
-    c, r = np.asarray(cfg.env.center), cfg.env.radius
+    results, paths = evaluate_checkpoint(run, pairs=(pairs,))
+    err = paths["error"] * 1e3
+    path, s, t = paths["wrist"], paths["starts"], paths["targets"]
+    c, r = np.asarray(paths["center"]), paths["radius"]
     rel_s, rel_t = (s - c) / r, (t - c) / r
     dist = np.linalg.norm(path - t[None], axis=2) * 1e3  # (T + 1, P) mm
     times = [k for k in TIMES if k < dist.shape[0]]
-    classes = classify(err, cfg.env.threshold * 1e3, far_mm)
-    out = {"checkpoint": run, "step": meta["step"], "env_steps": meta["env_steps"],
+    start_target_mm = np.linalg.norm(s - t, axis=1) * 1e3
+    top_rel = (path[..., 1].max(0) - c[1]) / r
+    classes = classify(err, paths["threshold"] * 1e3, far_mm)
+    out = {"checkpoint": run, "step": results["step"], "env_steps": results["env_steps"],
            "pairs": pairs, "mean_mm": float(err.mean()), "median_mm": float(np.median(err)),
-           "far_mm": far_mm, "classes": {}}
-    for name, m in classes.items():
-        out["classes"][name] = {
-            "share": float(m.mean()),
-            "part_of_mean_mm": float(err[m].sum() / pairs),
-            "start_rel_mean": rel_s[m].mean(0).round(3).tolist() if m.any() else None,
-            "target_rel_mean": rel_t[m].mean(0).round(3).tolist() if m.any() else None,
-            "start_target_mm": float(np.linalg.norm(s - t, axis=1)[m].mean() * 1e3)
-            if m.any() else None,
-            "path_top_rel": float(((path[:, m, 1].max(0) - c[1]) / r).mean())
-            if m.any() else None,
-            "median_dist_mm_at_ms": {k: float(np.median(dist[k, m])) for k in times}
-            if m.any() else None,
-        }
+           "far_mm": far_mm,
+           "classes": {name: _class_stats(m, err, rel_s, rel_t, start_target_mm, top_rel, dist,
+                                          times) for name, m in classes.items()}}
     fail = ~classes["success"]
     out["by_start_sector"] = sector_rates(rel_s, fail, classes["far"])
     out["by_target_sector"] = sector_rates(rel_t, fail, classes["far"])
