@@ -4,14 +4,4 @@
 set -u
 export PYTHONUNBUFFERED=1
 SPECS=1024:1024 SEEDS="0 1" ITERS=1000 SECS=${SECS:-150} bash experiments/gpu_s4/call2.sh
-for k in ${AGENTS:-1 8 32}; do
-  python3 experiments/sweep.py --preset gpu --seeds $(seq 0 $((k - 1))) --variant base \
-    --iters-per-chunk 500 --total-env-steps 48000 --out "/tmp/thr_$k" > "/tmp/thr_$k.log" 2>&1
-  echo "agents $k"; tail -4 "/tmp/thr_$k.log"
-done
-python3 - <<'PY' > "$OUT/sweep_throughput.json"
-import json, os
-print(json.dumps({k: json.load(open(f"/tmp/thr_{k}.json"))["info"]
-                  for k in os.environ.get("AGENTS", "1 8 32").split()}, indent=1))
-PY
-cat "$OUT/sweep_throughput.json" | head -60
+bash experiments/gpu_s4/throughput.sh
