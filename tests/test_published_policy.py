@@ -72,6 +72,19 @@ def test_time_to_accuracy_scores_a_finished_run():
             assert when is None, t
 
 
+def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys):
+    """A ``--run-dir`` with checkpoints is refused before training (exit 2, the directory
+    named), not after the budget, when the final save would collide with step 1."""
+    import sys
+
+    sys.path.insert(0, str(RESULTS.parent))
+    import time_to_accuracy as tta
+
+    assert tta.main(["--preset", "cpu", "--budget-s", "1", "--run-dir", str(RUN)]) == 2
+    err = capsys.readouterr().err
+    assert "--run-dir" in err and str(RUN) in err and "already holds checkpoints" in err
+
+
 def test_failure_modes_splits_the_pairs_of_a_real_policy():
     """``failure_modes.py``: the three classes partition the pairs, their parts add up to the
     mean error, and the success share equals the evaluation's success rate on those pairs."""
