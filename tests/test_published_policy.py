@@ -1,13 +1,13 @@
 """The policies behind the README's accuracy claims still score them.
-
-``experiments/results/g1_run`` (G1, the ``gpu`` preset's config on an H100), ``p5_run``
-(P5, the ``cpu`` preset of session 3 on the 2-core development CPU) and ``p7_run`` (P7, the
-``cpu`` preset as it is now, the same CPU) hold each run's last checkpoint (policy
-and meta; the train state is left out) with its config and logs; ``gpu_small.eval.json``,
-``cpu_preset_s3.eval.json`` and ``cpu_lr_seed0.eval.json`` hold what ``python -m bgcb_jax.eval`` gave for them on that CPU.
-This restores each as the CLI does and re-runs the paper's 20-pair protocol (and, marked slow,
-the 1000 pairs). The evaluation is deterministic, but a 500-step closed loop amplifies float
-differences between CPUs, so the comparison allows a little slack.
+``experiments/results/g1_run`` (G1, the ``gpu`` preset's config on an H100), ``p5_run`` (P5,
+the ``cpu`` preset of session 3 on the 2-core development CPU) and ``p7_run`` (P7, the ``cpu``
+preset as it is now, the same CPU) hold each run's last checkpoint (policy and meta; the train
+state is left out) with its config and logs; ``gpu_small.eval.json``,
+``cpu_preset_s3.eval.json`` and ``cpu_lr_seed0.eval.json`` hold what ``python -m
+bgcb_jax.eval`` gave for them on that CPU. This restores each as the CLI does and re-runs the
+paper's 20-pair protocol (and, marked slow, the 1000 pairs). The evaluation is deterministic,
+but a 500-step closed loop amplifies float differences between CPUs, so the comparison allows a
+little slack.
 """
 
 import json
