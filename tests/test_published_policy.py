@@ -1,4 +1,5 @@
 """The policies behind the README's accuracy claims still score them.
+
 ``experiments/results/g1_run`` (G1, the ``gpu`` preset's config on an H100), ``p5_run`` (P5,
 the ``cpu`` preset of session 3 on the 2-core development CPU) and ``p7_run`` (P7, the ``cpu``
 preset as it is now, the same CPU) hold each run's last checkpoint (policy and meta; the train
