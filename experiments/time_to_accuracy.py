@@ -178,11 +178,11 @@ def main(argv: list[str] | None = None) -> int:
     pre.add_argument("--sb3-eval-every", type=int, default=10_000)
     pre.add_argument("--score-run", default=None)
     known, rest = pre.parse_known_args(argv)
-    if known.run_dir is not None and checkpoint.all_steps(known.run_dir):
+    taken = checkpoint.all_steps(known.run_dir) if known.run_dir is not None else []
+    if taken:
         # Checked before training: the final save would otherwise fail after the whole budget.
-        print(f"--run-dir: {known.run_dir!r} already holds checkpoints "
-              f"{checkpoint.all_steps(known.run_dir)}; allowed: a new or empty directory",
-              file=sys.stderr)
+        print(f"--run-dir: {known.run_dir!r} already holds checkpoints {taken}; allowed: a new "
+              "or empty directory", file=sys.stderr)
         return 2
     if known.score_run:
         res = score_run(known.score_run, known.pairs)
