@@ -92,22 +92,35 @@ def _abstract_items(abstract, shardings=None) -> dict:
                                            strict=True)) if a.size > 0}
 
 
+def _meta(step: int, iteration, cfg: TrainConfig, extra: dict | None) -> dict:
+    it = int(jax.device_get(iteration))
+    return {"step": int(step), "iteration": it, "env_steps": it * cfg.num_envs,
+            "version": package_version(), "config": config_lib.to_dict(cfg), **(extra or {})}
+
+
 def save(mngr, step: int, state, cfg: TrainConfig, extra: dict | None = None) -> None:
     """Write step ``step`` (blocking: when this returns the step is complete on disk)."""
-    meta = {
-        "step": int(step),
-        "iteration": int(jax.device_get(state.iteration)),
-        "env_steps": int(jax.device_get(state.iteration)) * cfg.num_envs,
-        "version": package_version(),
-        "config": config_lib.to_dict(cfg),
-        **(extra or {}),
-    }
     mngr.save(
         step,
         args=ocp.args.Composite(
             state=ocp.args.StandardSave(_to_items(state)),
             policy=ocp.args.StandardSave(state.agent.actor_params),
-            meta=ocp.args.JsonSave(meta),
+            meta=ocp.args.JsonSave(_meta(step, state.iteration, cfg, extra)),
+        ),
+        force=True,
+    )
+    mngr.wait_until_finished()
+
+
+def save_policy(mngr, step: int, actor_params, iteration, cfg: TrainConfig,
+                extra: dict | None = None) -> None:
+    """Write step ``step`` with the policy and meta items only: what evaluation reads
+    (:func:`restore_policy`), without the replay buffer; such a step cannot be resumed."""
+    mngr.save(
+        step,
+        args=ocp.args.Composite(
+            policy=ocp.args.StandardSave(actor_params),
+            meta=ocp.args.JsonSave(_meta(step, iteration, cfg, extra)),
         ),
         force=True,
     )

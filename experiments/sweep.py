@@ -34,11 +34,13 @@ import dataclasses
 import itertools
 import json
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bgcb_jax import checkpoint
 from bgcb_jax import config as config_lib
 from bgcb_jax.env import make_env
 from bgcb_jax.hparams import HParams
@@ -110,6 +112,34 @@ def batched_hparams(cfg: config_lib.TrainConfig, variants: list[dict],
                                        for v in variants], jnp.float32), n_seeds)
             for f in HP_FIELDS}
     return HParams(**cols)
+
+
+def variant_config(cfg: config_lib.TrainConfig, sets: dict) -> config_lib.TrainConfig:
+    """The config one agent of a variant trains with: its HParams fields set in the config
+    (``bonus`` and ``reward_scale`` in the task's, the rest in the agent's)."""
+    env_f = {f.name for f in dataclasses.fields(cfg.env)}
+    env = {k: v for k, v in sets.items() if k in env_f}
+    agent = {k: v for k, v in sets.items() if k not in env_f}
+    return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **env),
+                               agent=dataclasses.replace(cfg.agent, **agent))
+
+
+def save_policies(save_dir: str, state, cfg, variants, seeds, n_seeds, chunks_done) -> list:
+    """Each agent's final policy as a run directory ``SAVE_DIR/agentNNN`` (config.json and a
+    policy-only checkpoint at step ``chunks_done``) that ``python -m bgcb_jax.eval`` reads."""
+    params, iters = jax.device_get((state.agent.actor_params, state.iteration))
+    out = []
+    for i, seed in enumerate(seeds):
+        v = variants[i // n_seeds]
+        acfg = variant_config(cfg, v["set"])
+        run_dir = Path(save_dir) / f"agent{i:03d}"
+        run_dir.mkdir(parents=True, exist_ok=True)
+        config_lib.save(acfg, run_dir / "config.json")
+        checkpoint.save_policy(checkpoint.manager(run_dir), chunks_done,
+                               jax.tree.map(lambda x, i=i: x[i], params), iters[i], acfg,
+                               extra={"sweep_agent": i, "variant": v["name"], "seed": seed})
+        out.append(str(run_dir))
+    return out
 
 
 def markdown(rows: list[dict], info: dict) -> str:
@@ -207,12 +237,17 @@ def main(argv=None) -> tuple[list[dict], dict]:
                    help="stop after the chunk that ends past this many seconds of running")
     p.add_argument("--out", default="sweep_results",
                    help="write OUT.json (rows with curves, program info, config) and OUT.csv")
+    p.add_argument("--save-policies", default=None, metavar="DIR",
+                   help="at the end, write each agent's policy as DIR/agentNNN, a run "
+                        "directory that `python -m bgcb_jax.eval` evaluates")
     args = p.parse_args(argv)
 
     cfg = build_config(args)
     if cfg.eval_pairs < 1:
         raise SystemExit("sweep: --eval-pairs must be ≥ 1 (the table is the evaluation error)")
     variants = build_variants(args.grid, args.variant)
+    for v in variants:  # a bad value is refused here, before any compile
+        config_lib.validate(variant_config(cfg, v["set"]))
     hw = hardware()
     n_seeds = len(args.seeds)
     seeds = [s for _ in variants for s in args.seeds]
@@ -245,6 +280,10 @@ def main(argv=None) -> tuple[list[dict], dict]:
     print()
     print(markdown(rows, info))
     print(f"\nwrote {args.out}.json and {args.out}.csv")
+    if args.save_policies:
+        dirs = save_policies(args.save_policies, state, cfg, variants, seeds, n_seeds,
+                             len(per_chunk))
+        print(f"wrote {len(dirs)} policies: {dirs[0]} … {dirs[-1]}")
     return rows, info
 
 

@@ -1,8 +1,10 @@
-"""The sweep CLI's variant parsing and per-agent HParams (no compile)."""
+"""The sweep CLI: variant parsing and per-agent HParams (no compile), saved policies (a tiny
+sweep on the real arm)."""
 
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
@@ -53,3 +55,35 @@ def test_plot_sweep_overlays_committed_sweeps_against_updates(tmp_path):
     out = tmp_path / "curves.png"
     plot_sweep.main([*map(str, files), "--x", "updates", "--out", str(out)])
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+
+
+def test_saved_policies_reproduce_the_sweep_table(tmp_path):
+    """A two-agent sweep on the real arm with --save-policies: each saved run directory holds
+    that agent's config (its variant applied) and policy, and evaluating it on the sweep's
+    fixed pairs gives the table's final evaluation error."""
+    from bgcb_jax import checkpoint
+    from bgcb_jax.eval import evaluate_checkpoint
+
+    out = tmp_path / "sw"
+    rows, info = sweep.main([
+        "--preset", "cpu", "--seeds", "0", "--variant", "base", "--variant", "fast:lr_actor=0.01",
+        "--num-envs", "2", "--hidden", "16", "--batch-size", "8", "--buffer-size", "256",
+        "--total-env-steps", "80", "--iters-per-chunk", "20", "--learning-starts", "16",
+        "--eval-pairs", "2", "--out", str(out), "--save-policies", str(tmp_path / "pol")])
+    assert info["chunks_done"] == 2
+    for row in rows:
+        run_dir = tmp_path / "pol" / f"agent{row['agent']:03d}"
+        params, meta = checkpoint.restore_policy(run_dir)
+        assert (meta["variant"], meta["seed"], meta["step"]) == (row["variant"], 0, 2)
+        assert meta["env_steps"] == 80
+        lr = meta["config"]["agent"]["lr_actor"]
+        assert lr == (0.01 if row["variant"] == "fast" else preset("cpu").agent.lr_actor)
+        assert checkpoint.latest_step(run_dir) == 2
+        res, _ = evaluate_checkpoint(run_dir, pairs=(2,))
+        np.testing.assert_allclose(res["pairs_2"]["mean_mm"], row["eval_error_mm"], rtol=1e-3)
+    # The two agents' policies differ (different learning rates from the same seed).
+    p0, _ = checkpoint.restore_policy(tmp_path / "pol" / "agent000")
+    p1, _ = checkpoint.restore_policy(tmp_path / "pol" / "agent001")
+    diffs = [float(np.max(np.abs(a - b))) for a, b in
+             zip(jax.tree.leaves(p0), jax.tree.leaves(p1), strict=True)]
+    assert max(diffs) > 0
