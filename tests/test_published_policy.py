@@ -1,11 +1,11 @@
 """The policies behind the README's accuracy claims still score them.
 
 ``experiments/results/g1_run`` (G1, the ``gpu`` preset's config on an H100), ``p5_run`` (P5,
-the ``cpu`` preset of session 3 on the 2-core development CPU) and ``p7_run`` (P7, the ``cpu``
-preset as it is now, the same CPU) hold each run's last checkpoint (policy and meta; the train
-state is left out) with its config and logs; ``gpu_small.eval.json``,
-``cpu_preset_s3.eval.json`` and ``cpu_lr_seed0.eval.json`` hold what ``python -m
-bgcb_jax.eval`` gave for them on that CPU. This restores each as the CLI does and re-runs the
+the ``cpu`` preset of session 3 on the 2-core development CPU), ``p7_run`` (P7, the ``cpu``
+preset as it is now, the same CPU) and ``g2_run``/``g3_run`` (G2/G3, ``time_to_accuracy.py
+--preset gpu`` on an H200, seeds 0 and 1, stopped below 3 mm) hold each run's last checkpoint
+(policy and meta; the train state is left out) with its config and logs; the ``*.eval.json``
+files named below hold what ``python -m bgcb_jax.eval`` gave for them on that CPU. This restores each as the CLI does and re-runs the
 paper's 20-pair protocol (and, marked slow, the 1000 pairs). The evaluation is deterministic,
 but a 500-step closed loop amplifies float differences between CPUs, so the comparison allows a
 little slack.
@@ -22,6 +22,8 @@ RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
 # run folder, its recorded evaluation, (step, env steps) of its checkpoint
 PUBLISHED = {
     "G1": ("g1_run", "gpu_small.eval.json", (48, 1_536_000)),
+    "G2": ("g2_run", "g2.eval.json", (64, 2_048_000)),
+    "G3": ("g3_run", "g3.eval.json", (78, 2_496_000)),
     "P5": ("p5_run", "cpu_preset_s3.eval.json", (148, 2_368_000)),
     "P7": ("p7_run", "cpu_lr_seed0.eval.json", (150, 2_400_000)),
 }
