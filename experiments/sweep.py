@@ -131,7 +131,7 @@ def save_policies(save_dir: str, state, cfg, variants, seeds, n_seeds, chunks_do
     out = []
     for i, seed in enumerate(seeds):
         v = variants[i // n_seeds]
-        acfg = variant_config(cfg, v["set"])
+        acfg = dataclasses.replace(variant_config(cfg, v["set"]), seed=seed)
         run_dir = Path(save_dir) / f"agent{i:03d}"
         run_dir.mkdir(parents=True, exist_ok=True)
         config_lib.save(acfg, run_dir / "config.json")
@@ -248,6 +248,9 @@ def main(argv=None) -> tuple[list[dict], dict]:
     variants = build_variants(args.grid, args.variant)
     for v in variants:  # a bad value is refused here, before any compile
         config_lib.validate(variant_config(cfg, v["set"]))
+    if args.save_policies and any(Path(args.save_policies).glob("agent*/checkpoints/*")):
+        raise SystemExit(f"sweep: --save-policies {args.save_policies!r} already holds saved "
+                         "policies; allowed: a new or empty directory")
     hw = hardware()
     n_seeds = len(args.seeds)
     seeds = [s for _ in variants for s in args.seeds]

@@ -5,10 +5,10 @@ the ``cpu`` preset of session 3 on the 2-core development CPU), ``p7_run`` (P7, 
 preset as it is now, the same CPU) and ``g2_run``/``g3_run`` (G2/G3, ``time_to_accuracy.py
 --preset gpu`` on an H200, seeds 0 and 1, stopped below 3 mm) hold each run's last checkpoint
 (policy and meta; the train state is left out) with its config and logs; the ``*.eval.json``
-files named below hold what ``python -m bgcb_jax.eval`` gave for them on that CPU. This restores each as the CLI does and re-runs the
-paper's 20-pair protocol (and, marked slow, the 1000 pairs). The evaluation is deterministic,
-but a 500-step closed loop amplifies float differences between CPUs, so the comparison allows a
-little slack.
+files named below hold what ``python -m bgcb_jax.eval`` gave for them on that CPU. This
+restores each as the CLI does and re-runs the paper's 20-pair protocol (and, marked slow, the
+1000 pairs). The evaluation is deterministic, but a 500-step closed loop amplifies float
+differences between CPUs, so the comparison allows a little slack.
 """
 
 import json

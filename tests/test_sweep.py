@@ -66,7 +66,7 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
 
     out = tmp_path / "sw"
     rows, info = sweep.main([
-        "--preset", "cpu", "--seeds", "0", "--variant", "base", "--variant", "fast:lr_actor=0.01",
+        "--preset", "cpu", "--seeds", "3", "--variant", "base", "--variant", "fast:lr_actor=0.01",
         "--num-envs", "2", "--hidden", "16", "--batch-size", "8", "--buffer-size", "256",
         "--total-env-steps", "80", "--iters-per-chunk", "20", "--learning-starts", "16",
         "--eval-pairs", "2", "--out", str(out), "--save-policies", str(tmp_path / "pol")])
@@ -74,8 +74,8 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     for row in rows:
         run_dir = tmp_path / "pol" / f"agent{row['agent']:03d}"
         params, meta = checkpoint.restore_policy(run_dir)
-        assert (meta["variant"], meta["seed"], meta["step"]) == (row["variant"], 0, 2)
-        assert meta["env_steps"] == 80
+        assert (meta["variant"], meta["seed"], meta["step"]) == (row["variant"], 3, 2)
+        assert meta["env_steps"] == 80 and meta["config"]["seed"] == 3
         lr = meta["config"]["agent"]["lr_actor"]
         assert lr == (0.01 if row["variant"] == "fast" else preset("cpu").agent.lr_actor)
         assert checkpoint.latest_step(run_dir) == 2
@@ -87,3 +87,7 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     diffs = [float(np.max(np.abs(a - b))) for a, b in
              zip(jax.tree.leaves(p0), jax.tree.leaves(p1), strict=True)]
     assert max(diffs) > 0
+    # Saving again into the same directory is refused before any compile.
+    with pytest.raises(SystemExit, match="already holds saved policies"):
+        sweep.main(["--seeds", "0", "--variant", "base", "--out", str(out),
+                    "--save-policies", str(tmp_path / "pol")])
