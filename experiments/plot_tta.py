@@ -1,0 +1,67 @@
+"""Time-to-accuracy curves: mean final error on the held-out pairs against wall-clock.
+
+Reads ``experiments/time_to_accuracy.py``'s OUT.json files (a live run's curve, or the
+checkpoints of ``--score-run``) and draws them on one log-log axis with the 10, 5 and 3 mm
+thresholds; each file's label is its stem unless given as ``LABEL=PATH``.
+
+    python experiments/plot_tta.py "gpu H200=experiments/results/tta_gpu_h200_s0.json" \\
+        "SB3 CPU=experiments/results/tta_sb3_cpu.json" --out docs/time_to_accuracy.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+THRESHOLDS_MM = (10.0, 5.0, 3.0)
+
+
+def load(spec: str) -> tuple[str, list[dict]]:
+    """``LABEL=PATH`` or ``PATH`` → (label, curve); refuses a file with no curve."""
+    label, sep, path = spec.partition("=")
+    if not sep:
+        label, path = Path(spec).stem, spec
+    curve = json.loads(Path(path).read_text()).get("curve") or []
+    if not curve:
+        raise SystemExit(f"plot_tta: {path!r} has no curve (not a time_to_accuracy.py output)")
+    return label, curve
+
+
+def plot(specs: list[str], out: str, title: str | None = None) -> None:
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for spec in specs:
+        label, curve = load(spec)
+        t = [c["elapsed_s"] for c in curve]
+        e = [c["error_mm"] for c in curve]
+        ax.plot(t, e, marker="o" if len(t) < 10 else None, ms=4, lw=1.2, label=label)
+    for thr in THRESHOLDS_MM:
+        ax.axhline(thr, color="grey", lw=0.7, ls=":")
+        ax.text(1.0, thr, f"{thr:g} mm ", transform=ax.get_yaxis_transform(), ha="right",
+                va="bottom", fontsize=7, color="grey")
+    ax.set(xscale="log", yscale="log", xlabel="wall-clock, s (compile included)",
+           ylabel="mean final error, 100 held-out pairs (mm)", title=title or "")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("files", nargs="+", metavar="[LABEL=]PATH")
+    p.add_argument("--out", default="time_to_accuracy.png")
+    p.add_argument("--title", default=None)
+    args = p.parse_args(argv)
+    plot(args.files, args.out, args.title)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,28 @@
+"""experiments/plot_tta.py on the committed time-to-accuracy results."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
+sys.path.insert(0, str(RESULTS.parent))
+import plot_tta  # noqa: E402
+
+
+def test_labels_and_curves_from_committed_runs(tmp_path):
+    label, curve = plot_tta.load(f"G2 H200={RESULTS / 'tta_gpu_h200_s0.json'}")
+    assert label == "G2 H200" and len(curve) == 64
+    assert curve[-1]["error_mm"] < 3.0 < min(c["error_mm"] for c in curve[:-1])
+    assert plot_tta.load(str(RESULTS / "tta_sb3_cpu.json"))[0] == "tta_sb3_cpu"
+    out = tmp_path / "tta.png"
+    plot_tta.main([f"G2={RESULTS / 'tta_gpu_h200_s0.json'}", str(RESULTS / "tta_sb3_cpu.json"),
+                   "--out", str(out)])
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+
+
+def test_a_file_without_a_curve_is_refused(tmp_path):
+    bad = tmp_path / "x.json"
+    bad.write_text('{"info": {}}')
+    with pytest.raises(SystemExit, match="has no curve"):
+        plot_tta.load(str(bad))
