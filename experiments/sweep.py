@@ -104,16 +104,6 @@ def build_variants(grids: list[str] | None, variants: list[str] | None) -> list[
     return out
 
 
-def batched_hparams(cfg: config_lib.TrainConfig, variants: list[dict],
-                    n_seeds: int) -> HParams:
-    """HParams with a leading agent axis, variant-major; unset fields from the config."""
-    base = HParams.from_config(cfg.agent, cfg.env)
-    cols = {f: jnp.repeat(jnp.asarray([v["set"].get(f, float(getattr(base, f)))
-                                       for v in variants], jnp.float32), n_seeds)
-            for f in HP_FIELDS}
-    return HParams(**cols)
-
-
 def variant_config(cfg: config_lib.TrainConfig, sets: dict) -> config_lib.TrainConfig:
     """The config one agent of a variant trains with: its HParams fields set in the config
     (``bonus`` and ``reward_scale`` in the task's, the rest in the agent's)."""
@@ -122,6 +112,16 @@ def variant_config(cfg: config_lib.TrainConfig, sets: dict) -> config_lib.TrainC
     agent = {k: v for k, v in sets.items() if k not in env_f}
     return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **env),
                                agent=dataclasses.replace(cfg.agent, **agent))
+
+
+def batched_hparams(cfg: config_lib.TrainConfig, variants: list[dict],
+                    n_seeds: int) -> HParams:
+    """HParams with a leading agent axis, variant-major: each variant's
+    :func:`variant_config` as ``HParams.from_config`` reads it, so the values an agent trains
+    with are those its saved config.json records."""
+    per_variant = [HParams.from_config(vc.agent, vc.env)
+                   for vc in (variant_config(cfg, v["set"]) for v in variants)]
+    return jax.tree.map(lambda *xs: jnp.repeat(jnp.stack(xs), n_seeds), *per_variant)
 
 
 def save_policies(save_dir: str, state, cfg, variants, seeds, n_seeds, chunks_done) -> list:
