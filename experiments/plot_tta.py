@@ -19,7 +19,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-THRESHOLDS_MM = (10.0, 5.0, 3.0)
+try:  # run as a script (experiments/ on sys.path) or as a module
+    from time_to_accuracy import THRESHOLDS_MM
+except ImportError:  # pragma: no cover
+    from experiments.time_to_accuracy import THRESHOLDS_MM
 
 
 def load(spec: str) -> tuple[str, list[dict]]:
