@@ -135,9 +135,11 @@ def save_policies(save_dir: str, state, cfg, variants, seeds, n_seeds, chunks_do
         run_dir = Path(save_dir) / f"agent{i:03d}"
         run_dir.mkdir(parents=True, exist_ok=True)
         config_lib.save(acfg, run_dir / "config.json")
-        checkpoint.save_policy(checkpoint.manager(run_dir), chunks_done,
-                               jax.tree.map(lambda x, i=i: x[i], params), iters[i], acfg,
+        mngr = checkpoint.manager(run_dir)
+        checkpoint.save_policy(mngr, chunks_done, jax.tree.map(lambda x, i=i: x[i], params),
+                               iters[i], acfg,
                                extra={"sweep_agent": i, "variant": v["name"], "seed": seed})
+        mngr.close()
         out.append(str(run_dir))
     return out
 
@@ -248,7 +250,8 @@ def main(argv=None) -> tuple[list[dict], dict]:
     variants = build_variants(args.grid, args.variant)
     for v in variants:  # a bad value is refused here, before any compile
         config_lib.validate(variant_config(cfg, v["set"]))
-    if args.save_policies and any(Path(args.save_policies).glob("agent*/checkpoints/*")):
+    if args.save_policies and any(
+            Path(args.save_policies).glob(f"agent*/{checkpoint.CKPT_DIR}/*")):
         raise SystemExit(f"sweep: --save-policies {args.save_policies!r} already holds saved "
                          "policies; allowed: a new or empty directory")
     hw = hardware()
