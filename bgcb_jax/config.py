@@ -3,7 +3,7 @@
 Three dataclasses nest: :class:`EnvConfig` (the arm and the reaching task), :class:`AgentConfig`
 (the BG–CB learner, paper Table 1) and :class:`TrainConfig` (vectorisation, budget, logging).
 Float hyperparameters that a sweep may vary per agent are also gathered at run time into
-:class:`bgcb_jax.hparams.HParams` (a pytree), so ``jax.vmap`` can map over them.
+:class:`bgcb_jax.agent.hparams.HParams` (a pytree), so ``jax.vmap`` can map over them.
 
 Configs are never edited after creation; derive variants with :func:`dataclasses.replace`.
 """

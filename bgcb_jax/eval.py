@@ -25,9 +25,9 @@ def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
                         noise_sigmas: tuple[float, ...] = ()) -> tuple[dict, dict]:
     """(results, paths): results per protocol; the first protocol's pairs, wrist paths and
     final errors, with the task's circle and success threshold."""
-    from bgcb_jax import checkpoint
     from bgcb_jax.env import make_env
-    from bgcb_jax.evaluation import eval_pairs, evaluate, summary
+    from bgcb_jax.training import checkpoint
+    from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
 
     params, meta = checkpoint.restore_policy(ckpt)
     cfg = config_lib.from_dict(meta["config"])

@@ -11,7 +11,8 @@ run's config is fixed when it starts. Bad input exits with code 2 before anythin
 
 Training is data-parallel over every visible device. A multi-process launch (Slurm ``srun``,
 ``mpirun``, or ``JAX_COORDINATOR_ADDRESS`` + ``JAX_NUM_PROCESSES`` + ``JAX_PROCESS_ID``) calls
-``jax.distributed.initialize()`` first (``bgcb_jax.sharding.maybe_initialize_distributed``).
+``jax.distributed.initialize()`` first
+(``bgcb_jax.training.sharding.maybe_initialize_distributed``).
 """
 
 from __future__ import annotations
@@ -54,10 +55,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
         cfg, run_dir, resume, max_seconds = parse(argv)
-        from bgcb_jax import sharding  # heavy imports only once the arguments parse
+        from bgcb_jax.training import sharding  # heavy imports only once the arguments parse
 
         sharding.maybe_initialize_distributed()  # before anything touches a JAX backend
-        from bgcb_jax import runner
+        from bgcb_jax.training import runner
 
         cfg, run_dir = runner.prepare(cfg, run_dir, resume)
         runner.execute(cfg, run_dir, resume, max_seconds=max_seconds)

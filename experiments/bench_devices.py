@@ -27,7 +27,7 @@ from pathlib import Path
 import jax
 
 from bgcb_jax import config as config_lib
-from bgcb_jax import runner
+from bgcb_jax.training import runner
 
 try:  # run as a script (experiments/ on sys.path) or as a module
     from bench_env import hardware

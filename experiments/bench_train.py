@@ -40,9 +40,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from bgcb_jax import config as config_lib
-from bgcb_jax import replay
+from bgcb_jax.agent import replay
 from bgcb_jax.env import make_env
-from bgcb_jax.learner import init_state, make_chunk
+from bgcb_jax.training.learner import init_state, make_chunk
 
 try:  # run as a script (experiments/ on sys.path) or as a module
     from bench_env import hardware, prepare_c
@@ -147,7 +147,7 @@ def bench_sb3(steps: int, starts: int, threads: int, seed: int = 0) -> dict | st
         from stable_baselines3 import SAC
         from stable_baselines3.common.callbacks import BaseCallback
 
-        import bgcb_jax.gym_env  # noqa: F401  (registers bgcb_jax/ArmReach-v0)
+        import bgcb_jax.env.gym  # noqa: F401  (registers bgcb_jax/ArmReach-v0)
     except ImportError as e:
         return f"SB3 row skipped: {e.name or e} is not installed (pip install torch " \
                f"stable-baselines3; on CPU torch==2.13.0)"

@@ -29,7 +29,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
-from bgcb_jax.runner import read_jsonl  # noqa: E402
+from bgcb_jax.training.runner import read_jsonl  # noqa: E402
 
 
 def resolve(run: str) -> tuple[Path, Path | None, str]:

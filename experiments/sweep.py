@@ -3,7 +3,7 @@
 Every agent runs the chosen preset (with any overrides) through
 ``jax.jit(jax.vmap(chunk))`` over a batch of train states: the seeds give the keys (seed s uses
 ``PRNGKey(s)``, as ``python -m bgcb_jax.train --seed s`` does) and the variants a batched
-:class:`bgcb_jax.hparams.HParams`, each field the config's unless the variant sets it. Any
+:class:`bgcb_jax.agent.hparams.HParams`, each field the config's unless the variant sets it. Any
 HParams field can vary: learning rates, λ_ν, γ, τ, ``rho_init`` (1 = the fixed target entropy
 H* = −|A| from the start), ``bonus`` and ``reward_scale`` (the task's reward). Agents are
 ordered variant-major (all seeds of the first variant, then the next).
@@ -40,11 +40,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bgcb_jax import checkpoint
 from bgcb_jax import config as config_lib
+from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.env import make_env
-from bgcb_jax.hparams import HParams
-from bgcb_jax.learner import init_state, make_chunk, num_chunks
+from bgcb_jax.training import checkpoint
+from bgcb_jax.training.learner import init_state, make_chunk, num_chunks
 
 try:  # run as a script (experiments/ on sys.path) or as a module
     from bench_env import hardware

@@ -36,11 +36,11 @@ import jax
 import numpy as np
 import tyro
 
-from bgcb_jax import checkpoint, runner
 from bgcb_jax import config as config_lib
 from bgcb_jax.env import make_env
-from bgcb_jax.evaluation import eval_pairs, evaluate
-from bgcb_jax.learner import init_state, make_chunk
+from bgcb_jax.training import checkpoint, runner
+from bgcb_jax.training.evaluation import eval_pairs, evaluate
+from bgcb_jax.training.learner import init_state, make_chunk
 
 HELD_OUT_SEED = 777  # neither the training seed nor evaluation.EVAL_SEED
 THRESHOLDS_MM = (10.0, 5.0, 3.0)
@@ -132,7 +132,7 @@ def run_sb3(budget_s: float, pairs: int, eval_every: int, seed: int = 0) -> dict
     import torch
     from stable_baselines3 import SAC
 
-    import bgcb_jax.gym_env  # noqa: F401  (registers bgcb_jax/ArmReach-v0)
+    import bgcb_jax.env.gym  # noqa: F401  (registers bgcb_jax/ArmReach-v0)
 
     clock = Clock(budget_s)
     torch.set_num_threads(1)

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from tiny import random_batch
 
-from bgcb_jax import agent as ag
-from bgcb_jax import networks as nw
+from bgcb_jax.agent import networks as nw
+from bgcb_jax.agent import update as ag
+from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig
-from bgcb_jax.hparams import HParams
 
 OBS, ACT, B = 11, 9, 8
 CFG = AgentConfig(hidden=16, batch_size=B, kappa=50, max_grad_norm=1e4)

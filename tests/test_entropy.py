@@ -4,7 +4,7 @@ import jax
 import numpy as np
 import pytest
 
-from bgcb_jax.entropy import target_entropy, update_rho
+from bgcb_jax.agent.entropy import target_entropy, update_rho
 
 A = 9
 

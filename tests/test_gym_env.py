@@ -9,7 +9,7 @@ import pytest
 gymnasium = pytest.importorskip("gymnasium")
 
 from bgcb_jax import env as E  # noqa: E402
-from bgcb_jax.gym_env import ENV_ID, ArmReachEnv  # noqa: E402
+from bgcb_jax.env.gym import ENV_ID, ArmReachEnv  # noqa: E402
 
 T = 50
 

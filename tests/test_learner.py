@@ -9,11 +9,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bgcb_jax import checkpoint
+from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig, TrainConfig
 from bgcb_jax.env import make_env
-from bgcb_jax.hparams import HParams
-from bgcb_jax.learner import init_state, iteration, make_chunk, make_train
+from bgcb_jax.training import checkpoint
+from bgcb_jax.training.learner import init_state, iteration, make_chunk, make_train
 
 TINY = TrainConfig(
     num_envs=2,

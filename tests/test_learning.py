@@ -9,10 +9,10 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from bgcb_jax import runner
 from bgcb_jax.config import AgentConfig, EnvConfig, TrainConfig
 from bgcb_jax.env import make_env, reset_to, step
-from bgcb_jax.evaluation import eval_pairs
+from bgcb_jax.training import runner
+from bgcb_jax.training.evaluation import eval_pairs
 
 CFG = TrainConfig(
     num_envs=16,

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from tiny import random_batch
 
-from bgcb_jax import losses as L
-from bgcb_jax import networks as nw
+from bgcb_jax.agent import losses as L
+from bgcb_jax.agent import networks as nw
 
 OBS, ACT, H, B = 11, 9, 16, 8
 

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bgcb_jax import networks as nw
+from bgcb_jax.agent import networks as nw
 
 OBS, ACT, H, B = 11, 9, 16, 8
 

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from tiny import TINY
 
-from bgcb_jax import checkpoint, runner
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
-from bgcb_jax.learner import init_state, iteration
+from bgcb_jax.training import checkpoint, runner
+from bgcb_jax.training.learner import init_state, iteration
 
 
 def _cli(*args, timeout=120):

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bgcb_jax import replay
+from bgcb_jax.agent import replay
 
 OBS, ACT = 3, 2
 

@@ -26,13 +26,14 @@ from tiny import TINY
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 import bench_devices  # noqa: E402
 
-from bgcb_jax import agent as agent_lib
-from bgcb_jax import checkpoint, replay, runner
-from bgcb_jax import sharding as sh
+from bgcb_jax.agent import replay
+from bgcb_jax.agent import update as agent_lib
+from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig, ConfigError
 from bgcb_jax.env import make_env
-from bgcb_jax.hparams import HParams
-from bgcb_jax.learner import init_state, make_chunk
+from bgcb_jax.training import checkpoint, runner
+from bgcb_jax.training import sharding as sh
+from bgcb_jax.training.learner import init_state, make_chunk
 
 AGENT = AgentConfig(hidden=16, batch_size=16)
 OBS_DIM, ACT_DIM = 11, 9

@@ -61,8 +61,8 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     """A two-agent sweep on the real arm with --save-policies: each saved run directory holds
     that agent's config (its variant applied) and policy, and evaluating it on the sweep's
     fixed pairs gives the table's final evaluation error."""
-    from bgcb_jax import checkpoint
     from bgcb_jax.eval import evaluate_checkpoint
+    from bgcb_jax.training import checkpoint
 
     out = tmp_path / "sw"
     rows, info = sweep.main([

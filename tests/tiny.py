@@ -20,7 +20,7 @@ def random_batch(batch: int, obs_dim: int, act_dim: int, seed: int, terminal: bo
     import jax
     import jax.numpy as jnp
 
-    from bgcb_jax.replay import Transition
+    from bgcb_jax.agent.replay import Transition
 
     k = jax.random.split(jax.random.PRNGKey(seed), 4)
     return Transition(

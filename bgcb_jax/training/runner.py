@@ -20,12 +20,12 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from bgcb_jax import checkpoint, sharding
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError, TrainConfig
 from bgcb_jax.env import make_env
 from bgcb_jax.env.arm import check_arm
-from bgcb_jax.learner import init_state, make_chunk, make_eval, num_chunks
+from bgcb_jax.training import checkpoint, sharding
+from bgcb_jax.training.learner import init_state, make_chunk, make_eval, num_chunks
 
 METRICS = "metrics.jsonl"
 TIMING = "timing.jsonl"

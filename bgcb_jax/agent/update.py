@@ -19,7 +19,7 @@ Choices where the paper is silent:
   target action a′ uses its own ε′.
 * H(π) for the temperature loss and the ρ rule is measured after steps 2–4, on the policy φ that
   will act next, with the same ε (one extra actor forward pass).
-* Learning rates, λ_ν, γ and τ come from :class:`~bgcb_jax.hparams.HParams` at run time (so
+* Learning rates, λ_ν, γ and τ come from :class:`~bgcb_jax.agent.hparams.HParams` at run time (so
   ``jax.vmap`` can sweep them); Adam is ``optax.scale_by_adam()`` (β = 0.9, 0.999, ε = 1e-8) and
   the step ``params − lr·update`` is applied here.
 * ``cfg.max_grad_norm > 0`` clips the critic, actor and cerebellum gradients (each its own global
@@ -38,11 +38,11 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from bgcb_jax import losses as L
-from bgcb_jax import networks as nw
+from bgcb_jax.agent import losses as L
+from bgcb_jax.agent import networks as nw
+from bgcb_jax.agent.entropy import target_entropy, update_rho
+from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig
-from bgcb_jax.entropy import target_entropy, update_rho
-from bgcb_jax.hparams import HParams
 
 _ADAM = optax.scale_by_adam()
 

@@ -4,8 +4,8 @@ Iterations run under ``jax.lax.scan`` in chunks; Python runs only between chunks
 checkpoints). :func:`make_train` returns a pure ``train(key, hparams=None)`` that
 ``jax.jit`` and ``jax.vmap`` (over seeds and float hyperparameters) accept.
 
-Data parallelism: given a ``mesh`` (``bgcb_jax.sharding``), the state keeps the layout of
-:func:`~bgcb_jax.sharding.state_shardings` through every iteration (environments and replay
+Data parallelism: given a ``mesh`` (``bgcb_jax.training.sharding``), the state keeps the layout of
+:func:`~bgcb_jax.training.sharding.state_shardings` through every iteration (environments and replay
 split over the devices, the rest replicated) and every minibatch is split on its sample axis,
 so XLA's partitioner spreads the per-sample work and all-reduces (averages) the gradients of
 the replicated parameters. Without a mesh (the default) no constraint is placed.
@@ -20,15 +20,15 @@ import jax
 import jax.numpy as jnp
 from jax.sharding import Mesh
 
-from bgcb_jax import agent as agent_lib
-from bgcb_jax import replay
-from bgcb_jax import sharding as sharding_lib
+from bgcb_jax.agent import replay
+from bgcb_jax.agent import update as agent_lib
+from bgcb_jax.agent.hparams import HParams
+from bgcb_jax.agent.losses import sample_action_key
 from bgcb_jax.config import TrainConfig
 from bgcb_jax.env import Env, make_env, observe_batch, reset_batch, step_batch
-from bgcb_jax.evaluation import eval_pairs, evaluate
-from bgcb_jax.hparams import HParams
-from bgcb_jax.losses import sample_action_key
-from bgcb_jax.state import TrainState
+from bgcb_jax.training import sharding as sharding_lib
+from bgcb_jax.training.evaluation import eval_pairs, evaluate
+from bgcb_jax.training.state import TrainState
 
 
 def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
@@ -96,7 +96,8 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     """One learner iteration (SPEC §7). Returns the new state and per-iteration metrics.
 
     With a ``mesh`` the new state is constrained to the layout of
-    :func:`~bgcb_jax.sharding.state_shardings` and minibatches are split over the devices."""
+    :func:`~bgcb_jax.training.sharding.state_shardings` and minibatches are split over the
+    devices."""
     key, k_act, k_rand, k_upd = jax.random.split(state.key, 4)
     obs = observe_batch(env, state.env_state)
     warm = state.inserted >= cfg.learning_starts
@@ -187,7 +188,7 @@ def make_chunk(cfg: TrainConfig, env: Env, with_eval: bool = True,
     """``chunk(state) -> (state, metrics)``: ``cfg.iters_per_chunk`` scanned iterations, then
     (``with_eval`` and ``cfg.eval_pairs`` > 0) the evaluation of :func:`make_eval`. ``mesh``:
     data parallelism as in :func:`iteration` (jit the chunk with
-    ``in_shardings``/``out_shardings`` from :func:`~bgcb_jax.sharding.state_shardings`).
+    ``in_shardings``/``out_shardings`` from :func:`~bgcb_jax.training.sharding.state_shardings`).
 
     On a CPU, compiling the evaluation inside the chunk costs far more than compiling it
     apart, so the runner passes ``with_eval=False`` and calls :func:`make_eval` itself.

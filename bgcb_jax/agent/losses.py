@@ -3,7 +3,7 @@
 Each function takes the noise ε explicitly, so one draw can be shared between objectives (eq 17
 requires J_π(φ) and J_π(φ_π) under the same ε). α enters the critic and actor objectives as a
 constant (it is learned only by the temperature loss). A batch is any object with ``obs``,
-``action``, ``reward``, ``next_obs``, ``terminal`` (see :class:`bgcb_jax.replay.Transition`).
+``action``, ``reward``, ``next_obs``, ``terminal`` (see :class:`bgcb_jax.agent.replay.Transition`).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from bgcb_jax import networks as nw
+from bgcb_jax.agent import networks as nw
 
 _LOG_2PI = jnp.log(2.0 * jnp.pi)
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import jax.numpy as jnp
 from flax import struct
 
-from bgcb_jax.agent import AgentState
+from bgcb_jax.agent.hparams import HParams
+from bgcb_jax.agent.replay import ReplayBuffer
+from bgcb_jax.agent.update import AgentState
 from bgcb_jax.env import EnvState
-from bgcb_jax.hparams import HParams
-from bgcb_jax.replay import ReplayBuffer
 
 
 @struct.dataclass

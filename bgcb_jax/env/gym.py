@@ -21,7 +21,7 @@ Same asset, observation, reward, reset and time limit as the batched MJX task in
 Importing this module registers ``bgcb_jax/ArmReach-v0``; the core package never imports
 gymnasium (install the ``gym`` extra)::
 
-    import gymnasium, bgcb_jax.gym_env
+    import gymnasium, bgcb_jax.env.gym
     env = gymnasium.make("bgcb_jax/ArmReach-v0")
 """
 
@@ -127,4 +127,4 @@ class ArmReachEnv(gymnasium.Env):
 
 
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(ENV_ID, entry_point="bgcb_jax.gym_env:ArmReachEnv")
+    gymnasium.register(ENV_ID, entry_point="bgcb_jax.env.gym:ArmReachEnv")

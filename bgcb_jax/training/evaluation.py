@@ -12,9 +12,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from bgcb_jax.agent.losses import deterministic_action
 from bgcb_jax.env import Env, reset_to, sample_in_circle, step
 from bgcb_jax.env.task import observe, wrist
-from bgcb_jax.losses import deterministic_action
 
 EVAL_SEED = 20240501
 

@@ -1,0 +1,1 @@
+"""The BG–CB learner: networks, losses, entropy schedule, DAER replay and one update."""

@@ -1,0 +1,1 @@
+"""The training system: train state, learner chunk, sharding, checkpoints, runner, evaluation."""
