@@ -20,6 +20,12 @@ PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_MODEL = "assets/arm9.xml"
 
 
+def hparam(default: float) -> Any:
+    """A float field that :class:`~bgcb_jax.agent.hparams.HParams` carries as a traced value at
+    run time, so a sweep may give each agent its own (``jax.vmap`` over HParams)."""
+    return field(default=default, metadata={"hparam": True})
+
+
 def resolve_model_path(path: str) -> Path:
     """An absolute path as given; a relative one from the working directory if it exists
     there, else from the project root (so configs and checkpoints that name the bundled
@@ -57,13 +63,13 @@ class EnvConfig:
     """Weight of the wrist speed ‖v‖ in the reward (eq 33)."""
     w_energy: float = 0.01
     """Weight of the muscle energy ‖u‖² in the reward (eq 33)."""
-    bonus: float = 1000.0
+    bonus: float = hparam(1000.0)
     """Reward added per step inside the threshold (−ζ of eq 34). The `cpu` and `gpu` presets
     use 10 (a departure from the paper, measured in experiments/RESULTS.md)."""
     obs_scaling: bool = False
     """Departure from the paper: feed the network scaled observations (positions relative to
     the circle over its radius, x* − x ×30, velocities ÷10). Off in the `paper` preset."""
-    reward_scale: float = 1.0
+    reward_scale: float = hparam(1.0)
     """Departure from the paper: multiply the reward by this before it is stored (1 = paper)."""
     solver_iterations: int = 1
     """Constraint-solver iterations; only joint limits constrain the arm, so 1 suffices."""
@@ -75,23 +81,23 @@ class AgentConfig:
 
     hidden: int = 256
     """Units per layer (N_h), for every nucleus."""
-    lr_critic: float = 3e-4
+    lr_critic: float = hparam(3e-4)
     """Adam learning rate λ_Q of the critics (eq 6)."""
-    lr_actor: float = 3e-4
+    lr_actor: float = hparam(3e-4)
     """Adam learning rate λ_π of the actor (eq 13)."""
-    lambda_nu: float = 3e-4
+    lambda_nu: float = hparam(3e-4)
     """Step size λ_ν of the cerebellar correction of the feature layers (eq 16), plain SGD."""
-    lr_cerebellum: float = 3e-4
+    lr_cerebellum: float = hparam(3e-4)
     """Adam learning rate λ_μ of the cerebellum (eq 18)."""
-    lr_alpha: float = 3e-4
+    lr_alpha: float = hparam(3e-4)
     """Adam learning rate λ_α of log α (eq 23)."""
-    gamma: float = 0.99
+    gamma: float = hparam(0.99)
     """Discount factor γ."""
-    tau: float = 0.005
+    tau: float = hparam(0.005)
     """Polyak coefficient τ of the target critics, applied every update (n_u = 1)."""
     init_log_alpha: float = 0.0
     """Initial log temperature (α = 1)."""
-    rho_init: float = 0.01
+    rho_init: float = hparam(0.01)
     """Initial dopamine proportion ρ."""
     iota: float = 1.001
     """Multiplicative increase ι of ρ (eq 27)."""
@@ -119,10 +125,17 @@ class AgentConfig:
     """Departure from the paper: LayerNorm after each critic hidden layer."""
     max_grad_norm: float = 0.0
     """Departure from the paper: clip each gradient to this global norm (0 = off)."""
-
-    @property
-    def action_dim(self) -> int:
-        return 9
+    lr_decay_final: float = hparam(1.0)
+    """Departure from the paper: the critic, actor and cerebellum learning rates follow a cosine
+    decay over the training budget's updates down to this fraction of their value (1 = constant,
+    the paper)."""
+    actor_ema: float = hparam(0.0)
+    """Departure from the paper: Polyak rate r of a copy of the actor, r·copy + (1 − r)·φ after
+    every update, which evaluation and published policies use (0 = the actor itself)."""
+    explore_scale_min: float = hparam(1.0)
+    """Departure from the paper: environment i of N draws its actions with the policy's noise ε
+    scaled by s_i, spread evenly over [explore_scale_min, 1] (1 = every environment at the
+    policy's own noise, the paper)."""
 
 
 @dataclass(frozen=True)
@@ -271,6 +284,11 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(a.kappa >= 1, "agent.kappa", a.kappa, "an integer ≥ 1")
     _require(a.sampling_ratio >= 1, "agent.sampling_ratio", a.sampling_ratio, "a number ≥ 1")
     _require(a.max_grad_norm >= 0, "agent.max_grad_norm", a.max_grad_norm, "≥ 0 (0 = off)")
+    _require(0 < a.lr_decay_final <= 1, "agent.lr_decay_final", a.lr_decay_final,
+             "0 < lr_decay_final ≤ 1 (1 = constant)")
+    _require(0 <= a.actor_ema < 1, "agent.actor_ema", a.actor_ema, "0 ≤ actor_ema < 1 (0 = off)")
+    _require(0 <= a.explore_scale_min <= 1, "agent.explore_scale_min", a.explore_scale_min,
+             "0 ≤ explore_scale_min ≤ 1 (1 = off)")
     _require(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "an integer ≥ 1")
     _require(cfg.updates_per_iter >= 1, "updates_per_iter", cfg.updates_per_iter,
              "an integer ≥ 1")

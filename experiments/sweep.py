@@ -41,9 +41,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from bgcb_jax import config as config_lib
-from bgcb_jax.agent.hparams import HParams
+from bgcb_jax.agent.hparams import ENV_FIELDS, HParams
+from bgcb_jax.agent.hparams import FIELDS as HP_FIELDS
 from bgcb_jax.env import make_env
 from bgcb_jax.training import checkpoint
+from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
 from bgcb_jax.training.learner import init_state, make_chunk, num_chunks
 
 try:  # run as a script (experiments/ on sys.path) or as a module
@@ -73,7 +75,6 @@ def build_config(args) -> config_lib.TrainConfig:
     return config_lib.validate(cfg)
 
 
-HP_FIELDS = tuple(f.name for f in dataclasses.fields(HParams))
 
 
 def _assignment(piece: str, what: str) -> tuple[str, list[float]]:
@@ -107,9 +108,8 @@ def build_variants(grids: list[str] | None, variants: list[str] | None) -> list[
 def variant_config(cfg: config_lib.TrainConfig, sets: dict) -> config_lib.TrainConfig:
     """The config one agent of a variant trains with: its HParams fields set in the config
     (``bonus`` and ``reward_scale`` in the task's, the rest in the agent's)."""
-    env_f = {f.name for f in dataclasses.fields(cfg.env)}
-    env = {k: v for k, v in sets.items() if k in env_f}
-    agent = {k: v for k, v in sets.items() if k not in env_f}
+    env = {k: v for k, v in sets.items() if k in ENV_FIELDS}
+    agent = {k: v for k, v in sets.items() if k not in ENV_FIELDS}
     return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **env),
                                agent=dataclasses.replace(cfg.agent, **agent))
 
@@ -127,7 +127,7 @@ def batched_hparams(cfg: config_lib.TrainConfig, variants: list[dict],
 def save_policies(save_dir: str, state, cfg, variants, seeds, n_seeds, chunks_done) -> list:
     """Each agent's final policy as a run directory ``SAVE_DIR/agentNNN`` (config.json and a
     policy-only checkpoint at step ``chunks_done``) that ``python -m bgcb_jax.eval`` reads."""
-    params, iters = jax.device_get((state.agent.actor_params, state.iteration))
+    params, iters = jax.device_get((state.agent.policy, state.iteration))
     out = []
     for i, seed in enumerate(seeds):
         v = variants[i // n_seeds]
@@ -212,6 +212,26 @@ def summarise(metrics: dict, cfg, variants, seeds, n_seeds, hw, compile_s, run_s
     return rows, info
 
 
+def held_out_eval(env, n_pairs: int, sigma: float = 0.0):
+    """``errors(policies) -> [agents, n_pairs]`` final errors (m) of every agent's policy on the
+    eval command's ``n_pairs`` protocol (``sigma`` > 0: its noise bursts, key 2), one vmapped
+    program."""
+    starts, targets = eval_pairs(env, n_pairs)
+    key = jax.random.PRNGKey(2)
+
+    def one(params):
+        return evaluate(env, params, starts, targets, noise_sigma=sigma,
+                        noise_key=key).final_error
+
+    return jax.jit(jax.vmap(one))
+
+
+def add_held_out(rows: list[dict], name: str, errors, threshold: float) -> None:
+    """Each row gets ``rows[i][name]`` = the eval command's summary of its errors, plus p99."""
+    for i, e in enumerate(np.asarray(errors)):
+        rows[i][name] = {**summary(e, threshold), "p99_mm": float(np.percentile(e * 1e3, 99))}
+
+
 def write(out: str, rows: list[dict], info: dict) -> None:
     with open(out + ".json", "w") as f:
         json.dump({"info": info, "rows": rows}, f, indent=2)
@@ -239,6 +259,14 @@ def main(argv=None) -> tuple[list[dict], dict]:
                    help="stop after the chunk that ends past this many seconds of running")
     p.add_argument("--out", default="sweep_results",
                    help="write OUT.json (rows with curves, program info, config) and OUT.csv")
+    p.add_argument("--final-pairs", type=int, default=0, metavar="N",
+                   help="evaluate every agent on the eval command's N-pair protocol after each "
+                        "of the last --final-chunks chunks and after the last chunk run")
+    p.add_argument("--final-chunks", type=int, default=5, metavar="K")
+    p.add_argument("--final-noise", type=float, nargs="*", default=[], metavar="SIGMA",
+                   help="and the final policies under the eval command's noise bursts, on "
+                        "--noise-pairs pairs")
+    p.add_argument("--noise-pairs", type=int, default=200)
     p.add_argument("--save-policies", default=None, metavar="DIR",
                    help="at the end, write each agent's policy as DIR/agentNNN, a run "
                         "directory that `python -m bgcb_jax.eval` evaluates")
@@ -270,19 +298,39 @@ def main(argv=None) -> tuple[list[dict], dict]:
     state = init(keys, hps)
     compiled = chunk.lower(state).compile()
     compile_s = time.perf_counter() - t0
+    held_out = held_out_eval(env, args.final_pairs) if args.final_pairs else None
     t0 = time.perf_counter()
     per_chunk: list[dict] = []
-    for c in range(num_chunks(cfg)):
+    held: dict[int, np.ndarray] = {}
+    total = num_chunks(cfg)
+    for c in range(total):
         state, m = compiled(state)
         per_chunk.append({k: np.asarray(v) for k, v in jax.device_get(m).items()})
         run_s = time.perf_counter() - t0
+        stop = (c + 1 == total or
+                (args.max_seconds is not None and run_s >= args.max_seconds))
+        if held_out is not None and (c + 1 > total - args.final_chunks or stop):
+            held[c + 1] = np.asarray(held_out(state.agent.policy))
         metrics = {k: np.stack([pc[k] for pc in per_chunk], axis=1) for k in per_chunk[0]}
         rows, info = summarise(metrics, cfg, variants, seeds, n_seeds, hw, compile_s, run_s)
+        for chunk_no, errors in held.items():
+            add_held_out(rows, f"held_out_chunk{chunk_no}", errors, cfg.env.threshold)
         write(args.out, rows, info)
         print(f"chunk {c + 1}: {run_s:7.1f} s  eval mm per agent "
               f"{np.round(metrics['eval_error_mm'][:, -1], 1).tolist()}", flush=True)
-        if args.max_seconds is not None and run_s >= args.max_seconds:
+        if stop:
             break
+    for sigma in args.final_noise:
+        errors = held_out_eval(env, args.noise_pairs, sigma)(state.agent.policy)
+        add_held_out(rows, f"noise_{sigma:g}", errors, cfg.env.threshold)
+    if held or args.final_noise:
+        write(args.out, rows, info)
+        for r in rows:
+            last = [r[k] for k in r if k.startswith("held_out_chunk")]
+            print(f"agent {r['agent']} {r['variant']} s{r['seed']}: held-out mean mm per chunk "
+                  f"{[round(h['mean_mm'], 2) for h in last]}, success "
+                  f"{[round(h['success_rate'], 3) for h in last]}; noise "
+                  f"{[(k, round(r[k]['mean_mm'], 2)) for k in r if k.startswith('noise_')]}")
     print()
     print(markdown(rows, info))
     print(f"\nwrote {args.out}.json and {args.out}.csv")

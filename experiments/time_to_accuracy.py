@@ -94,7 +94,7 @@ def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
     while chunks == 0 or clock.running():  # at least one chunk, whatever the budget
         state, _ = chunk(state)
         chunks += 1
-        err_mm = float(np.mean(np.asarray(score(state.agent.actor_params)))) * 1e3
+        err_mm = float(np.mean(np.asarray(score(state.agent.policy)))) * 1e3
         clock.record(int(state.iteration) * cfg.num_envs, err_mm)
     if run_dir is not None:
         Path(run_dir).mkdir(parents=True, exist_ok=True)

@@ -11,6 +11,7 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 from tiny import random_batch
 
@@ -30,9 +31,13 @@ _TRACES = []
 
 @jax.jit
 @chex.assert_max_traces(n=1)
-def _update(s, b, k, hp):
+def _update_scaled(s, b, k, hp, lr_scale):
     _TRACES.append(1)
-    return ag.update(s, b, k, hp, CFG)
+    return ag.update(s, b, k, hp, CFG, lr_scale)
+
+
+def _update(s, b, k, hp, lr_scale=1.0):
+    return _update_scaled(s, b, k, hp, jnp.float32(lr_scale))
 
 
 
@@ -159,13 +164,42 @@ def test_ablations_and_vmap_sweep_over_hparams():
     assert not _leaves_equal(new.actor_params, s.actor_params)
 
 
-def test_grad_clip():
+def test_optimizer_is_adam_then_the_injected_learning_rate():
+    p = {"a": jnp.array([0.5, -1.0]), "b": jnp.array([[2.0]])}
     g = {"a": jnp.array([3.0, 4.0]), "b": jnp.array([[12.0]])}  # global norm 13
-    c = ag._clip(g, 1.3)
-    np.testing.assert_allclose(c["a"], [0.3, 0.4], rtol=1e-5)
-    np.testing.assert_allclose(c["b"], [[1.2]], rtol=1e-5)
-    assert ag._clip(g, 0.0) is g
-    np.testing.assert_array_equal(ag._clip(g, 100.0)["a"], g["a"])
+    lr = jnp.float32(1e-2)
+    # Without clipping: exactly params − lr · Adam(g).
+    u, _ = optax.scale_by_adam().update(g, optax.scale_by_adam().init(p), p)
+    want = jax.tree.map(lambda x, d: x - lr * d, p, u)
+    got, _ = ag._opt_step(p, g, ag.optimizer(0.0).init(p), lr)
+    assert _leaves_equal(got, want)
+    # Clipping to 1.3 is the same step on g scaled to norm 1.3 (Adam's first step is sign-like,
+    # so compare the second moment estimates, which see the clipped gradient).
+    _, st_clip = ag._opt_step(p, g, ag.optimizer(0.0, 1.3).init(p), lr, 1.3)
+    scaled = jax.tree.map(lambda x: x * 0.1, g)
+    _, st_ref = ag._opt_step(p, scaled, ag.optimizer(0.0).init(p), lr)
+    for a, b in zip(jax.tree.leaves(st_clip), jax.tree.leaves(st_ref), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5)
+
+
+def test_actor_ema_and_lr_scale():
+    s, batch, key = _state(), _batch(), jax.random.PRNGKey(0)
+    # r = 0: the evaluated policy is the actor itself, bit for bit.
+    new, _ = _update(s, batch, key, HP)
+    assert _leaves_equal(new.policy, new.actor_params)
+    # r = 0.5: half the old copy, half the new actor.
+    new_h, _ = _update(s, batch, key, HP.replace(actor_ema=jnp.float32(0.5)))
+    want = jax.tree.map(lambda e, p: 0.5 * e + 0.5 * p, s.actor_ema_params, new_h.actor_params)
+    for a, b in zip(jax.tree.leaves(new_h.policy), jax.tree.leaves(want), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6)
+    assert not _leaves_equal(new_h.policy, new_h.actor_params)
+    # lr_scale 0 freezes critics, actor and cerebellum; the temperature still learns.
+    frozen, _ = _update(s, batch, key, HP, 0.0)
+    for f in ("critic_params", "cerebellum_params"):
+        assert _leaves_equal(getattr(frozen, f), getattr(s, f)), f
+    assert not _leaves_equal(frozen.actor_params, s.actor_params)  # the cerebellar step moves ψ
+    assert _leaves_equal(frozen.actor_params["SNr_GPi"], s.actor_params["SNr_GPi"])
+    assert float(frozen.log_alpha) != float(s.log_alpha)
 
 
 def test_td_abs_and_policy_action():

@@ -44,8 +44,7 @@ def draw_noise(key, obs, action_dim: int):
 
 def sample_action_key(actor_params, obs, key):
     """(a, ln π(a|s)) with ε drawn from ``key``."""
-    act_dim = actor_params["SNr_GPi"]["kernel"].shape[-1] // 2
-    return sample_action(actor_params, obs, draw_noise(key, obs, act_dim))
+    return sample_action(actor_params, obs, draw_noise(key, obs, nw.action_dim(actor_params)))
 
 
 def deterministic_action(actor_params, obs):

@@ -124,8 +124,13 @@ def init_cerebellum(key, feature_dim: int, hidden: int) -> Params:
 # ----------------------------------------------------------------------------- apply
 
 
+def action_dim(actor_params: Params) -> int:
+    """|A|, read from the actor's output layer (it emits a mean and a log std per action)."""
+    return actor_params["SNr_GPi"]["kernel"].shape[-1] // 2
+
+
 def _actor_module(params: Params) -> Actor:
-    return Actor(params["SNr_GPi"]["kernel"].shape[-1] // 2, params["DS"]["kernel"].shape[-1])
+    return Actor(action_dim(params), params["DS"]["kernel"].shape[-1])
 
 
 def actor_apply(params: Params, s):

@@ -20,10 +20,16 @@ Choices where the paper is silent:
 * H(π) for the temperature loss and the ρ rule is measured after steps 2–4, on the policy φ that
   will act next, with the same ε (one extra actor forward pass).
 * Learning rates, λ_ν, γ and τ come from :class:`~bgcb_jax.agent.hparams.HParams` at run time (so
-  ``jax.vmap`` can sweep them); Adam is ``optax.scale_by_adam()`` (β = 0.9, 0.999, ε = 1e-8) and
-  the step ``params − lr·update`` is applied here.
+  ``jax.vmap`` can sweep them). Each of the four optimisers is the optax chain of
+  :func:`optimizer`: optional global-norm clipping, Adam (β = 0.9, 0.999, ε = 1e-8) and the
+  learning rate, injected as a traced value at every step (so it needs no optimiser state).
 * ``cfg.max_grad_norm > 0`` clips the critic, actor and cerebellum gradients (each its own global
   norm) before Adam; the scalar log α gradient is not clipped.
+* ``lr_scale`` (from the learner's learning-rate schedule; 1 in the paper) multiplies the
+  critic, actor and cerebellum learning rates, not λ_ν nor λ_α.
+* ``hp.actor_ema`` > 0 keeps a Polyak copy of the acting actor φ, ``r·copy + (1 − r)·φ`` after
+  each update, which evaluation and the published policy use (:attr:`AgentState.policy`); at 0
+  the copy equals φ exactly.
 * Non-finite guard: if any loss, gradient or resulting parameter of an update is not finite, the
   whole update is dropped (every parameter, optimiser state, log α, ρ and its counter, targets)
   and ``skipped_updates`` grows by one. ``num_updates`` counts every call, skipped ones included.
@@ -44,7 +50,17 @@ from bgcb_jax.agent.entropy import target_entropy, update_rho
 from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig
 
-_ADAM = optax.scale_by_adam()
+
+def optimizer(lr, max_grad_norm: float = 0.0) -> optax.GradientTransformation:
+    """Clipping (``max_grad_norm`` > 0), Adam, then the step −lr·update; ``lr`` may be traced."""
+    clip = optax.clip_by_global_norm(max_grad_norm) if max_grad_norm > 0 else optax.identity()
+    return optax.chain(clip, optax.scale_by_adam(), optax.scale_by_learning_rate(lr))
+
+
+def _opt_step(params, grads, opt_state, lr, max_grad_norm: float = 0.0):
+    """One optax step of :func:`optimizer`: (new params, new optimiser state)."""
+    updates, opt_state = optimizer(lr, max_grad_norm).update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state
 
 METRIC_NAMES = (
     "critic_loss",
@@ -66,6 +82,8 @@ class AgentState:
 
     actor_params: Any
     """φ: DS, GPe, STN (= ψ) and SNr_GPi."""
+    actor_ema_params: Any
+    """Polyak copy of φ for evaluation (equal to φ when ``actor_ema`` = 0)."""
     critic_params: Any
     """(θ1, θ2) stacked on a leading axis of 2."""
     target_critic_params: Any
@@ -86,6 +104,11 @@ class AgentState:
     skipped_updates: jnp.ndarray
     """Updates dropped by the non-finite guard (int32)."""
 
+    @property
+    def policy(self):
+        """The actor parameters that evaluation and published policies use."""
+        return self.actor_ema_params
+
 
 def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
     """Fresh parameters (flax default initialisers), Adam states, log α and ρ from ``cfg``."""
@@ -95,16 +118,18 @@ def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
     cb = nw.init_cerebellum(k_cb, cfg.hidden, cfg.hidden)
     log_alpha = jnp.asarray(cfg.init_log_alpha, jnp.float32)
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+    opt = optimizer(0.0, cfg.max_grad_norm)  # the learning rate holds no state
     return AgentState(
         actor_params=actor,
+        actor_ema_params=jax.tree.map(jnp.copy, actor),
         critic_params=critic,
         # A copy, not an alias, so a caller may donate the state's buffers.
         target_critic_params=jax.tree.map(jnp.copy, critic),
         cerebellum_params=cb,
-        actor_opt=_ADAM.init(actor),
-        critic_opt=_ADAM.init(critic),
-        cerebellum_opt=_ADAM.init(cb),
-        alpha_opt=_ADAM.init(log_alpha),
+        actor_opt=opt.init(actor),
+        critic_opt=opt.init(critic),
+        cerebellum_opt=opt.init(cb),
+        alpha_opt=optimizer(0.0).init(log_alpha),
         log_alpha=log_alpha,
         rho=jnp.asarray(cfg.rho_init, jnp.float32),
         rho_counter=i32(0),
@@ -113,37 +138,20 @@ def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
     )
 
 
-def _action_dim(actor_params) -> int:
-    return actor_params["SNr_GPi"]["kernel"].shape[-1] // 2
-
-
-def _clip(grads, max_norm: float):
-    if max_norm <= 0:
-        return grads
-    norm = jnp.sqrt(sum(jnp.sum(jnp.square(g)) for g in jax.tree.leaves(grads)))
-    scale = jnp.minimum(1.0, max_norm / (norm + 1e-6))
-    return jax.tree.map(lambda g: g * scale, grads)
-
-
-def _adam_step(params, grads, opt_state, lr):
-    updates, opt_state = _ADAM.update(grads, opt_state, params)
-    return jax.tree.map(lambda p, u: p - lr * u, params, updates), opt_state
-
-
 def _all_finite(*trees) -> jnp.ndarray:
     leaves = [jnp.all(jnp.isfinite(x)) for t in trees for x in jax.tree.leaves(t)]
     return jnp.stack(leaves).all()
 
 
 def update(
-    state: AgentState, batch, key, hp: HParams, cfg: AgentConfig
+    state: AgentState, batch, key, hp: HParams, cfg: AgentConfig, lr_scale=1.0
 ) -> tuple[AgentState, dict[str, jnp.ndarray]]:
     """One gradient update of every learner (SPEC §4) on a minibatch; ``cfg`` is static.
 
     Returns the new state and scalar metrics named in :data:`METRIC_NAMES` (``skipped`` is 1.0
     when the non-finite guard dropped this update, and the loss metrics then show why).
     """
-    act_dim = _action_dim(state.actor_params)
+    act_dim = nw.action_dim(state.actor_params)
     k_next, k_pi = jax.random.split(key)
     eps_next = L.draw_noise(k_next, batch.next_obs, act_dim)
     eps = L.draw_noise(k_pi, batch.obs, act_dim)
@@ -159,25 +167,24 @@ def update(
         alpha,
         hp.gamma,
     )
-    g_c = _clip(g_c, cfg.max_grad_norm)
-    critic, critic_opt = _adam_step(state.critic_params, g_c, state.critic_opt, hp.lr_critic)
+    clip = cfg.max_grad_norm
+    critic, critic_opt = _opt_step(state.critic_params, g_c, state.critic_opt,
+                                   hp.lr_critic * lr_scale, clip)
 
     # 2. actor, first update → φ_π (eqs 11–13)
     (a_loss, _), g_a = jax.value_and_grad(L.actor_objective, has_aux=True)(
         state.actor_params, critic, batch.obs, eps, alpha
     )
-    g_a = _clip(g_a, cfg.max_grad_norm)
-    actor_pi, actor_opt = _adam_step(state.actor_params, g_a, state.actor_opt, hp.lr_actor)
+    actor_pi, actor_opt = _opt_step(state.actor_params, g_a, state.actor_opt,
+                                    hp.lr_actor * lr_scale, clip)
 
     # 3–4. cerebellar correction φ_π → φ (eqs 14–16) and cerebellum learning (eqs 17–18)
     if cfg.use_cerebellum:
         (cb_loss, actor), g_w = jax.value_and_grad(L.cerebellum_objective, has_aux=True)(
             state.cerebellum_params, actor_pi, critic, batch.obs, eps, alpha, hp.lambda_nu
         )
-        g_w = _clip(g_w, cfg.max_grad_norm)
-        cb, cb_opt = _adam_step(
-            state.cerebellum_params, g_w, state.cerebellum_opt, hp.lr_cerebellum
-        )
+        cb, cb_opt = _opt_step(state.cerebellum_params, g_w, state.cerebellum_opt,
+                               hp.lr_cerebellum * lr_scale, clip)
     else:
         cb_loss, actor, g_w = jnp.zeros(()), actor_pi, None
         cb, cb_opt = state.cerebellum_params, state.cerebellum_opt
@@ -190,7 +197,7 @@ def update(
     else:
         h_target = jnp.asarray(cfg.target_entropy, jnp.float32)
     al_loss, g_al = jax.value_and_grad(L.temperature_loss)(state.log_alpha, logp, h_target)
-    log_alpha, alpha_opt = _adam_step(state.log_alpha, g_al, state.alpha_opt, hp.lr_alpha)
+    log_alpha, alpha_opt = _opt_step(state.log_alpha, g_al, state.alpha_opt, hp.lr_alpha)
 
     # 6. dopamine proportion (eq 27)
     if cfg.adaptive_entropy:
@@ -208,8 +215,11 @@ def update(
     finite = _all_finite(
         c_loss, a_loss, cb_loss, al_loss, g_c, g_a, g_w, g_al, critic, actor, cb, log_alpha
     )
+    r = hp.actor_ema
+    actor_ema = jax.tree.map(lambda e, p: r * e + (1.0 - r) * p, state.actor_ema_params, actor)
     proposed = state.replace(
         actor_params=actor,
+        actor_ema_params=actor_ema,
         critic_params=critic,
         target_critic_params=target,
         cerebellum_params=cb,
@@ -243,7 +253,7 @@ def update(
 
 def td_abs(state: AgentState, batch, key, hp: HParams) -> jnp.ndarray:
     """Per-sample |δ| (eq 30) under the current critics, targets, actor and α; DAER's td_fn."""
-    eps_next = L.draw_noise(key, batch.next_obs, _action_dim(state.actor_params))
+    eps_next = L.draw_noise(key, batch.next_obs, nw.action_dim(state.actor_params))
     _, (td, _) = L.critic_loss(
         state.critic_params,
         state.target_critic_params,

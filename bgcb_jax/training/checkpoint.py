@@ -104,7 +104,7 @@ def save(mngr, step: int, state, cfg: TrainConfig, extra: dict | None = None) ->
         step,
         args=ocp.args.Composite(
             state=ocp.args.StandardSave(_to_items(state)),
-            policy=ocp.args.StandardSave(state.agent.actor_params),
+            policy=ocp.args.StandardSave(state.agent.policy),
             meta=ocp.args.JsonSave(_meta(step, state.iteration, cfg, extra)),
         ),
         force=True,

@@ -18,12 +18,13 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import optax
 from jax.sharding import Mesh
 
 from bgcb_jax.agent import replay
 from bgcb_jax.agent import update as agent_lib
 from bgcb_jax.agent.hparams import HParams
-from bgcb_jax.agent.losses import sample_action_key
+from bgcb_jax.agent.losses import draw_noise, sample_action
 from bgcb_jax.config import TrainConfig
 from bgcb_jax.env import Env, make_env, observe_batch, reset_batch, step_batch
 from bgcb_jax.training import sharding as sharding_lib
@@ -74,13 +75,36 @@ def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
     return sharding_lib.constrain_batch(batch, mesh)
 
 
+def budget_updates(cfg: TrainConfig) -> int:
+    """The updates the training budget holds: n_g per iteration once ``learning_starts``
+    transitions are in (the span of the learning-rate schedule)."""
+    first = -(-cfg.learning_starts // cfg.num_envs)
+    return max(1, (cfg.num_iterations - first) * cfg.updates_per_iter)
+
+
+def lr_scale(cfg: TrainConfig, hp: HParams, num_updates) -> jnp.ndarray:
+    """Factor on the critic, actor and cerebellum learning rates after ``num_updates`` updates:
+    a cosine decay over :func:`budget_updates` from 1 to ``hp.lr_decay_final`` (exactly 1
+    throughout when that is 1)."""
+    return optax.cosine_decay_schedule(1.0, budget_updates(cfg), alpha=hp.lr_decay_final)(
+        num_updates)
+
+
+def explore_scales(num_envs: int, scale_min) -> jnp.ndarray:
+    """Per-environment factors on the policy's noise ε, evenly from 1 down to ``scale_min``
+    (all exactly 1 when ``scale_min`` is 1)."""
+    frac = jnp.arange(num_envs, dtype=jnp.float32) / max(num_envs - 1, 1)
+    return 1.0 - (1.0 - scale_min) * frac
+
+
 def _updates(cfg: TrainConfig, state: TrainState, buf, key, mesh: Mesh | None = None):
     """n_g updates on minibatches from ``buf``: (agent state, mean metrics)."""
 
     def one(agent, k):
         k_batch, k_update = jax.random.split(k)
         batch = _sample_batch(cfg, buf, agent, state.hparams, k_batch, mesh)
-        return agent_lib.update(agent, batch, k_update, state.hparams, cfg.agent)
+        scale = lr_scale(cfg, state.hparams, agent.num_updates)
+        return agent_lib.update(agent, batch, k_update, state.hparams, cfg.agent, scale)
 
     agent, metrics = jax.lax.scan(one, state.agent, jax.random.split(key, cfg.updates_per_iter))
     return agent, jax.tree.map(jnp.mean, metrics)
@@ -101,11 +125,13 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     key, k_act, k_rand, k_upd = jax.random.split(state.key, 4)
     obs = observe_batch(env, state.env_state)
     warm = state.inserted >= cfg.learning_starts
-    policy_a, _ = sample_action_key(state.agent.actor_params, obs, k_act)
+    hp = state.hparams
+    eps = draw_noise(k_act, obs, env.action_dim)
+    eps = eps * explore_scales(cfg.num_envs, hp.explore_scale_min)[:, None]
+    policy_a, _ = sample_action(state.agent.actor_params, obs, eps)
     random_a = jax.random.uniform(k_rand, policy_a.shape, minval=-1.0, maxval=1.0)
     action = jnp.where(warm, policy_a, random_a)
 
-    hp = state.hparams
     env_state, tr = step_batch(env, state.env_state, action, hp.bonus, hp.reward_scale)
     buf = replay.insert(
         state.buffer,
@@ -200,7 +226,7 @@ def make_chunk(cfg: TrainConfig, env: Env, with_eval: bool = True,
                                        cfg.iters_per_chunk)
         m = summarise_chunk(per_iter)
         if run_eval is not None:
-            m.update(run_eval(state.agent.actor_params))
+            m.update(run_eval(state.agent.policy))
         m.update(rho_state=state.agent.rho, alpha_state=jnp.exp(state.agent.log_alpha),
                  skipped_updates=state.agent.skipped_updates.astype(jnp.float32),
                  diverged_resets=state.diverged_resets.astype(jnp.float32))

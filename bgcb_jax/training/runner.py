@@ -217,7 +217,7 @@ def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: boo
                     break
                 state, m = chunk_fn(state)
                 if eval_fn is not None:
-                    m = {**m, **eval_fn(state.agent.actor_params)}
+                    m = {**m, **eval_fn(state.agent.policy)}
                 m = {k: float(np.asarray(v)) for k, v in jax.device_get(m).items()}
                 if m["train_episodes"] == 0:  # no episode ended: no training-episode stats
                     for k in ("train_final_error_mm", "train_success_rate", "episode_return"):
