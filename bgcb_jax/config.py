@@ -136,6 +136,11 @@ class AgentConfig:
     """Departure from the paper: environment i of N draws its actions with the policy's noise ε
     scaled by s_i, spread evenly over [explore_scale_min, 1] (1 = every environment at the
     policy's own noise, the paper)."""
+    burst_sigma: float = hparam(0.0)
+    """Departure from the paper: train under the robustness protocol's noise. Each training
+    episode of each environment gets one burst of N(0, σ²) noise on the command, 10–100 steps
+    long at a random time, added before the clip to [−1, 1]; the noisy command is what the
+    replay stores (0 = off, the paper)."""
 
 
 @dataclass(frozen=True)
@@ -287,6 +292,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(0 < a.lr_decay_final <= 1, "agent.lr_decay_final", a.lr_decay_final,
              "0 < lr_decay_final ≤ 1 (1 = constant)")
     _require(0 <= a.actor_ema < 1, "agent.actor_ema", a.actor_ema, "0 ≤ actor_ema < 1 (0 = off)")
+    _require(a.burst_sigma >= 0, "agent.burst_sigma", a.burst_sigma, "≥ 0 (0 = off)")
     _require(0 <= a.explore_scale_min <= 1, "agent.explore_scale_min", a.explore_scale_min,
              "0 ≤ explore_scale_min ≤ 1 (1 = off)")
     _require(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "an integer ≥ 1")

@@ -33,11 +33,18 @@ def eval_pairs(env: Env, n: int, seed: int = EVAL_SEED) -> tuple[jnp.ndarray, jn
     return pts[:n], pts[n:]
 
 
+def burst_window(k_len, k_start, steps: int, min_len: int = 10, max_len: int = 100):
+    """(start, length) of one noise burst: length uniform in [min_len, max_len] steps, start
+    uniform over the episode's steps where the whole burst fits."""
+    length = jax.random.randint(k_len, (), min_len, max_len + 1)
+    start = jax.random.randint(k_start, (), 0, steps - length + 1)
+    return start, length
+
+
 def noise_schedule(key, steps: int, sigma: float, min_len: int = 10, max_len: int = 100):
     """One burst of N(0, σ²) command noise of 10–100 ms at a random time (Fig. 11 protocol)."""
     k_len, k_start, k_eps = jax.random.split(key, 3)
-    length = jax.random.randint(k_len, (), min_len, max_len + 1)
-    start = jax.random.randint(k_start, (), 0, steps - length + 1)
+    start, length = burst_window(k_len, k_start, steps, min_len, max_len)
     t = jnp.arange(steps)
     on = (t >= start) & (t < start + length)
     return on, k_eps

@@ -28,7 +28,7 @@ from bgcb_jax.agent.losses import draw_noise, sample_action
 from bgcb_jax.config import TrainConfig
 from bgcb_jax.env import Env, make_env, observe_batch, reset_batch, step_batch
 from bgcb_jax.training import sharding as sharding_lib
-from bgcb_jax.training.evaluation import eval_pairs, evaluate
+from bgcb_jax.training.evaluation import burst_window, eval_pairs, evaluate
 from bgcb_jax.training.state import TrainState
 
 
@@ -46,6 +46,7 @@ def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
     env_state = reset_batch(env, k_env, cfg.num_envs)
     t0 = (jnp.arange(cfg.num_envs) * env.cfg.episode_steps) // cfg.num_envs
     agent = agent_lib.init_agent(k_agent, cfg.agent, env.obs_dim, env.action_dim)
+    burst_start, burst_len = _bursts(env, jax.random.fold_in(k_env, 1), cfg.num_envs)
     return TrainState(
         agent=agent.replace(rho=jnp.asarray(hp.rho_init, jnp.float32)),
         buffer=replay.init(cfg.agent.buffer_size, env.obs_dim, env.action_dim),
@@ -56,7 +57,16 @@ def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
         inserted=i32(),
         diverged_resets=i32(),
         episodes=i32(),
+        burst_start=burst_start,
+        burst_len=burst_len,
     )
+
+
+def _bursts(env: Env, key, n: int):
+    """Training noise bursts for ``n`` new episodes: ([n] starts, [n] lengths)."""
+    k_len, k_start = jax.random.split(key)
+    return jax.vmap(lambda a, b: burst_window(a, b, env.cfg.episode_steps))(
+        jax.random.split(k_len, n), jax.random.split(k_start, n))
 
 
 def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
@@ -76,9 +86,10 @@ def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
 
 
 def budget_updates(cfg: TrainConfig) -> int:
-    """The updates the training budget holds: n_g per iteration once ``learning_starts``
-    transitions are in (the span of the learning-rate schedule)."""
-    first = -(-cfg.learning_starts // cfg.num_envs)
+    """The updates the training budget holds: n_g per iteration from the iteration whose
+    insertion brings ``learning_starts`` transitions in (the span of the learning-rate
+    schedule)."""
+    first = max(0, -(-cfg.learning_starts // cfg.num_envs) - 1)
     return max(1, (cfg.num_iterations - first) * cfg.updates_per_iter)
 
 
@@ -129,6 +140,10 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     eps = draw_noise(k_act, obs, env.action_dim)
     eps = eps * explore_scales(cfg.num_envs, hp.explore_scale_min)[:, None]
     policy_a, _ = sample_action(state.agent.actor_params, obs, eps)
+    t = state.env_state.t
+    burst = (t >= state.burst_start) & (t < state.burst_start + state.burst_len)
+    noise = jax.random.normal(jax.random.fold_in(k_act, 1), policy_a.shape) * hp.burst_sigma
+    policy_a = jnp.where(burst[:, None], jnp.clip(policy_a + noise, -1.0, 1.0), policy_a)
     random_a = jax.random.uniform(k_rand, policy_a.shape, minval=-1.0, maxval=1.0)
     action = jnp.where(warm, policy_a, random_a)
 
@@ -147,6 +162,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
         lambda: (state.agent, _update_metrics_template(cfg, state, buf)),
     )
     done = tr.done & tr.valid
+    new_start, new_len = _bursts(env, jax.random.fold_in(k_act, 2), cfg.num_envs)
     n_done = jnp.sum(done)
     n_diverged = jnp.sum(~tr.valid).astype(jnp.int32)
     metrics = {
@@ -168,6 +184,8 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
         inserted=inserted,
         diverged_resets=state.diverged_resets + n_diverged,
         episodes=state.episodes + n_done.astype(jnp.int32),
+        burst_start=jnp.where(tr.done, new_start, state.burst_start),
+        burst_len=jnp.where(tr.done, new_len, state.burst_len),
     )
     if mesh is not None:
         new_state = sharding_lib.constrain(
