@@ -14,7 +14,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_MODEL = "assets/arm9.xml"
@@ -43,10 +43,22 @@ class EnvConfig:
     """Name of the distal hinge joint in the MJCF."""
     wrist_site: str = "wrist"
     """Name of the end-effector site whose position is x."""
-    center: tuple[float, float] = (0.177, 0.461)
-    """Centre P0 of the task circle O, metres (x forward, y up)."""
-    radius: float = 0.14
-    """Radius r of the task circle O, metres."""
+    axis_tolerance_deg: float = 5.0
+    """Largest angle, degrees, between the two hinge axes (world frame, reference posture
+    ``qpos0``) for the arm to count as planar. Their mean is the normal n of the plane of
+    motion; the wrist then follows MuJoCo's two-hinge chain, projected into the plane."""
+    center: tuple[float, float] | None = (0.177, 0.461)
+    """Centre P0 of the task circle O, metres, in the plane's 2-D coordinates (p·u, p·v): v up
+    against gravity, u = v × n (arm9: x forward, y up). None: computed, the centre of the
+    largest circle in the arm's reachable, holdable workspace (docs/arms.md)."""
+    radius: float | None = 0.14
+    """Radius r of the task circle O, metres. None: computed, the largest circle around
+    `center` (or anywhere, when `center` is None too) inside the arm's reachable, holdable
+    workspace."""
+    elbow_branch: Literal["auto", "positive", "negative"] = "auto"
+    """Start posture: which of the two inverse-kinematics solutions an episode starts in at
+    its start point. positive: forearm counter-clockwise of the upper arm in the plane (arm9's
+    flexed elbow); negative: clockwise; auto: the side most of the elbow's range bends to."""
     episode_steps: int = 500
     """Steps per episode (1 ms each); the episode ends by time limit only (a truncation)."""
     threshold: float = 0.003
@@ -225,7 +237,7 @@ def to_dict(cfg: TrainConfig) -> dict[str, Any]:
 def from_dict(d: dict[str, Any]) -> TrainConfig:
     d = dict(d)
     env_d = dict(d.pop("env", {}))
-    if "center" in env_d:
+    if env_d.get("center") is not None:
         env_d["center"] = tuple(env_d["center"])
     agent = AgentConfig(**d.pop("agent", {}))
     return TrainConfig(env=EnvConfig(**env_d), agent=agent, **d)
@@ -250,7 +262,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     """Check every field a user can set, before anything is compiled or allocated.
 
     Raises :class:`ConfigError` naming the field, the value and what is allowed. The model
-    file itself (existence, MJCF, joint and site names) is checked by ``env.load_arm``.
+    file itself (existence, MJCF, joint and site names, hinge axes, the task circle's reach
+    and holdability) is checked by ``env.arm.check_arm``.
     """
     a, e = cfg.agent, cfg.env
     for name in ("lr_critic", "lr_actor", "lr_cerebellum", "lr_alpha"):
@@ -281,10 +294,16 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(cfg.checkpoint_every >= 1, "checkpoint_every", cfg.checkpoint_every, "≥ 1")
     _require(cfg.eval_pairs >= 0, "eval_pairs", cfg.eval_pairs, "≥ 0")
     _require(e.episode_steps >= 1, "env.episode_steps", e.episode_steps, "≥ 1")
-    _require(e.radius > 0, "env.radius", e.radius, "a number > 0")
+    _require(e.radius is None or (isinstance(e.radius, (int, float)) and e.radius > 0),
+             "env.radius", e.radius, "a number > 0, or None (computed from the arm's reach)")
     _require(e.threshold > 0, "env.threshold", e.threshold, "a number > 0")
     _require(e.reward_scale > 0, "env.reward_scale", e.reward_scale, "a number > 0")
     _require(e.solver_iterations >= 1, "env.solver_iterations", e.solver_iterations, "≥ 1")
-    _require(len(e.center) == 2, "env.center", e.center, "two numbers (x, y)")
+    _require(e.center is None or len(e.center) == 2, "env.center", e.center,
+             "two numbers (x, y), or None (computed from the arm's reach)")
+    _require(e.elbow_branch in ("auto", "positive", "negative"), "env.elbow_branch",
+             e.elbow_branch, "'auto', 'positive' or 'negative'")
+    _require(isinstance(e.axis_tolerance_deg, (int, float)) and 0 <= e.axis_tolerance_deg <= 30,
+             "env.axis_tolerance_deg", e.axis_tolerance_deg, "0 ≤ degrees ≤ 30")
     _require(cfg.preset in PRESETS, "preset", cfg.preset, str(sorted(PRESETS)))
     return cfg

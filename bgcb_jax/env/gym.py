@@ -49,6 +49,7 @@ class ArmReachEnv(gymnasium.Env):
             raise ValueError(f"render_mode: {render_mode!r} is not supported (None only)")
         self.cfg = cfg if cfg is not None else EnvConfig()
         arm = load_arm(self.cfg)
+        self.cfg = arm.cfg  # the task circle resolved to numbers
         self.model: mujoco.MjModel = arm.mj_model
         self.data = mujoco.MjData(self.model)
         self.geometry = arm.geometry

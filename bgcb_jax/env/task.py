@@ -6,9 +6,12 @@ environment knows nothing of the learner: it maps (state, action) to (state, tra
 Decisions where the paper is silent:
 - The reward r(s_t, a_t) is taken on the state reached by the step (x_{t+1}, v_{t+1}) with the
   command u_t just applied.
-- x is the wrist position from the model's planar kinematics of q (identical to MuJoCo's site
-  position; tested), and v = J(q)·q̇. After ``mj_step`` MuJoCo's ``site_xpos`` still describes
-  the pre-step pose, so kinematics of the new q is the correct x_{t+1}.
+- x is the wrist position from the arm's kinematics of q in the plane's 2-D coordinates
+  (:mod:`bgcb_jax.env.arm`; equal to MuJoCo's site position projected into the plane; tested),
+  and v = J(q)·q̇. After ``mj_step`` MuJoCo's ``site_xpos`` still describes the pre-step pose,
+  so kinematics of the new q is the correct x_{t+1}.
+- The circle O is ``cfg.center`` / ``cfg.radius``; :func:`make_env` binds the config with
+  both resolved to numbers (computed from the arm's reach where they are None).
 - A reset costs no physics call: q from inverse kinematics, q̇ = 0, activation and control 0;
   the next step's forward pass recomputes everything else from those.
 """
@@ -78,7 +81,9 @@ class Env:
 
 
 def make_env(cfg: EnvConfig) -> Env:
-    return Env(cfg=cfg, arm=load_arm(cfg))
+    """Load the arm; ``env.cfg`` is ``cfg`` with the task circle resolved to numbers."""
+    arm = load_arm(cfg)
+    return Env(cfg=arm.cfg, arm=arm)
 
 
 def sample_in_circle(key: jnp.ndarray, center, radius: float) -> jnp.ndarray:
