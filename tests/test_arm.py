@@ -7,6 +7,7 @@ import pytest
 from scipy.optimize import lsq_linear
 
 from bgcb_jax.env import forward_kinematics, inverse_kinematics
+from bgcb_jax.env.arm import circle_grid
 
 FLEXORS = {  # muscle -> joints it flexes (+1) or extends (-1)
     "TRIlong": {"shoulder": -1, "elbow": -1},
@@ -40,15 +41,6 @@ def moment_arms(m, q, h=1e-6):
         lm = d.actuator_length.copy()
         out[:, j] = -(lp - lm) / (2 * h)
     return out
-
-
-def circle_grid(center, radius, n=50):
-    """n points covering the circle: a sunflower spiral (even by area) including the rim."""
-    k = np.arange(n)
-    r = radius * np.sqrt((k + 0.5) / n)
-    r[-1] = radius
-    th = k * np.pi * (3 - np.sqrt(5))
-    return np.asarray(center) + np.stack([r * np.cos(th), r * np.sin(th)], 1)
 
 
 def test_model_compiles_and_is_what_spec_says(env):

@@ -69,6 +69,13 @@ def _mirror_elbow(root):
     _joint(root, "elbow").set("range", "-150 0")
 
 
+def _offset_elbow_reference(root):
+    """The elbow's angle as drawn is 30° (MJCF ``ref``), its range shifted to match: the same
+    arm, elbow angles 30° larger."""
+    _joint(root, "elbow").set("ref", "30")
+    _joint(root, "elbow").set("range", "30 180")
+
+
 def _gravity_along_axes(root):
     root.find("option").set("gravity", "0 0 -9.81")
 
@@ -84,6 +91,7 @@ def arms(tmp_path_factory):
         "too_tilted": _write(tmp, "too_tilted.xml", _tilt_elbow(8.0)),
         "mirrored": _write(tmp, "mirrored.xml", _mirror_elbow),
         "horizontal": _write(tmp, "horizontal.xml", _gravity_along_axes),
+        "offset": _write(tmp, "offset.xml", _offset_elbow_reference),
     }
 
 
@@ -132,10 +140,48 @@ def _p7():
     return params, config_lib.from_dict(meta["config"]).env
 
 
+def _gym_episode(cfg, act, start, target):
+    """One episode of the Gymnasium (MuJoCo C) task: final error, return, wrist path."""
+    from bgcb_jax.env.gym import ArmReachEnv
+
+    g = ArmReachEnv(cfg)
+    obs, info = g.reset(seed=0, options={"start": start, "target": target})
+    ret, path = 0.0, [info["wrist"]]
+    for _ in range(cfg.episode_steps):
+        obs, r, _, trunc, info = g.step(np.asarray(act(obs)))
+        ret += r
+        path.append(info["wrist"])
+    assert trunc and not info["diverged"]
+    return info["distance"], ret, np.stack(path)
+
+
 def test_published_policy_reaches_the_same_on_the_rotated_arm(arms):
-    """P7's policy (the cpu preset, 2.4 M steps), 4 evaluation pairs, on arm9 and on its
-    rotated copy: physics in a rotated world frame differs only by float32 rounding, so the
-    task's rewards, distances and the policy's final errors agree."""
+    """P7's policy (the cpu preset, 2.4 M steps) on 4 evaluation pairs, on arm9 and on its
+    rotated copy, stepped by MuJoCo C (the Gymnasium env: no MJX compile): physics in a
+    rotated world frame differs only by rounding, so the final errors, returns and wrist
+    paths agree. (The same through MJX: the slow test below.)"""
+    pytest.importorskip("gymnasium")
+    from bgcb_jax.agent.losses import deterministic_action
+    from bgcb_jax.training.evaluation import eval_pairs
+
+    params, cfg = _p7()
+    act = jax.jit(lambda o: deterministic_action(params, o))
+    starts, targets = (np.asarray(x, np.float64) for x in eval_pairs(make_env(cfg), 4))
+    out = [[_gym_episode(c, act, s, t) for s, t in zip(starts, targets, strict=True)]
+           for c in (cfg, dataclasses.replace(cfg, model_path=arms["rotated"]))]
+    (err0, ret0, path0), (err1, ret1, path1) = (map(np.asarray, zip(*o, strict=True))
+                                                for o in out)
+    assert np.all(err0 < 0.01), err0  # the policy reaches on its own arm (< 10 mm)
+    np.testing.assert_allclose(err1, err0, atol=1e-4)
+    np.testing.assert_allclose(ret1, ret0, rtol=1e-4)
+    np.testing.assert_allclose(path1, path0, atol=1e-4)
+
+
+@pytest.mark.slow
+def test_published_policy_reaches_the_same_on_the_rotated_arm_in_mjx(arms):
+    """As above through the MJX task and the evaluation protocol (two compiles, minutes on a
+    2-core CPU): float32 physics in a rotated frame, so a closed loop of 500 steps drifts by
+    a fraction of a millimetre, and a threshold crossing may shift by a step."""
     from bgcb_jax.training.evaluation import eval_pairs, evaluate
 
     params, cfg = _p7()
@@ -143,18 +189,31 @@ def test_published_policy_reaches_the_same_on_the_rotated_arm(arms):
     starts, targets = eval_pairs(envs[0], 4)
     res = [evaluate(e, params, starts, targets, record_path=True) for e in envs]
     err = [np.asarray(r.final_error) for r in res]
-    assert np.all(err[0] < 0.01), err[0]  # the policy reaches on its own arm (< 10 mm)
+    assert np.all(err[0] < 0.01), err[0]
     np.testing.assert_allclose(err[1], err[0], atol=5e-4)
-    np.testing.assert_allclose(res[1].ep_return, res[0].ep_return, rtol=1e-3)
+    # the return counts the bonus per step inside δ: a crossing a few steps apart is allowed
+    np.testing.assert_allclose(res[1].ep_return, res[0].ep_return, rtol=1e-3,
+                               atol=3 * cfg.bonus)
     np.testing.assert_allclose(res[1].wrist_path, res[0].wrist_path, atol=1e-3)
-    # At each start: observation (q, q̇, x*, x, x* − x, ‖u‖²) and reward agree.
+
+
+def test_rotated_arm_observes_and_rewards_the_same(env, arms):
+    """The MJX task at the same starts: observation (q, q̇, x*, x, x* − x, ‖u‖²) and reward
+    agree to float32 rounding (the coordinates are the plane's, so no rotation remains)."""
+    from bgcb_jax.training.evaluation import eval_pairs
+
+    envs = [env, make_env(dataclasses.replace(env.cfg, model_path=arms["rotated"]))]
+    starts, targets = eval_pairs(env, 4)
     u = jnp.linspace(0.0, 1.0, 9)
     for p, t in zip(starts, targets, strict=True):
-        s = [reset_to(e, p, t, jax.random.PRNGKey(0)) for e in envs]
-        obs = [observe(e, x.data, x.target) for e, x in zip(envs, s, strict=True)]
-        r = [reward(e, x.data, x.target, u) for e, x in zip(envs, s, strict=True)]
+        obs, rew = [], []
+        for e in envs:
+            s = reset_to(e, p, t, jax.random.PRNGKey(0))
+            d = s.data.replace(qvel=jnp.array([0.8, -1.7]), ctrl=u)  # moving, muscles on
+            obs.append(observe(e, d, s.target))
+            rew.append(reward(e, d, s.target, u))
         np.testing.assert_allclose(obs[1], obs[0], atol=1e-6)
-        np.testing.assert_allclose(r[1], r[0], rtol=1e-6)
+        np.testing.assert_allclose(rew[1], rew[0], rtol=1e-6)
 
 
 # ----------------------------------------------------------------------------- tilted axes
@@ -174,7 +233,7 @@ def test_tilted_elbow_follows_mujoco_kinematics(arms, name):
     qs = _posture_grid(env.arm)
     site = np.stack([_site_2d(m, g, q) for q in qs])
     fk64 = A.forward_kinematics(g, qs, np)
-    fk32 = np.asarray(A.forward_kinematics(g, jnp.asarray(qs, jnp.float32)))
+    fk32 = np.asarray(jax.jit(lambda q: A.forward_kinematics(g, q))(jnp.float32(qs)))
     assert np.abs(fk64 - site).max() < 1e-9
     assert np.abs(fk32 - site).max() < 1e-4  # 0.1 mm
     planar = A.forward_kinematics(g._replace(chain=None), qs, np)
@@ -191,9 +250,30 @@ def test_tilted_elbow_follows_mujoco_kinematics(arms, name):
                                    np.asarray(g.plane[:2]) @ jacp @ qd, atol=1e-9)
     # IK on the circle: MuJoCo puts the wrist back on each point, inside the joint ranges.
     pts = A.circle_grid(env.cfg.center, env.cfg.radius)
-    q = np.asarray(A.inverse_kinematics(g, jnp.asarray(pts, jnp.float32)), np.float64)
+    q = np.asarray(jax.jit(lambda p: A.inverse_kinematics(g, p))(jnp.float32(pts)), np.float64)
     assert np.all((q >= env.arm.joint_range[:, 0]) & (q <= env.arm.joint_range[:, 1]))
     assert max(np.linalg.norm(_site_2d(m, g, qi) - p) for qi, p in zip(q, pts, strict=True)) < 1e-4
+    # The MJX task's observation at a reset: x is the wrist MuJoCo puts at IK(start).
+    s = reset_to(env, jnp.float32(pts[3]), jnp.float32(pts[7]), jax.random.PRNGKey(0))
+    obs = np.asarray(observe(env, s.data, s.target))
+    np.testing.assert_allclose(obs[6:8], _site_2d(m, g, obs[:2].astype(np.float64)), atol=1e-4)
+    np.testing.assert_allclose(obs[6:8], pts[3], atol=1e-4)
+
+
+def test_tilted_arm_in_the_gymnasium_env(arms):
+    """MuJoCo C steps the tilted arm; the env's wrist is MuJoCo's site, projected."""
+    pytest.importorskip("gymnasium")
+    from bgcb_jax.env.gym import ArmReachEnv
+
+    g = ArmReachEnv(EnvConfig(model_path=arms["tilted"]))
+    _, info = g.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        obs, _, _, _, info = g.step(rng.uniform(-1, 1, g.action_space.shape))
+        mujoco.mj_kinematics(g.model, g.data)
+        site = np.asarray(g.geometry.plane[:2]) @ g.data.site("wrist").xpos
+        np.testing.assert_allclose(info["wrist"], site, atol=1e-9)
+        np.testing.assert_allclose(obs[6:8], site, atol=1e-6)
 
 
 def test_tilted_circle_is_holdable_by_bounded_least_squares(arms):
@@ -230,20 +310,29 @@ def test_axis_tilted_beyond_the_tolerance_is_refused(arms, tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- other frames
 
-def test_mirrored_elbow_axis_is_the_same_arm(env, arms):
+@pytest.mark.parametrize("name, scale, shift", [("mirrored", -1.0, 0.0),
+                                                 ("offset", 1.0, math.radians(30))])
+def test_mirrored_or_offset_elbow_is_the_same_arm(env, arms, name, scale, shift):
+    """Elbow angle q2' = scale·q2 + shift: FK, wrist velocity and IK follow, and the computed
+    start posture is still the flexed elbow."""
     g0 = env.arm.geometry
-    chk = A.check_arm(EnvConfig(model_path=arms["mirrored"]))
+    chk = A.check_arm(EnvConfig(model_path=arms[name]))
     g = chk.geometry
-    assert g.elbow_sign == -1.0 and g.branch == 1 and g.chain is None
+    assert g.elbow_sign == scale and g.branch == 1 and g.chain is None
     qs = _posture_grid(env.arm, 5)
-    flip = np.array([1.0, -1.0])
-    np.testing.assert_allclose(A.forward_kinematics(g, qs * flip, np),
+    qs2 = qs * [1.0, scale] + [0.0, shift]
+    qd = np.array([0.4, 0.9])
+    np.testing.assert_allclose(A.forward_kinematics(g, qs2, np),
                                A.forward_kinematics(g0, qs, np), atol=1e-12)
-    np.testing.assert_allclose(A.wrist_velocity(g, qs * flip, flip * [0.4, 0.9], np),
-                               A.wrist_velocity(g0, qs, np.array([0.4, 0.9]), np), atol=1e-12)
+    np.testing.assert_allclose(A.wrist_velocity(g, qs2, qd * [1.0, scale], np),
+                               A.wrist_velocity(g0, qs, qd, np), atol=1e-12)
+    for q, q2 in zip(qs, qs2, strict=True):
+        np.testing.assert_allclose(_site_2d(chk.model, g, q2), _site_2d(env.arm.mj_model, g0, q),
+                                   atol=1e-12)
     pts = A.circle_grid(env.cfg.center, env.cfg.radius)
     np.testing.assert_allclose(A.inverse_kinematics(g, pts, np),
-                               A.inverse_kinematics(g0, pts, np) * flip, atol=1e-12)
+                               A.inverse_kinematics(g0, pts, np) * [1.0, scale] + [0.0, shift],
+                               atol=1e-12)
 
 
 def test_gravity_along_the_hinges_takes_the_upper_arm_as_u(arms):

@@ -515,7 +515,8 @@ def _task_circle(cfg: EnvConfig, m, qadr, dofs, g: Geometry, joint_range: np.nda
         raise ConfigError(
             f"{where} is not holdable against gravity: at its point {_fmt(hold_pts[k])} "
             f"({_posture(cfg, qh[k])}) gravity needs {_fmt(need[k], 2)} N·m, and no muscle "
-            f"activation in [0, 1]^{m.nu} supplies it within {HOLD_TOL} N·m (the muscles span "
+            f"activation in [0, 1]^{m.nu} supplies it within {HOLD_TOL} N·m (one joint at a "
+            f"time the muscles span "
             f"{lo[0]:.2f}…{hi[0]:.2f} N·m at {cfg.shoulder_joint!r}, {lo[1]:.2f}…{hi[1]:.2f} "
             f"N·m at {cfg.elbow_joint!r}); allowed: a circle whose every posture is holdable; "
             f"{hint()}")
