@@ -46,7 +46,8 @@ class EnvConfig:
     axis_tolerance_deg: float = 5.0
     """Largest angle, degrees, between the two hinge axes (world frame, reference posture
     ``qpos0``) for the arm to count as planar. Their mean is the normal n of the plane of
-    motion; the wrist then follows MuJoCo's two-hinge chain, projected into the plane."""
+    motion; axes not exactly parallel make the wrist follow MuJoCo's two-hinge chain,
+    projected into the plane (docs/arms.md)."""
     center: tuple[float, float] | None = (0.177, 0.461)
     """Centre P0 of the task circle O, metres, in the plane's 2-D coordinates (p·u, p·v): v up
     against gravity, u = v × n (arm9: x forward, y up). None: computed, the centre of the

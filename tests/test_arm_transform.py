@@ -296,12 +296,24 @@ def test_tilted_circle_is_holdable_by_bounded_least_squares(arms):
     assert np.abs(cols[0] @ x + passive[0] - far).max() > A.HOLD_TOL
 
 
-def test_axis_tilted_beyond_the_tolerance_is_refused(arms, tmp_path, capsys):
+def test_non_planar_or_degenerate_arms_are_refused(arms, tmp_path, capsys):
     cfg = EnvConfig(model_path=arms["too_tilted"])
     with pytest.raises(ConfigError, match=r"^env\.axis_tolerance_deg: .*'elbow'.* 8\.00° apart"
                                           r".*at most env\.axis_tolerance_deg = 5°"):
         A.check_arm(cfg)
     assert A.check_arm(dataclasses.replace(cfg, axis_tolerance_deg=10.0)).geometry.chain
+    # A wrist site on the elbow's axis leaves no forearm.
+    def no_forearm(root):
+        root.find(".//site[@name='wrist']").set("pos", "0 0 0.01")
+    with pytest.raises(ConfigError, match=r"^env\.wrist_site: 'wrist' lies 0\.00 mm from the "
+                                          r"elbow's anchor .*links of at least 10 mm"):
+        A.check_arm(EnvConfig(model_path=_write(tmp_path, "no_forearm.xml", no_forearm)))
+    # A model MJX cannot simulate (here its implicit integrator).
+    def implicit(root):
+        root.find("option").set("integrator", "implicit")
+    with pytest.raises(ConfigError, match=r"^env\.model_path: .* uses a feature MJX does not "
+                                          r"simulate: .*IMPLICIT"):
+        A.load_arm(EnvConfig(model_path=_write(tmp_path, "implicit.xml", implicit)))
     # The training command refuses it before anything compiles, exit code 2.
     rc = train.main(["--env.model-path", arms["too_tilted"], "--run-dir", str(tmp_path / "r")])
     assert rc == 2 and "env.axis_tolerance_deg" in capsys.readouterr().err

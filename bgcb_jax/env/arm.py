@@ -60,6 +60,8 @@ AUTO_MARGIN_DEG = 5.0
 straight or fully folded elbow, degrees."""
 IK_NEWTON_STEPS = 6
 """Newton steps refining planar IK on the chain (quadratic convergence; 3 reach 1e-12 m)."""
+MIN_LINK = 0.01
+"""Shortest upper arm or forearm (in the plane of motion) taken for a two-link arm, metres."""
 REACH_POINTS, HOLD_POINTS = 50, 20
 """Points of the circle (:func:`circle_grid`) checked for reach and for holdability."""
 
@@ -146,9 +148,14 @@ def load_arm(cfg: EnvConfig) -> Arm:
     """Load and check the model named by ``cfg``; every failure names the config field."""
     c = check_arm(cfg)
     m = c.model
+    try:
+        mjx_model = mjx.put_model(m)
+    except NotImplementedError as e:
+        raise ConfigError(f"env.model_path: {cfg.model_path!r} uses a feature MJX does not "
+                          f"simulate: {e}") from e
     return Arm(
         mj_model=m,
-        mjx_model=mjx.put_model(m),
+        mjx_model=mjx_model,
         qpos_adr=tuple(int(m.jnt_qposadr[j]) for j in c.joint_ids),
         dof_adr=tuple(int(m.jnt_dofadr[j]) for j in c.joint_ids),
         geometry=c.geometry,
@@ -246,6 +253,13 @@ def _read_geometry(cfg: EnvConfig, m: mujoco.MjModel, jids: list[int], sid: int,
     basis = np.stack([u, v])  # (2, 3)
     s, e, w = basis @ s3, basis @ e3, basis @ w3
     u1, u2 = e - s, w - e
+    for field, name, link, what in (("env.elbow_joint", cfg.elbow_joint, u1, "shoulder's"),
+                                    ("env.wrist_site", cfg.wrist_site, u2, "elbow's")):
+        if np.linalg.norm(link) < MIN_LINK:
+            raise ConfigError(
+                f"{field}: {name!r} lies {np.linalg.norm(link) * 1e3:.2f} mm from the {what} "
+                f"anchor in the plane of motion; allowed: a two-link arm, links of at least "
+                f"{MIN_LINK * 1e3:g} mm")
     b1 = float(np.arctan2(u1[1], u1[0]))
     b2 = float(np.arctan2(u2[1], u2[0]) - b1)
     q0 = (float(m.qpos0[m.jnt_qposadr[jids[0]]]), float(m.qpos0[m.jnt_qposadr[jids[1]]]))
