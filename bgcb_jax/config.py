@@ -11,23 +11,41 @@ Configs are never edited after creation; derive variants with :func:`dataclasses
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
+"""The source tree's root when the package runs from a checkout (an editable install too)."""
 DEFAULT_MODEL = "assets/arm9.xml"
+"""The bundled arm: ``assets/`` in the source tree, the package ``bgcb_jax.assets`` in a wheel."""
+
+
+def _bundled(rel: Path) -> Path | None:
+    """``assets/<name>`` inside the installed package ``bgcb_jax.assets``, if it is there."""
+    if len(rel.parts) < 2 or rel.parts[0] != "assets":
+        return None
+    try:
+        root = importlib.resources.files("bgcb_jax.assets")
+    except ModuleNotFoundError:  # a source tree on sys.path: assets/ is no package there
+        return None
+    res = root.joinpath(*rel.parts[1:])
+    return Path(str(res)) if res.is_file() else None
 
 
 def resolve_model_path(path: str) -> Path:
     """An absolute path as given; a relative one from the working directory if it exists
-    there, else from the project root (so configs and checkpoints that name the bundled
-    asset stay valid on any machine)."""
+    there, else from the source tree's root, else (``assets/…``) from the installed package
+    ``bgcb_jax.assets``. So configs and checkpoints that name the bundled ``assets/arm9.xml``
+    stay valid from any directory, in a checkout as in an installed wheel."""
     p = Path(path)
     if p.is_absolute() or p.exists():
         return p
-    return PROJECT_ROOT / p
+    if (PROJECT_ROOT / p).exists():
+        return PROJECT_ROOT / p
+    return _bundled(p) or PROJECT_ROOT / p
 
 
 @dataclass(frozen=True)
@@ -36,7 +54,8 @@ class EnvConfig:
 
     model_path: str = DEFAULT_MODEL
     """MJCF file of the arm. Any planar two-joint arm with muscles can be plugged in here.
-    Relative paths are tried from the working directory, then from the project root."""
+    Relative paths are tried from the working directory, then from the source tree's root,
+    then (``assets/…``) from the installed package ``bgcb_jax.assets``."""
     shoulder_joint: str = "shoulder"
     """Name of the proximal hinge joint in the MJCF."""
     elbow_joint: str = "elbow"
