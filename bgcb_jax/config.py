@@ -78,7 +78,7 @@ class EnvConfig:
     """Weight of the muscle energy ‖u‖² in the reward (eq 33)."""
     bonus: float = 1000.0
     """Reward added per step inside the threshold (−ζ of eq 34). The `cpu` and `gpu` presets
-    use 10 (a departure from the paper, measured in experiments/RESULTS.md)."""
+    use 10 (a departure from the paper, measured in docs/results.md §3)."""
     obs_scaling: bool = False
     """Departure from the paper: feed the network scaled observations (positions relative to
     the circle over its radius, x* − x ×30, velocities ÷10). Off in the `paper` preset."""
@@ -187,8 +187,8 @@ def _paper() -> TrainConfig:
     )
 
 
-# Departures from the paper in `cpu` and `gpu` (each measured in experiments/RESULTS.md,
-# "Accuracy study"): observation scaling, LayerNorm in the critics, κ = 10 so that the
+# Departures from the paper in `cpu` and `gpu` (each measured in docs/results.md §2–§3):
+# observation scaling, LayerNorm in the critics, κ = 10 so that the
 # dopamine proportion ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M at κ = 2000, and a
 # success bonus of 10 instead of 1000 per step (the critic loss stays ≈ 10^4 times smaller and
 # the far-off failures that dominate the mean error become rarer: study S1); and learning rates
@@ -216,7 +216,7 @@ def _gpu() -> TrainConfig:
     # The cpu preset's small agent with a larger budget: one GPU runs it at ≈ 1,400 updates/s
     # (11 k env steps/s on an H100) against ≈ 130–180 on 2 CPU cores. Wider and larger-N agents
     # (N = 2048, 3 × 256, batch 1024: ≈ 1,100 updates/s) plateaued at 40–90 mm where this one
-    # reached millimetres (experiments/RESULTS.md, S3-GPU and S4-GPU). 4 M steps ≈ 6 min.
+    # reached millimetres (docs/results.md §3, S3-GPU and S4-GPU). 4 M steps ≈ 6 min.
     return dataclasses.replace(_cpu(), total_env_steps=4_000_000, iters_per_chunk=2_000,
                                checkpoint_every=5, preset="gpu")
 

@@ -1,14 +1,15 @@
 """The policies behind the README's accuracy claims still score them.
 
-``experiments/results/g1_run`` (G1, the ``gpu`` preset's config on an H100), ``p5_run`` (P5,
-the ``cpu`` preset of session 3 on the 2-core development CPU), ``p7_run`` (P7, the ``cpu``
-preset as it is now, the same CPU) and ``g2_run``/``g3_run`` (G2/G3, ``time_to_accuracy.py
---preset gpu`` on an H200, seeds 0 and 1, stopped below 3 mm) hold each run's last checkpoint
-(policy and meta; the train state is left out) with its config and logs; the ``*.eval.json``
-files named below hold what ``python -m bgcb_jax.eval`` gave for them on that CPU. This
-restores each as the CLI does and re-runs the paper's 20-pair protocol (and, marked slow, the
-1000 pairs). The evaluation is deterministic, but a 500-step closed loop amplifies float
-differences between CPUs, so the comparison allows a little slack.
+``experiments/results/g1_run`` (G1, the ``gpu`` preset's agent at learning rates 3e-4, on an
+H100), ``p5_run`` (P5, the ``cpu`` preset at learning rates 3e-4 on the 2-core development CPU),
+``p7_run`` (P7, the ``cpu`` preset with its learning rates of 1e-3, the same CPU) and
+``g2_run``/``g3_run`` (G2/G3, ``time_to_accuracy.py --preset gpu`` on an H200, seeds 0 and 1,
+stopped below 3 mm) hold each run's last checkpoint (policy and meta; the train state is left
+out) with its config and logs; the ``*.eval.json`` files named below hold what ``python -m
+bgcb_jax.eval`` gave for them on that CPU (docs/results.md). This restores each as the CLI
+does and re-runs the paper's 20-pair protocol (and, marked slow, the 1000 pairs). The
+evaluation is deterministic, but a 500-step closed loop amplifies float differences between
+CPUs, so the comparison allows a little slack.
 """
 
 import json
@@ -24,7 +25,7 @@ PUBLISHED = {
     "G1": ("g1_run", "gpu_small.eval.json", (48, 1_536_000)),
     "G2": ("g2_run", "g2.eval.json", (64, 2_048_000)),
     "G3": ("g3_run", "g3.eval.json", (78, 2_496_000)),
-    "P5": ("p5_run", "cpu_preset_s3.eval.json", (148, 2_368_000)),
+    "P5": ("p5_run", "p5.eval.json", (148, 2_368_000)),
     "P7": ("p7_run", "cpu_lr_seed0.eval.json", (150, 2_400_000)),
 }
 RUN = RESULTS / PUBLISHED["G1"][0]

@@ -42,7 +42,7 @@ def test_batched_hparams_variant_major_with_config_defaults():
 
 
 def test_plot_sweep_overlays_committed_sweeps_against_updates(tmp_path):
-    """Two recorded sweeps of different N on one updates axis (the Session-4 N figure)."""
+    """Two recorded sweeps of different N on one updates axis (docs/results.md, replay ratio)."""
     import json
 
     import plot_sweep
