@@ -1,0 +1,121 @@
+"""The documents point at things that exist: design.md's equation table names functions the
+code defines and covers every equation of the paper; the files, figures and result data that
+README.md and docs/*.md name are in the repository."""
+
+from __future__ import annotations
+
+import ast
+import fnmatch
+import itertools
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DESIGN = ROOT / "docs" / "design.md"
+RESULTS_DIR = ROOT / "experiments" / "results"
+MODULE_ALIASES = {"losses": "bgcb_jax/agent/losses.py", "update": "bgcb_jax/agent/update.py",
+                  "task": "bgcb_jax/env/task.py"}
+PAPER_EQUATIONS = range(1, 35)
+# File names results.md uses for what every run directory or remote run holds, not data files.
+GENERIC = {"NAME.env.txt", "NAME.log", "metrics.jsonl", "timing.jsonl", "config.json",
+           "results.json", "*.eval.json"}
+
+
+def _defined(path: Path) -> set[str]:
+    """Top-level functions, classes and assignments of a module, and Class.method names."""
+    names: set[str] = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            names.add(node.name)
+            if isinstance(node, ast.ClassDef):
+                names |= {f"{node.name}.{n.name}" for n in node.body
+                          if isinstance(n, ast.FunctionDef)}
+        elif isinstance(node, ast.Assign):
+            names |= {t.id for t in node.targets if isinstance(t, ast.Name)}
+    return names
+
+
+def _equation_rows() -> list[tuple[str, str]]:
+    """(eq column, where column) of design.md's equation table."""
+    rows = []
+    for line in DESIGN.read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("|") and len(cells) >= 3 and re.fullmatch(r"[\d, –]+", cells[0]):
+            rows.append((cells[0], cells[-1]))
+    return rows
+
+
+def _markdown(path: Path) -> str:
+    return re.sub(r"```.*?```", "", path.read_text(), flags=re.S)  # code blocks are examples
+
+
+def _docs() -> list[Path]:
+    return [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+def test_design_table_covers_every_equation_of_the_paper():
+    covered = set()
+    for eqs, _ in _equation_rows():
+        for part in eqs.split(","):
+            a, _, b = part.strip().partition("–")
+            covered |= set(range(int(a), int(b or a) + 1))
+    assert covered == set(PAPER_EQUATIONS)
+
+
+def test_design_table_names_functions_the_code_defines():
+    checked = 0
+    for _, where in _equation_rows():
+        for token in re.findall(r"`([^`]+)`", where):
+            m = re.fullmatch(r"([\w/]+\.py):([\w.]+)", token)
+            if m:
+                path, name = ROOT / m.group(1), m.group(2)
+            elif (m := re.fullmatch(r"(\w+)\.([\w.]+)", token)) and m.group(1) in MODULE_ALIASES:
+                path, name = ROOT / MODULE_ALIASES[m.group(1)], m.group(2)
+            else:
+                continue
+            assert path.is_file(), token
+            assert name in _defined(path), f"{token}: {name} is not defined in {path.name}"
+            checked += 1
+    assert checked >= 30
+
+
+@pytest.mark.parametrize("doc", _docs(), ids=lambda p: p.name)
+def test_named_repository_files_exist(doc):
+    text = _markdown(doc)
+    for token in re.findall(r"`([^`\s]+)`", text):
+        token = token.rstrip(".,;:")
+        if re.match(r"(bgcb_jax|experiments|tests|assets)/[\w./-]+\.\w+$", token) or (
+                token.startswith("docs/") and token.endswith(".png")):
+            if "*" in token or "{" in token:
+                continue
+            assert (ROOT / token.split(":")[0]).exists(), f"{doc.name} names {token}"
+    for target in re.findall(r"\]\(([^)#]+\.png)\)", text):  # embedded and linked figures
+        assert (doc.parent / target).is_file(), f"{doc.name} shows {target}"
+
+
+def _expand(pattern: str) -> list[str]:
+    m = re.search(r"\{([^}]*)\}", pattern)
+    if not m:
+        return [pattern]
+    return list(itertools.chain.from_iterable(
+        _expand(pattern[:m.start()] + option + pattern[m.end():])
+        for option in m.group(1).split(",")))
+
+
+def test_result_data_named_in_results_md_exists():
+    files = [p.relative_to(RESULTS_DIR).as_posix() for p in RESULTS_DIR.rglob("*") if p.is_file()]
+    text = _markdown(ROOT / "docs" / "results.md")
+    named = 0
+    for token in re.findall(r"`([^`\s]+)`", text):
+        token = token.replace("experiments/results/", "")
+        if not re.search(r"(_run/|\.(json|jsonl|csv|log|txt|\*)$|\})", token):
+            continue
+        if token.startswith(("experiments/", "bgcb_jax/", "runs/", "/")) or token in GENERIC:
+            continue
+        for pattern in _expand(token):
+            hit = [f for f in files if f.startswith(pattern) or fnmatch.fnmatch(f, pattern)]
+            assert hit, f"docs/results.md names {pattern}, not in experiments/results"
+            named += 1
+    assert named >= 40
