@@ -119,3 +119,18 @@ def test_result_data_named_in_results_md_exists():
             assert hit, f"docs/results.md names {pattern}, not in experiments/results"
             named += 1
     assert named >= 40
+
+
+def test_readme_opens_with_the_two_commands_and_ci_runs_its_test_command():
+    """README's first block: set up and train, then the tests; .ci/run runs the same test
+    command inside the same fresh .venv."""
+    readme = (ROOT / "README.md").read_text()
+    block = re.search(r"```bash\n(.*?)```", readme, flags=re.S)
+    assert block and readme[:block.start()].strip() == "# bgcb_jax"
+    setup, tests = block.group(1).strip().splitlines()
+    assert setup.startswith("python3 -m venv .venv && .venv/bin/pip install -e '.[test]'")
+    assert setup.endswith("&& .venv/bin/python -m bgcb_jax.train")
+    assert tests == ".venv/bin/python -m pytest -q"
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert "python3 -m venv .venv" in ci and ". .venv/bin/activate" in ci
+    assert ci.index(". .venv/bin/activate") < ci.index("python -m pytest -q")
