@@ -11,13 +11,28 @@ Configs are never edited after creation; derive variants with :func:`dataclasses
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
+"""The source tree's root when the package runs from a checkout (an editable install too)."""
 DEFAULT_MODEL = "assets/arm9.xml"
+"""The bundled arm: ``assets/`` in the source tree, the package ``bgcb_jax.assets`` in a wheel."""
+
+
+def _bundled(rel: Path) -> Path | None:
+    """``assets/<name>`` inside the installed package ``bgcb_jax.assets``, if it is there."""
+    if len(rel.parts) < 2 or rel.parts[0] != "assets":
+        return None
+    try:
+        root = importlib.resources.files("bgcb_jax.assets")
+    except ModuleNotFoundError:  # a source tree on sys.path: assets/ is no package there
+        return None
+    res = root.joinpath(*rel.parts[1:])
+    return Path(str(res)) if res.is_file() else None
 
 
 def hparam(default: float) -> Any:
@@ -28,12 +43,15 @@ def hparam(default: float) -> Any:
 
 def resolve_model_path(path: str) -> Path:
     """An absolute path as given; a relative one from the working directory if it exists
-    there, else from the project root (so configs and checkpoints that name the bundled
-    asset stay valid on any machine)."""
+    there, else from the source tree's root, else (``assets/…``) from the installed package
+    ``bgcb_jax.assets``. So configs and checkpoints that name the bundled ``assets/arm9.xml``
+    stay valid from any directory, in a checkout as in an installed wheel."""
     p = Path(path)
     if p.is_absolute() or p.exists():
         return p
-    return PROJECT_ROOT / p
+    if (PROJECT_ROOT / p).exists():
+        return PROJECT_ROOT / p
+    return _bundled(p) or PROJECT_ROOT / p
 
 
 @dataclass(frozen=True)
@@ -42,7 +60,8 @@ class EnvConfig:
 
     model_path: str = DEFAULT_MODEL
     """MJCF file of the arm. Any planar two-joint arm with muscles can be plugged in here.
-    Relative paths are tried from the working directory, then from the project root."""
+    Relative paths are tried from the working directory, then from the source tree's root,
+    then (``assets/…``) from the installed package ``bgcb_jax.assets``."""
     shoulder_joint: str = "shoulder"
     """Name of the proximal hinge joint in the MJCF."""
     elbow_joint: str = "elbow"
@@ -78,7 +97,7 @@ class EnvConfig:
     """Weight of the muscle energy ‖u‖² in the reward (eq 33)."""
     bonus: float = hparam(1000.0)
     """Reward added per step inside the threshold (−ζ of eq 34). The `cpu` and `gpu` presets
-    use 10 (a departure from the paper, measured in experiments/RESULTS.md)."""
+    use 10 (a departure from the paper, measured in docs/results.md §3)."""
     obs_scaling: bool = False
     """Departure from the paper: feed the network scaled observations (positions relative to
     the circle over its radius, x* − x ×30, velocities ÷10). Off in the `paper` preset."""
@@ -199,8 +218,8 @@ def _paper() -> TrainConfig:
     )
 
 
-# Departures from the paper in `cpu` and `gpu` (each measured in experiments/RESULTS.md,
-# "Accuracy study"): observation scaling, LayerNorm in the critics, κ = 10 so that the
+# Departures from the paper in `cpu` and `gpu` (each measured in docs/results.md §2–§3):
+# observation scaling, LayerNorm in the critics, κ = 10 so that the
 # dopamine proportion ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M at κ = 2000, and a
 # success bonus of 10 instead of 1000 per step (the critic loss stays ≈ 10^4 times smaller and
 # the far-off failures that dominate the mean error become rarer: study S1); and learning rates
@@ -228,7 +247,7 @@ def _gpu() -> TrainConfig:
     # The cpu preset's small agent with a larger budget: one GPU runs it at ≈ 1,400 updates/s
     # (11 k env steps/s on an H100) against ≈ 130–180 on 2 CPU cores. Wider and larger-N agents
     # (N = 2048, 3 × 256, batch 1024: ≈ 1,100 updates/s) plateaued at 40–90 mm where this one
-    # reached millimetres (experiments/RESULTS.md, S3-GPU and S4-GPU). 4 M steps ≈ 6 min.
+    # reached millimetres (docs/results.md §3, S3-GPU and S4-GPU). 4 M steps ≈ 6 min.
     return dataclasses.replace(_cpu(), total_env_steps=4_000_000, iters_per_chunk=2_000,
                                checkpoint_every=5, preset="gpu")
 
