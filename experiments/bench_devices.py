@@ -9,30 +9,49 @@ first (the first holds the compile): env steps/s, updates/s and the scaling effi
 evaluation pairs) are compared at equal env steps, against the seed-to-seed spread of a second
 1-device run with seed + 1 (``--no-spread`` skips it).
 
-    python experiments/bench_devices.py --preset gpu --chunks 30 --out bench_devices
+Every option of ``python -m bgcb_jax.train`` sets the config (``--preset``, ``--num-envs``,
+``--iters-per-chunk``, ``--seed``, ...) but its budget: ``--chunks`` sets ``total_env_steps``
+and ``checkpoint_every``.
+
+    python -m experiments.bench_devices --preset gpu --chunks 30 --out bench_devices
     XLA_FLAGS=--xla_force_host_platform_device_count=2 JAX_PLATFORMS=cpu \\
-        python experiments/bench_devices.py --preset cpu --num-envs 16 --chunks 3 \\
+        python -m experiments.bench_devices --preset cpu --num-envs 16 --chunks 3 \\
         --iters-per-chunk 100 --learning-starts 64
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import shutil
 import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
 
 from bgcb_jax import config as config_lib
+from bgcb_jax.config import ConfigError
 from bgcb_jax.training import runner
+from experiments.common import Train, cli, hardware, parse
 
-try:  # run as a script (experiments/ on sys.path) or as a module
-    from bench_env import hardware
-except ImportError:  # pragma: no cover
-    from experiments.bench_env import hardware
+
+@dataclass(frozen=True)
+class BenchDevicesArgs:
+    """Options of ``python -m experiments.bench_devices``."""
+
+    train: Train = field(default_factory=lambda: config_lib.preset("gpu"))
+    """The config every run trains (the train command's options; the budget is --chunks)."""
+    devices: tuple[int, ...] | None = None
+    """Device counts to compare (default: 1 and all)."""
+    chunks: int = 20
+    """Chunks per run."""
+    spread: bool = True
+    """Also run 1 device with seed + 1, for the seed-to-seed spread (``--no-spread`` skips)."""
+    work_dir: str | None = None
+    """Run directories (default: a temporary directory, removed at the end)."""
+    out: str | None = None
+    """Write OUT.json and OUT.txt."""
 
 
 def read_run(run_dir: Path) -> dict:
@@ -61,25 +80,10 @@ def curve_gap(a: list, b: list) -> float:
     return max(abs(x - y) for x, y in pairs) if pairs else float("nan")
 
 
-def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--preset", default="gpu", choices=sorted(config_lib.PRESETS))
-    p.add_argument("--devices", type=int, nargs="+", default=None,
-                   help="device counts to compare (default: 1 and all)")
-    p.add_argument("--chunks", type=int, default=20)
-    p.add_argument("--iters-per-chunk", type=int, default=None)
-    p.add_argument("--num-envs", type=int, default=None)
-    p.add_argument("--learning-starts", type=int, default=None)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--no-spread", action="store_true", help="skip the seed + 1 run")
-    p.add_argument("--work-dir", default=None, help="run directories (default: a temp dir)")
-    p.add_argument("--out", default=None, help="write OUT.json and OUT.txt")
-    a = p.parse_args(argv)
-
-    cfg = config_lib.preset(a.preset)
-    over = {k: v for k, v in (("iters_per_chunk", a.iters_per_chunk), ("num_envs", a.num_envs),
-                              ("learning_starts", a.learning_starts)) if v is not None}
-    cfg = dataclasses.replace(cfg, seed=a.seed, **over)
+def main(argv: list[str] | None = None) -> dict:
+    a = parse(BenchDevicesArgs, argv, "python -m experiments.bench_devices", __doc__,
+              preset="gpu")
+    cfg = a.train
     cfg = dataclasses.replace(cfg, total_env_steps=a.chunks * cfg.iters_per_chunk * cfg.num_envs,
                               checkpoint_every=a.chunks)
     config_lib.validate(cfg)
@@ -87,10 +91,10 @@ def main(argv=None) -> dict:
     counts = a.devices or sorted({1, n_all})
     bad = [k for k in counts if not 1 <= k <= n_all]
     if bad:
-        raise SystemExit(f"--devices: {bad} not in 1..{n_all} (the visible devices)")
+        raise ConfigError(f"devices: got {bad}; allowed: 1..{n_all} (the visible devices)")
 
     work = Path(a.work_dir or tempfile.mkdtemp(prefix="bench_devices_"))
-    runs = [(k, cfg.seed) for k in counts] + ([] if a.no_spread else [(1, cfg.seed + 1)])
+    runs = [(k, cfg.seed) for k in counts] + ([(1, cfg.seed + 1)] if a.spread else [])
     res = []
     for k, seed in runs:
         d = work / f"dev{k}_seed{seed}"
@@ -107,7 +111,7 @@ def main(argv=None) -> dict:
         r["curve_gap_mm_vs_1dev"] = curve_gap(r["eval_error_mm"], base["eval_error_mm"])
     hw = hardware()
     lines = [f"hardware: {n_all} × {hw['jax_device']} ({hw['jax_platform']}), host {hw['cpu']}, "
-             f"{hw['cores']} cores; JAX {hw['jax']}; preset {a.preset}: N = {cfg.num_envs}, "
+             f"{hw['cores']} cores; JAX {hw['jax']}; preset {cfg.preset}: N = {cfg.num_envs}, "
              f"n_g = {cfg.updates_per_iter}, batch {cfg.agent.batch_size} (global), "
              f"{a.chunks} chunks of {cfg.iters_per_chunk} iterations",
              "",
@@ -124,7 +128,7 @@ def main(argv=None) -> dict:
     text = "\n".join(lines)
     print(text)
     out = {"hardware": hw, "config": config_lib.to_dict(cfg), "runs": res,
-           "spread_gap_mm": None if a.no_spread else res[-1]["curve_gap_mm_vs_1dev"]}
+           "spread_gap_mm": res[-1]["curve_gap_mm_vs_1dev"] if a.spread else None}
     if a.out:
         Path(a.out).with_suffix(".json").write_text(json.dumps(out, indent=1))
         Path(a.out).with_suffix(".txt").write_text(text + "\n")
@@ -134,4 +138,4 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    cli(main)

@@ -16,56 +16,44 @@ Each configuration is timed ``--reps`` times, the two backends' repetitions inte
 both see the same machine load; the table gives the best and the median, and the header the
 load average (other processes on a small machine move these numbers a lot).
 
-    python experiments/bench_env.py                      # CPU sizes (and GPU sizes on a GPU)
-    python experiments/bench_env.py --sizes 1 64 --steps 200 --out results.json
+    python -m experiments.bench_env                      # CPU sizes (GPU sizes on a GPU)
+    python -m experiments.bench_env --sizes 1 64 --steps 200 --out results.json
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import platform
 import statistics
 import time
-from datetime import date
+from dataclasses import asdict, dataclass, field
 
 import jax
-import mujoco
-import mujoco.rollout
-import numpy as np
 
 from bgcb_jax.config import EnvConfig
 from bgcb_jax.env import make_env, reset_batch, step_batch
+from experiments.common import cli, hardware, parse, prepare_c
 
 CPU_SIZES = (1, 64, 256, 1024)
 GPU_SIZES = (1024, 4096, 16384, 65536)
 
 
-def cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+@dataclass(frozen=True)
+class BenchEnvArgs:
+    """Options of ``python -m experiments.bench_env``."""
 
-
-def hardware() -> dict:
-    dev = jax.devices()[0]
-    return {
-        "cpu": cpu_name(),
-        "cores": os.cpu_count(),
-        "jax_platform": dev.platform,
-        "jax_device": dev.device_kind,
-        "jax": jax.__version__,
-        "mujoco": mujoco.__version__,
-        "python": platform.python_version(),
-        "date": date.today().isoformat(),
-        "loadavg_start": round(os.getloadavg()[0], 2),
-    }
+    sizes: tuple[int, ...] | None = None
+    """Batch sizes N (default: the CPU sizes, or the GPU sizes on a GPU)."""
+    steps: int = 500
+    """Steps per environment."""
+    reps: int = 5
+    """Timed repetitions per configuration."""
+    threads: int = field(default_factory=lambda: os.cpu_count() or 1)
+    """MuJoCo C rollout threads (default: all cores)."""
+    c_chunk: int = 1024
+    """Environments per MuJoCo C rollout call."""
+    out: str | None = None
+    """Write rows and hardware to this JSON file."""
 
 
 def _time(fn) -> float:
@@ -100,38 +88,6 @@ def prepare_mjx(env, n: int, steps: int, seed: int = 0):
     return run, compile_s
 
 
-def prepare_c(env, n: int, steps: int, nthread: int, chunk: int, seed: int = 0):
-    """Return a runner for n × steps MuJoCo C steps (rollout in chunks), warmed up once."""
-    m = env.arm.mj_model
-    rng = np.random.default_rng(seed)
-    b = min(n, chunk)
-    # Initial states: the reset's own starts (IK of points in the circle), zero velocity.
-    state = reset_batch(env, jax.random.PRNGKey(seed), b)
-    qpos = np.asarray(state.data.qpos, np.float64)
-    d = mujoco.MjData(m)
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    x0 = np.empty((b, mujoco.mj_stateSize(m, spec)))
-    for i in range(b):
-        mujoco.mj_resetData(m, d)
-        d.qpos[:] = qpos[i]
-        mujoco.mj_getState(m, d, x0[i], spec)
-    ctrl = rng.uniform(0.0, 1.0, (b, steps, m.nu))
-    datas = [mujoco.MjData(m) for _ in range(nthread)]
-    out = np.empty((b, steps, x0.shape[1]))
-    sens = np.empty((b, steps, m.nsensordata))
-    n_chunks, rest = divmod(n, b)
-    assert rest == 0, f"N = {n} must be a multiple of the chunk {b}"
-
-    def run():
-        for _ in range(n_chunks):
-            mujoco.rollout.rollout(m, datas, x0, ctrl, state=out, sensordata=sens,
-                                   persistent_pool=True)
-
-    run()  # warm-up: thread pool, page-in
-    assert np.all(np.isfinite(out[:, -1])), "MuJoCo C rollout diverged"
-    return run
-
-
 def table(rows: list[dict], hw: dict) -> str:
     lines = [
         f"Hardware: {hw['cpu']}, {hw['cores']} cores; JAX {hw['jax']} on "
@@ -150,19 +106,8 @@ def table(rows: list[dict], hw: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> list[dict]:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--sizes", type=int, nargs="+", default=None,
-                   help="batch sizes N (default: CPU sizes, plus GPU sizes on a GPU)")
-    p.add_argument("--steps", type=int, default=500, help="steps per environment")
-    p.add_argument("--reps", type=int, default=5, help="timed repetitions per config")
-    p.add_argument("--threads", type=int, default=os.cpu_count(),
-                   help="MuJoCo C rollout threads (default: all cores)")
-    p.add_argument("--c-chunk", type=int, default=1024,
-                   help="environments per MuJoCo C rollout call")
-    p.add_argument("--out", default=None, help="write rows and hardware to this JSON file")
-    args = p.parse_args(argv)
-
+def main(argv: list[str] | None = None) -> list[dict]:
+    args = parse(BenchEnvArgs, argv, "python -m experiments.bench_env", __doc__)
     hw = hardware()
     if args.sizes is None:
         sizes = list(GPU_SIZES) if hw["jax_platform"] == "gpu" else list(CPU_SIZES)
@@ -193,9 +138,9 @@ def main(argv=None) -> list[dict]:
     print(table(rows, hw))
     if args.out:
         with open(args.out, "w") as f:
-            json.dump({"hardware": hw, "args": vars(args), "rows": rows}, f, indent=2)
+            json.dump({"hardware": hw, "args": asdict(args), "rows": rows}, f, indent=2)
     return rows
 
 
 if __name__ == "__main__":
-    main()
+    cli(main)

@@ -1,39 +1,44 @@
 """Training-loop throughput: environment steps/s and gradient updates/s of the learner chunk.
 
 For each number of environments N, the jitted learner chunk ``make_chunk(cfg, env,
-with_eval=False)`` (``--iters`` iterations under ``jax.lax.scan``; each iteration steps all N
-environments, inserts N transitions and runs n_g updates) is timed on a state from
+with_eval=False)`` (``--iters-per-chunk`` iterations under ``jax.lax.scan``; each iteration
+steps all N environments, inserts N transitions and runs n_g updates) is timed on a state from
 ``init_state`` with ``learning_starts = 0`` and a replay buffer pre-filled with ``4·batch``
 random transitions, so every timed iteration updates. The first call compiles and is not
-timed ("compile s" is compile plus that first call); each timed call ends with
-``block_until_ready``; the best of ``--reps`` calls is reported, with the median. The agent is
-the ``paper`` preset's (3 × 256 networks, batch 256, n_g = 1, DAER, cerebellum) unless
-``--n-g`` / ``--batch`` / ``--hidden`` / ``--no-daer`` / ``--no-cerebellum`` say otherwise.
-The update count is read back from the state (``agent.num_updates``) and checked to be
-``iters × n_g`` per call.
+timed ("compile s" is compile plus that first call); the ``--reps`` timed calls then run
+through :func:`bgcb_jax.training.runner.chunk_loop`, each chunk ending with
+``block_until_ready`` on state and metrics, and a call's time is the difference of the loop's
+``elapsed`` between chunks: besides the chunk it holds only the loop's own host work (one
+``device_get`` of the chunk's scalar metrics and a list append), microseconds against the
+tens of milliseconds or more of a chunk. The best of ``--reps`` calls is reported, with the
+median. The agent is the ``paper`` preset's (3 × 256 networks, batch 256, n_g = 1, DAER,
+cerebellum) unless the train command's options say otherwise (``--updates-per-iter``,
+``--agent.batch-size``, ``--agent.hidden``, ``--agent.no-use-daer``,
+``--agent.no-use-cerebellum``, ...); ``--sizes`` sets ``num_envs``. The update count is read
+back from the state (``agent.num_updates``) and checked to be ``iters × n_g`` per call.
 
 In the same run, for reference:
 
-- MuJoCo C physics alone on all cores: ``mujoco.rollout`` as in ``bench_env.py`` (1024
+- MuJoCo C physics alone on all cores: ``mujoco.rollout`` as in ``bench_env`` (1024
   environments × 500 steps, open-loop random controls), no learning at all;
-- when ``stable_baselines3`` is importable, SB3 SAC at the paper's settings (2 × 256, lr 3e-4,
-  batch 256, γ 0.99, τ 0.005, 1 update per step, automatic α with target −9, buffer 10⁶) on the
-  Gymnasium version of the task (``bgcb_jax/ArmReach-v0``, MuJoCo C, one environment):
-  ``--sb3-starts`` random steps, then ``--sb3-steps`` learning steps, timed apart; torch on
-  ``--sb3-threads`` threads (default 1).
+- when ``stable_baselines3`` is importable, SB3 SAC at the paper's settings
+  (:func:`experiments.common.sb3_sac`: 2 × 256, lr 3e-4, batch 256, γ 0.99, τ 0.005, 1 update
+  per step, automatic α with target −9, buffer 10⁶) on the Gymnasium version of the task
+  (``bgcb_jax/ArmReach-v0``, MuJoCo C, one environment): ``--sb3-starts`` random steps, then
+  ``--sb3-steps`` learning steps, timed apart; torch on ``--sb3-threads`` threads (default 1).
 
-    python experiments/bench_train.py                  # CPU sizes, or GPU sizes on a GPU
-    python experiments/bench_train.py --sizes 1 16 --iters 20 --out bench_train.json
+    python -m experiments.bench_train                  # CPU sizes, or GPU sizes on a GPU
+    python -m experiments.bench_train --sizes 1 16 --iters-per-chunk 20 --out bench_train.json
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
 import statistics
 import time
+from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
@@ -41,29 +46,55 @@ import numpy as np
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.agent import replay
+from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
 from bgcb_jax.training.learner import init_state, make_chunk
-
-try:  # run as a script (experiments/ on sys.path) or as a module
-    from bench_env import hardware, prepare_c
-except ImportError:  # pragma: no cover
-    from experiments.bench_env import hardware, prepare_c
+from bgcb_jax.training.runner import chunk_loop
+from experiments.common import Train, cli, hardware, parse, prepare_c, sb3_sac
 
 CPU_SIZES = (1, 16, 256)
 GPU_SIZES = (256, 4096, 16384, 65536)
 
 
-def learner_config(n: int, iters: int, n_g: int, batch: int, hidden: int,
-                   buffer_size: int, daer: bool = True,
-                   cerebellum: bool = True) -> config_lib.TrainConfig:
-    cfg = config_lib.preset("paper")
-    agent = dataclasses.replace(cfg.agent, batch_size=batch, hidden=hidden,
-                                buffer_size=buffer_size,
-                                recent_size=min(cfg.agent.recent_size, buffer_size),
-                                use_daer=daer, use_cerebellum=cerebellum)
-    cfg = dataclasses.replace(cfg, agent=agent, num_envs=n, updates_per_iter=n_g,
-                              learning_starts=0, iters_per_chunk=iters,
-                              total_env_steps=max(n * iters, cfg.total_env_steps))
+def bench_defaults(cfg: config_lib.TrainConfig) -> config_lib.TrainConfig:
+    """The preset with every iteration updating (``learning_starts = 0``) and the timed chunk
+    of 200 iterations on a GPU, 30 elsewhere."""
+    return dataclasses.replace(cfg, learning_starts=0,
+                               iters_per_chunk=200 if jax.default_backend() == "gpu" else 30)
+
+
+@dataclass(frozen=True)
+class BenchTrainArgs:
+    """Options of ``python -m experiments.bench_train``."""
+
+    train: Train = field(default_factory=lambda: bench_defaults(config_lib.preset("paper")))
+    """The learner timed (the train command's options; default the ``paper`` preset with
+    ``learning_starts = 0`` and 30 iterations per chunk, 200 on a GPU)."""
+    sizes: tuple[int, ...] | None = None
+    """Numbers of environments N (default: 1 16 256 on CPU, 256 4096 16384 65536 on GPU)."""
+    reps: int = 3
+    """Timed chunk calls per size."""
+    c: bool = True
+    """The MuJoCo C row (``--no-c`` skips it)."""
+    threads: int = field(default_factory=lambda: os.cpu_count() or 1)
+    """MuJoCo C rollout threads (default: all cores)."""
+    sb3: bool = True
+    """The SB3 row (``--no-sb3`` skips it)."""
+    sb3_steps: int = 2000
+    """SB3 learning steps timed."""
+    sb3_starts: int = 1000
+    """SB3 random steps first."""
+    sb3_threads: int = 1
+    """Torch threads for SB3 (default 1: its 2 × 256 networks at batch 256 gain little from
+    more, and on a shared small machine 2 threads ran 7× slower than 1)."""
+    out: str | None = None
+    """Write rows and hardware to this JSON file."""
+
+
+def learner_config(base: config_lib.TrainConfig, n: int) -> config_lib.TrainConfig:
+    """``base`` with N = n environments and a budget of at least one chunk."""
+    cfg = dataclasses.replace(base, num_envs=n, total_env_steps=max(
+        n * base.iters_per_chunk, base.total_env_steps))
     return config_lib.validate(cfg)
 
 
@@ -82,9 +113,9 @@ def prefill(state, rows: int, obs_dim: int, act_dim: int, seed: int = 1):
     return state.replace(buffer=buf, inserted=state.inserted + rows)
 
 
-def bench_learner(n: int, args, seed: int = 0) -> dict:
-    cfg = learner_config(n, args.iters, args.n_g, args.batch, args.hidden, args.buffer_size,
-                         not args.no_daer, not args.no_cerebellum)
+def bench_learner(base: config_lib.TrainConfig, n: int, reps: int, seed: int = 0) -> dict:
+    cfg = learner_config(base, n)
+    iters, n_g, a = cfg.iters_per_chunk, cfg.updates_per_iter, cfg.agent
     env = make_env(cfg.env)
     state = jax.jit(lambda k: init_state(cfg, env, k))(jax.random.PRNGKey(seed))
     state = jax.jit(lambda s: prefill(s, 4 * cfg.agent.batch_size, env.obs_dim,
@@ -95,27 +126,29 @@ def bench_learner(n: int, args, seed: int = 0) -> dict:
     jax.block_until_ready(state)
     compile_s = time.perf_counter() - t0
     u0 = int(state.agent.num_updates)
-    times = []
-    for _ in range(args.reps):
-        t0 = time.perf_counter()
-        state, m = chunk(state)
-        jax.block_until_ready((state, m))
-        times.append(time.perf_counter() - t0)
-    updates = (int(state.agent.num_updates) - u0) / args.reps
-    expect = args.iters * args.n_g
+    ends = [0.0]
+
+    def ready(c, state, m):
+        return jax.device_get(jax.block_until_ready((state, m))[1])
+
+    state, _, m = chunk_loop(chunk, state, reps, to_row=ready,
+                             on_chunk=lambda c, state, m, elapsed: ends.append(elapsed))
+    times = list(np.diff(ends))
+    updates = (int(state.agent.num_updates) - u0) / reps
+    expect = iters * n_g
     if updates != expect:
         print(f"  warning: {updates:g} updates per call, expected {expect}", flush=True)
-    steps = n * args.iters
+    steps = n * iters
     best, med = min(times), statistics.median(times)
-    off = [name for name, flag in (("DAER", args.no_daer), ("cerebellum", args.no_cerebellum))
-           if flag]
+    off = [name for name, on in (("DAER", a.use_daer), ("cerebellum", a.use_cerebellum))
+           if not on]
     what = f", no {' / '.join(off)}" if off else ""
     return {
         "system": f"bgcb_jax learner chunk ({jax.devices()[0].platform}{what})", "n": n,
-        "n_g": args.n_g, "batch": args.batch, "hidden": args.hidden, "iters": args.iters,
+        "n_g": n_g, "batch": a.batch_size, "hidden": a.hidden, "iters": iters,
         "steps_per_s": steps / best, "steps_per_s_median": steps / med,
         "updates_per_s": updates / best, "updates_per_s_median": updates / med,
-        "ms_per_iter": 1e3 * best / args.iters, "compile_s": compile_s, "times": times,
+        "ms_per_iter": 1e3 * best / iters, "compile_s": compile_s, "times": times,
         "skipped_updates": int(state.agent.skipped_updates),
         "finite": bool(np.isfinite(float(m["critic_loss"]))),
     }
@@ -141,13 +174,11 @@ def bench_mujoco_c(threads: int, n: int = 1024, steps: int = 500, reps: int = 3)
 def bench_sb3(steps: int, starts: int, threads: int, seed: int = 0) -> dict | str:
     """SB3 SAC at the paper's settings; a string saying why when it cannot run."""
     try:
-        import gymnasium
         import stable_baselines3
         import torch
-        from stable_baselines3 import SAC
         from stable_baselines3.common.callbacks import BaseCallback
 
-        import bgcb_jax.env.gym  # noqa: F401  (registers bgcb_jax/ArmReach-v0)
+        model = sb3_sac(learning_starts=starts, seed=seed, threads=threads)
     except ImportError as e:
         return f"SB3 row skipped: {e.name or e} is not installed (pip install torch " \
                f"stable-baselines3; on CPU torch==2.13.0)"
@@ -162,12 +193,6 @@ def bench_sb3(steps: int, starts: int, threads: int, seed: int = 0) -> dict | st
                 self.t_start = time.perf_counter()
             return True
 
-    torch.set_num_threads(threads)
-    env = gymnasium.make("bgcb_jax/ArmReach-v0")
-    model = SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=1_000_000,
-                learning_starts=starts, batch_size=256, tau=0.005, gamma=0.99, train_freq=1,
-                gradient_steps=1, ent_coef="auto", target_entropy=-9.0,
-                policy_kwargs={"net_arch": [256, 256]}, device="cpu", seed=seed, verbose=0)
     clock = Clock()
     t0 = time.perf_counter()
     model.learn(total_timesteps=starts + steps, callback=clock, progress_bar=False)
@@ -214,51 +239,27 @@ def table(rows: list[dict], hw: dict, note: str | None) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> list[dict]:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--sizes", type=int, nargs="+", default=None,
-                   help="numbers of environments N (default: 1 16 256 on CPU, "
-                        "256 4096 16384 65536 on GPU)")
-    p.add_argument("--iters", type=int, default=None,
-                   help="learner iterations per timed chunk (default 30 CPU, 200 GPU)")
-    p.add_argument("--reps", type=int, default=3, help="timed chunk calls per size")
-    p.add_argument("--n-g", type=int, default=1, help="updates per iteration")
-    p.add_argument("--batch", type=int, default=256, help="minibatch size")
-    p.add_argument("--hidden", type=int, default=256, help="units per layer")
-    p.add_argument("--buffer-size", type=int, default=1_000_000, help="replay capacity")
-    p.add_argument("--no-daer", action="store_true", help="uniform replay (ablation)")
-    p.add_argument("--no-cerebellum", action="store_true", help="no cerebellum (ablation)")
-    p.add_argument("--no-c", action="store_true", help="skip the MuJoCo C row")
-    p.add_argument("--threads", type=int, default=os.cpu_count(),
-                   help="MuJoCo C rollout threads (default: all cores)")
-    p.add_argument("--no-sb3", action="store_true", help="skip the SB3 row")
-    p.add_argument("--sb3-steps", type=int, default=2000, help="SB3 learning steps timed")
-    p.add_argument("--sb3-starts", type=int, default=1000, help="SB3 random steps first")
-    p.add_argument("--sb3-threads", type=int, default=1,
-                   help="torch threads for SB3 (default 1: its 2 × 256 networks at batch 256 "
-                        "gain little from more, and on a shared small machine 2 threads ran "
-                        "7× slower than 1)")
-    p.add_argument("--out", default=None, help="write rows and hardware to this JSON file")
-    args = p.parse_args(argv)
-
+def main(argv: list[str] | None = None) -> list[dict]:
+    args = parse(BenchTrainArgs, argv, "python -m experiments.bench_train", __doc__,
+                 preset="paper", adjust=bench_defaults)
+    if args.reps < 1:
+        raise ConfigError(f"reps: got {args.reps}; allowed: an integer ≥ 1")
     hw = hardware()
     gpu = hw["jax_platform"] == "gpu"
-    sizes = args.sizes or list(GPU_SIZES if gpu else CPU_SIZES)
-    if args.iters is None:
-        args.iters = 200 if gpu else 30
+    sizes = args.sizes or (GPU_SIZES if gpu else CPU_SIZES)
     rows: list[dict] = []
     note = None
     for n in sizes:
-        r = bench_learner(n, args)
+        r = bench_learner(args.train, n, args.reps)
         rows.append(r)
         print(f"{r['system']:36s} N={n:6d}  {r['steps_per_s']:12,.0f} steps/s "
               f"{r['updates_per_s']:10,.1f} updates/s  (compile {r['compile_s']:.1f} s)",
               flush=True)
-    if not args.no_c:
+    if args.c:
         c = bench_mujoco_c(args.threads)
         rows.append(c)
         print(f"{c['system']:36s} N={c['n']:6d}  {c['steps_per_s']:12,.0f} steps/s", flush=True)
-    if args.no_sb3:
+    if not args.sb3:
         note = "SB3 row skipped (--no-sb3)."
     else:
         s = bench_sb3(args.sb3_steps, args.sb3_starts, args.sb3_threads)
@@ -274,10 +275,10 @@ def main(argv=None) -> list[dict]:
     print(table(rows, hw, note))
     if args.out:
         with open(args.out, "w") as f:
-            json.dump({"hardware": hw, "args": vars(args), "rows": rows, "note": note}, f,
-                      indent=2)
+            json.dump({"hardware": hw, "args": dataclasses.asdict(args), "rows": rows,
+                       "note": note}, f, indent=2)
     return rows
 
 
 if __name__ == "__main__":
-    main()
+    cli(main)

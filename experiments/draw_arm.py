@@ -7,13 +7,13 @@ ten_wrapnum[i]]`` (sites and the tangent points on the wrapping cylinders; ``wra
 for a site and the geom id for a tangent point), and the wrapping cylinders are drawn as
 circles at their geom position. The task circle O and its centre P0 are drawn dashed.
 
-    python experiments/draw_arm.py                      # writes docs/arm9.png
-    python experiments/draw_arm.py --poses -10,90 10,50 -26,125 --out /tmp/arm.png
+    python -m experiments.draw_arm                      # writes docs/arm9.png
+    python -m experiments.draw_arm --poses -10,90 10,50 -26,125 --out /tmp/arm.png
 """
 
 from __future__ import annotations
 
-import argparse
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -26,6 +26,7 @@ from matplotlib.patches import Circle  # noqa: E402
 
 from bgcb_jax.config import EnvConfig  # noqa: E402
 from bgcb_jax.env import load_arm  # noqa: E402
+from experiments.common import cli, parse  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 # Extensors blue, elbow flexors red/orange, deltoids purple/teal, brachioradialis gold.
@@ -83,13 +84,20 @@ def draw_pose(ax, cfg: EnvConfig, q_deg: tuple[float, float], label_muscles: boo
     ax.plot(*w, "o", color="#1a7f37", ms=8, alpha=alpha, zorder=6)
 
 
-def main(argv=None) -> Path:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--poses", nargs="+", default=["-10,90", "10,50"],
-                   help="shoulder,elbow in degrees, one panel each")
-    p.add_argument("--out", default=str(REPO / "docs" / "arm9.png"))
-    p.add_argument("--dpi", type=int, default=130)
-    args = p.parse_args(argv)
+@dataclass(frozen=True)
+class DrawArmArgs:
+    """Options of ``python -m experiments.draw_arm``."""
+
+    poses: tuple[str, ...] = ("-10,90", "10,50")
+    """``shoulder,elbow`` in degrees, one panel each."""
+    out: str = str(REPO / "docs" / "arm9.png")
+    """Output image."""
+    dpi: int = 130
+    """Resolution of the image."""
+
+
+def main(argv: list[str] | None = None) -> Path:
+    args = parse(DrawArmArgs, argv, "python -m experiments.draw_arm", __doc__)
     cfg = EnvConfig()
     poses = [tuple(float(v) for v in s.split(",")) for s in args.poses]
 
@@ -129,4 +137,4 @@ def main(argv=None) -> Path:
 
 
 if __name__ == "__main__":
-    main()
+    cli(main)

@@ -8,20 +8,36 @@ lie (relative to the circle, in radii: x forward, y up), how far the path rises,
 median distance to the target along the episode; then the failure rates by the start's and
 the target's angular sector around the circle's centre.
 
-    python experiments/failure_modes.py experiments/results/p5_run --out p5_failures.json
+    python -m experiments.failure_modes experiments/results/p5_run --out p5_failures.json
 """
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 
 import numpy as np
+import tyro
 
 from bgcb_jax.eval import evaluate_checkpoint
+from experiments.common import cli, parse
 
 SECTORS_DEG = 45
 TIMES = (0, 50, 100, 200, 300, 400, 500)
+
+
+@dataclass(frozen=True)
+class FailureModesArgs:
+    """Options of ``python -m experiments.failure_modes``."""
+
+    run: tyro.conf.Positional[str]
+    """A run directory (its newest checkpoint) or RUN/checkpoints/STEP."""
+    pairs: int = 1000
+    """Evaluation pairs (those of ``python -m bgcb_jax.eval``)."""
+    far_mm: float = 20.0
+    """Near miss up to this error, mm; far off beyond."""
+    out: str | None = None
+    """Write the analysis as JSON here."""
 
 
 def classify(error_mm: np.ndarray, threshold_mm: float, far_mm: float) -> dict[str, np.ndarray]:
@@ -106,12 +122,7 @@ def report(out: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("run", help="a run directory (newest checkpoint) or RUN/checkpoints/STEP")
-    p.add_argument("--pairs", type=int, default=1000)
-    p.add_argument("--far-mm", type=float, default=20.0, help="near miss up to this error")
-    p.add_argument("--out", default=None, help="write the analysis as JSON here")
-    args = p.parse_args(argv)
+    args = parse(FailureModesArgs, argv, "python -m experiments.failure_modes", __doc__)
     out = analyse(args.run, args.pairs, args.far_mm)
     print(report(out))
     if args.out:
@@ -121,4 +132,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    cli(main)

@@ -3,16 +3,27 @@
 MuJoCo's own length-range computation simulates the model at compile time; explicit values
 keep compilation deterministic and identical in MuJoCo C and MJX. Run after editing paths:
 
-    python experiments/make_lengthrange.py assets/arm9.xml
+    python -m experiments.make_lengthrange assets/arm9.xml
 """
 
 from __future__ import annotations
 
 import re
-import sys
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+import tyro
+
+from experiments.common import cli, parse
+
+
+@dataclass(frozen=True)
+class LengthRangeArgs:
+    """Options of ``python -m experiments.make_lengthrange``."""
+
+    path: tyro.conf.Positional[str] = "assets/arm9.xml"
+    """The MJCF file whose muscles get ``lengthrange`` (rewritten in place)."""
 
 
 def tendon_lengths(model: mujoco.MjModel, n: int = 61) -> np.ndarray:
@@ -46,4 +57,5 @@ def main(path: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "assets/arm9.xml")
+    cli(lambda argv: main(parse(LengthRangeArgs, argv, "python -m experiments.make_lengthrange",
+                                __doc__).path))

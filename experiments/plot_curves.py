@@ -12,14 +12,14 @@ If ``timing.jsonl`` sits beside the metrics, the legend gives each run's wall-cl
 A RUN is a run directory (holding ``metrics.jsonl``) or a metrics file itself; for a file
 named ``metricsX.jsonl`` the timing is read from ``timingX.jsonl`` beside it.
 
-    python experiments/plot_curves.py runs/probe2 runs/cpu-probe --out curves.png
-    python experiments/plot_curves.py A/metrics.jsonl B/metrics.jsonl --labels paper scaled
+    python -m experiments.plot_curves runs/probe2 runs/cpu-probe --out curves.png
+    python -m experiments.plot_curves A/metrics.jsonl B/metrics.jsonl --labels paper scaled
 """
 
 from __future__ import annotations
 
-import argparse
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -27,9 +27,32 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import tyro  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
+from bgcb_jax.config import ConfigError  # noqa: E402
 from bgcb_jax.training.runner import read_jsonl  # noqa: E402
+from experiments.common import at_least_one, cli, parse  # noqa: E402
+
+
+@dataclass(frozen=True)
+class PlotCurvesArgs:
+    """Options of ``python -m experiments.plot_curves``."""
+
+    runs: tyro.conf.Positional[tuple[str, ...]]
+    """Run directories or metrics .jsonl files."""
+    labels: tuple[str, ...] | None = None
+    """One legend label per run (default: each run's name)."""
+    out: str = "curves.png"
+    """Output image (png, pdf, svg)."""
+    title: str | None = None
+    """Figure title (default: none)."""
+    threshold_mm: float = 3.0
+    """Success line, mm."""
+    dpi: int = 110
+    """Resolution of the image."""
+    smooth: int = 1
+    """Running mean over this many chunks (raw drawn faint); 1 = raw."""
 
 
 def resolve(run: str) -> tuple[Path, Path | None, str]:
@@ -183,20 +206,12 @@ def plot(runs: list[dict], out: str, title: str | None = None, threshold_mm: flo
     plt.close(fig)
 
 
-def main(argv=None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("runs", nargs="+", help="run directories or metrics .jsonl files")
-    p.add_argument("--labels", nargs="+", default=None, help="one legend label per run")
-    p.add_argument("--out", default="curves.png", help="output image (png, pdf, svg)")
-    p.add_argument("--title", default=None)
-    p.add_argument("--threshold-mm", type=float, default=3.0, help="success line, mm")
-    p.add_argument("--dpi", type=int, default=110)
-    p.add_argument("--smooth", type=int, default=1,
-                   help="running mean over this many chunks (raw drawn faint); 1 = raw")
-    args = p.parse_args(argv)
+def main(argv: list[str] | None = None) -> None:
+    args = parse(PlotCurvesArgs, argv, "python -m experiments.plot_curves", __doc__)
+    at_least_one("runs", args.runs)
     if args.labels is not None and len(args.labels) != len(args.runs):
-        raise SystemExit(f"plot_curves: --labels: got {len(args.labels)} labels for "
-                         f"{len(args.runs)} runs")
+        raise ConfigError(f"labels: got {len(args.labels)} labels; allowed: one per run "
+                          f"({len(args.runs)})")
     labels = args.labels or [None] * len(args.runs)
     runs = [load_run(r, lab) for r, lab in zip(args.runs, labels, strict=True)]
     plot(runs, args.out, args.title, args.threshold_mm, args.dpi, args.smooth)
@@ -209,4 +224,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli(main)

@@ -1,24 +1,28 @@
-"""Learning curves of every agent of a sweep (``experiments/sweep.py``'s OUT.json).
+"""Learning curves of every agent of a sweep (``experiments.sweep``'s OUT.json).
 
 Five panels against environment steps per agent: mean and median final error on the fixed
 evaluation pairs (log scale, 3 mm line), success rate, critic loss (log scale), α. One colour
 per variant (and file, when several sweeps are given), one line style per seed.
 
-    python experiments/plot_sweep.py experiments/results/study_cpu_bonus.json --out curves.png
-    python experiments/plot_sweep.py A.json B.json --x updates --out curves.png
+    python -m experiments.plot_sweep experiments/results/study_cpu_bonus.json --out curves.png
+    python -m experiments.plot_sweep A.json B.json --x updates --out curves.png
 """
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import tyro  # noqa: E402
+
+from experiments.common import at_least_one, cli, parse  # noqa: E402
 
 PANELS = (("eval_error_mm", "mean final error, mm", "log"),
           ("eval_median_mm", "median final error, mm", "log"),
@@ -26,6 +30,20 @@ PANELS = (("eval_error_mm", "mean final error, mm", "log"),
           ("critic_loss", "critic loss", "log"),
           ("alpha_state", "α", "log"))
 STYLES = ("-", "--", ":", "-.")
+
+
+@dataclass(frozen=True)
+class PlotSweepArgs:
+    """Options of ``python -m experiments.plot_sweep``."""
+
+    sweep_json: tyro.conf.Positional[tuple[str, ...]]
+    """OUT.json files written by ``python -m experiments.sweep``."""
+    out: str = "sweep_curves.png"
+    """Output image."""
+    title: str | None = None
+    """Figure title (default: the sweep's agents, preset, device and run time)."""
+    x: Literal["env_steps", "updates"] = "env_steps"
+    """Horizontal axis, per agent."""
 
 
 def _x_per_chunk(info: dict, x: str) -> int:
@@ -73,16 +91,11 @@ def plot(paths: list[str], out: str, title: str | None = None, x: str = "env_ste
     print(f"wrote {out}")
 
 
-def main(argv=None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("sweep_json", nargs="+", help="OUT.json written by experiments/sweep.py")
-    p.add_argument("--out", default="sweep_curves.png")
-    p.add_argument("--title", default=None)
-    p.add_argument("--x", default="env_steps", choices=("env_steps", "updates"),
-                   help="horizontal axis, per agent")
-    args = p.parse_args(argv)
-    plot(args.sweep_json, args.out, args.title, args.x)
+def main(argv: list[str] | None = None) -> None:
+    args = parse(PlotSweepArgs, argv, "python -m experiments.plot_sweep", __doc__)
+    at_least_one("sweep_json", args.sweep_json)
+    plot(list(args.sweep_json), args.out, args.title, args.x)
 
 
 if __name__ == "__main__":
-    main()
+    cli(main)

@@ -1,28 +1,40 @@
 """Time-to-accuracy curves: mean final error on the held-out pairs against wall-clock.
 
-Reads ``experiments/time_to_accuracy.py``'s OUT.json files (a live run's curve, or the
+Reads ``experiments.time_to_accuracy``'s OUT.json files (a live run's curve, or the
 checkpoints of ``--score-run``) and draws them on one log-log axis with the 10, 5 and 3 mm
 thresholds; each file's label is its stem unless given as ``LABEL=PATH``.
 
-    python experiments/plot_tta.py "gpu H200=experiments/results/tta_gpu_h200_s0.json" \\
+    python -m experiments.plot_tta "gpu H200=experiments/results/tta_gpu_h200_s0.json" \\
         "SB3 CPU=experiments/results/tta_sb3_cpu.json" --out docs/time_to_accuracy.png
 """
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import tyro  # noqa: E402
 
-try:  # run as a script (experiments/ on sys.path) or as a module
-    from time_to_accuracy import THRESHOLDS_MM
-except ImportError:  # pragma: no cover
-    from experiments.time_to_accuracy import THRESHOLDS_MM
+from bgcb_jax.config import ConfigError  # noqa: E402
+from experiments.common import at_least_one, cli, parse  # noqa: E402
+from experiments.time_to_accuracy import THRESHOLDS_MM  # noqa: E402
+
+
+@dataclass(frozen=True)
+class PlotTTAArgs:
+    """Options of ``python -m experiments.plot_tta``."""
+
+    files: tyro.conf.Positional[tuple[str, ...]]
+    """``[LABEL=]PATH`` of each time_to_accuracy output drawn."""
+    out: str = "time_to_accuracy.png"
+    """Output image."""
+    title: str | None = None
+    """Figure title (default: none)."""
 
 
 def load(spec: str) -> tuple[str, list[dict]]:
@@ -32,7 +44,7 @@ def load(spec: str) -> tuple[str, list[dict]]:
         label, path = Path(spec).stem, spec
     curve = json.loads(Path(path).read_text()).get("curve") or []
     if not curve:
-        raise SystemExit(f"plot_tta: {path!r} has no curve (not a time_to_accuracy.py output)")
+        raise ConfigError(f"files: {path!r} has no curve; allowed: a time_to_accuracy output")
     return label, curve
 
 
@@ -57,14 +69,11 @@ def plot(specs: list[str], out: str, title: str | None = None) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("files", nargs="+", metavar="[LABEL=]PATH")
-    p.add_argument("--out", default="time_to_accuracy.png")
-    p.add_argument("--title", default=None)
-    args = p.parse_args(argv)
-    plot(args.files, args.out, args.title)
+    args = parse(PlotTTAArgs, argv, "python -m experiments.plot_tta", __doc__)
+    at_least_one("files", args.files)
+    plot(list(args.files), args.out, args.title)
     print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":
-    main()
+    cli(main)

@@ -10,52 +10,53 @@ ordered variant-major (all seeds of the first variant, then the next).
 
 Variants come from ``--grid FIELD=v1,v2,...`` (the product of all grids; default: the λ_ν
 example grid) or from ``--variant NAME:FIELD=v,FIELD=v`` (listed one by one; ``NAME`` alone
-is the config). Python loops over chunks only to log: after every chunk the per-agent
-metrics are appended and OUT.json rewritten, so a run stopped by ``--max-seconds`` (checked
-between chunks) or by a crash keeps what it measured.
+is the config); both repeat. Every other option of ``python -m bgcb_jax.train`` sets the config
+all agents share (``--preset``, ``--num-envs``, ``--agent.hidden``, ``--env.obs-scaling``, ...;
+``--help`` lists them), except ``--seed``: the agents' seeds are ``--seeds``. The chunks run
+through :func:`bgcb_jax.training.runner.chunk_loop`: after every chunk the per-agent metrics
+are appended and OUT.json rewritten, so a run stopped by ``--max-seconds`` (checked between
+chunks) or by a crash keeps what it measured.
 
 The table gives, per agent, the last chunk's deterministic evaluation on the fixed pairs
 (``eval_error_mm`` mean and median, ``eval_success_rate``), ρ, α and H(π), and for the whole
 program the compile time, the run time and the throughput: environment steps and updates per
 second over all agents and per agent.
 
-    python experiments/sweep.py --preset gpu --total-env-steps 20_000_000
-    python experiments/sweep.py --preset gpu --seeds 0 1 --max-seconds 400 \
+    python -m experiments.sweep --preset gpu --total-env-steps 20_000_000
+    python -m experiments.sweep --preset gpu --seeds 0 1 --max-seconds 400 \
         --variant base --variant "bonus10:bonus=10" --variant "fixedH:rho_init=1"
-    python experiments/sweep.py --num-envs 4 --hidden 32 --batch-size 64 --buffer-size 20000 \
-        --total-env-steps 4000 --iters-per-chunk 250 --learning-starts 500 --eval-pairs 8
+    python -m experiments.sweep --num-envs 4 --agent.hidden 32 --agent.batch-size 64 \
+        --agent.buffer-size 20000 --total-env-steps 4000 --iters-per-chunk 250 \
+        --learning-starts 500 --eval-pairs 8
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import itertools
 import json
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tyro
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.agent.hparams import ENV_FIELDS, HParams
 from bgcb_jax.agent.hparams import FIELDS as HP_FIELDS
+from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
 from bgcb_jax.training import checkpoint
 from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
 from bgcb_jax.training.learner import init_state, make_chunk, num_chunks
+from bgcb_jax.training.runner import chunk_loop
+from experiments.common import Train, cli, hardware, parse
 
-try:  # run as a script (experiments/ on sys.path) or as a module
-    from bench_env import hardware
-except ImportError:  # pragma: no cover
-    from experiments.bench_env import hardware
-
-TRAIN_FIELDS = ("num_envs", "updates_per_iter", "learning_starts", "total_env_steps",
-                "iters_per_chunk", "eval_pairs")
-AGENT_FIELDS = ("hidden", "batch_size", "buffer_size", "recent_size")
 SUMMARY_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "train_final_error_mm",
                 "episode_return", "policy_entropy", "target_entropy", "rho_state",
                 "alpha_state", "skipped_updates", "diverged_resets")
@@ -63,42 +64,63 @@ CURVE_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "critic_lo
               "alpha_state", "rho_state", "policy_entropy", "episode_return")
 
 
-def build_config(args) -> config_lib.TrainConfig:
-    cfg = config_lib.preset(args.preset)
-    t = {f: getattr(args, f) for f in TRAIN_FIELDS if getattr(args, f) is not None}
-    a = {f: getattr(args, f) for f in AGENT_FIELDS if getattr(args, f) is not None}
-    if "recent_size" not in a and "buffer_size" in a:
-        a["recent_size"] = min(cfg.agent.recent_size, a["buffer_size"])
-    cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **a), **t)
-    if args.obs_scaling:
-        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, obs_scaling=True))
-    return config_lib.validate(cfg)
+Repeated = Annotated[tuple[str, ...], tyro.conf.UseAppendAction]
 
 
+@dataclass(frozen=True)
+class SweepArgs:
+    """Options of ``python -m experiments.sweep``."""
+
+    train: Train = field(default_factory=lambda: config_lib.preset("cpu"))
+    """The config every agent trains with, before its variant (the train command's options)."""
+    grid: Repeated = ()
+    """An axis ``FIELD=v1,v2,...`` of the variant grid (repeat for a product); default
+    ``lambda_nu=0,3e-4,3e-3`` when no --variant is given."""
+    variant: Repeated = ()
+    """One variant ``NAME:FIELD=v,...`` (repeat for more); NAME alone is the config as it is."""
+    seeds: tuple[int, ...] = (0, 1)
+    """Seed values; every variant runs every seed (seed s: ``PRNGKey(s)``)."""
+    max_seconds: float | None = None
+    """Stop after the chunk that ends past this many seconds of running."""
+    out: str = "sweep_results"
+    """Write OUT.json (rows with curves, program info, config) and OUT.csv."""
+    final_pairs: int = 0
+    """Evaluate every agent on the eval command's N-pair protocol after each of the last
+    --final-chunks chunks and after the last chunk run (0: not)."""
+    final_chunks: int = 5
+    """How many of the last chunks --final-pairs evaluates after."""
+    final_noise: tuple[float, ...] = ()
+    """And the final policies under the eval command's noise bursts of these σ, on
+    --noise-pairs pairs."""
+    noise_pairs: int = 200
+    """Pairs of the --final-noise evaluations."""
+    save_policies: str | None = None
+    """At the end, write each agent's policy as SAVE_POLICIES/agentNNN, a run directory that
+    ``python -m bgcb_jax.eval`` evaluates."""
 
 
 def _assignment(piece: str, what: str) -> tuple[str, list[float]]:
     """``"field=v1,v2"`` → (field, [v1, v2]), the field checked against HParams."""
     name, sep, values = piece.partition("=")
     if not sep or name not in HP_FIELDS:
-        raise SystemExit(f"sweep: {what} {piece!r}: expected FIELD=VALUE[,VALUE...] with "
-                         f"FIELD one of {list(HP_FIELDS)}")
+        raise ConfigError(f"{what}: got {piece!r}; allowed: FIELD=VALUE[,VALUE...] with "
+                          f"FIELD one of {list(HP_FIELDS)}")
     try:
         return name, [float(v) for v in values.split(",") if v]
     except ValueError:
-        raise SystemExit(f"sweep: {what} {piece!r}: values must be numbers") from None
+        raise ConfigError(f"{what}: got {piece!r}; allowed: numbers as values") from None
 
 
-def build_variants(grids: list[str] | None, variants: list[str] | None) -> list[dict]:
+def build_variants(grids: tuple[str, ...], variants: tuple[str, ...]) -> list[dict]:
     """[{'name', 'set': {field: value}}]: the listed variants, then the product of the grids
     (the λ_ν example grid when neither is given)."""
     out = []
-    for v in variants or []:
+    for v in variants:
         name, _, rest = v.partition(":")
-        sets = dict(_assignment(p, "--variant") for p in rest.split(",") if p)
+        sets = dict(_assignment(p, "variant") for p in rest.split(",") if p)
         out.append({"name": name, "set": {k: vals[0] for k, vals in sets.items()}})
     if grids or not out:
-        axes = dict(_assignment(g, "--grid") for g in grids or ["lambda_nu=0,3e-4,3e-3"])
+        axes = dict(_assignment(g, "grid") for g in grids or ["lambda_nu=0,3e-4,3e-3"])
         for combo in itertools.product(*axes.values()):
             sets = dict(zip(axes, combo, strict=True))
             out.append({"name": " ".join(f"{k}={v:g}" for k, v in sets.items()), "set": sets})
@@ -242,46 +264,22 @@ def write(out: str, rows: list[dict], info: dict) -> None:
         w.writerows(flat)
 
 
-def main(argv=None) -> tuple[list[dict], dict]:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--preset", default="cpu", choices=sorted(config_lib.PRESETS))
-    p.add_argument("--grid", action="append", default=None, metavar="FIELD=v1,v2",
-                   help="an axis of the variant grid (repeat for a product); default "
-                        "lambda_nu=0,3e-4,3e-3 when no --variant is given")
-    p.add_argument("--variant", action="append", default=None, metavar="NAME:FIELD=v,...",
-                   help="one variant (repeatable); NAME alone is the config as it is")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="seed values")
-    for f in TRAIN_FIELDS + AGENT_FIELDS:
-        p.add_argument("--" + f.replace("_", "-"), type=int, default=None,
-                       help=f"override {'agent.' if f in AGENT_FIELDS else ''}{f}")
-    p.add_argument("--obs-scaling", action="store_true", help="env.obs_scaling = True")
-    p.add_argument("--max-seconds", type=float, default=None,
-                   help="stop after the chunk that ends past this many seconds of running")
-    p.add_argument("--out", default="sweep_results",
-                   help="write OUT.json (rows with curves, program info, config) and OUT.csv")
-    p.add_argument("--final-pairs", type=int, default=0, metavar="N",
-                   help="evaluate every agent on the eval command's N-pair protocol after each "
-                        "of the last --final-chunks chunks and after the last chunk run")
-    p.add_argument("--final-chunks", type=int, default=5, metavar="K")
-    p.add_argument("--final-noise", type=float, nargs="*", default=[], metavar="SIGMA",
-                   help="and the final policies under the eval command's noise bursts, on "
-                        "--noise-pairs pairs")
-    p.add_argument("--noise-pairs", type=int, default=200)
-    p.add_argument("--save-policies", default=None, metavar="DIR",
-                   help="at the end, write each agent's policy as DIR/agentNNN, a run "
-                        "directory that `python -m bgcb_jax.eval` evaluates")
-    args = p.parse_args(argv)
-
-    cfg = build_config(args)
+def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
+    args = parse(SweepArgs, argv, "python -m experiments.sweep", __doc__, preset="cpu")
+    cfg = args.train
     if cfg.eval_pairs < 1:
-        raise SystemExit("sweep: --eval-pairs must be ≥ 1 (the table is the evaluation error)")
+        raise ConfigError(f"eval_pairs: got {cfg.eval_pairs}; allowed: ≥ 1 (the table is the "
+                          "evaluation error)")
+    if cfg.seed != config_lib.preset(cfg.preset).seed:
+        raise ConfigError(f"seed: got {cfg.seed}; allowed: the preset's, a sweep's agents take "
+                          "their seeds from --seeds")
     variants = build_variants(args.grid, args.variant)
     for v in variants:  # a bad value is refused here, before any compile
         config_lib.validate(variant_config(cfg, v["set"]))
     if args.save_policies and any(
             Path(args.save_policies).glob(f"agent*/{checkpoint.CKPT_DIR}/*")):
-        raise SystemExit(f"sweep: --save-policies {args.save_policies!r} already holds saved "
-                         "policies; allowed: a new or empty directory")
+        raise ConfigError(f"save_policies: {args.save_policies!r} already holds saved "
+                          "policies; allowed: a new or empty directory")
     hw = hardware()
     n_seeds = len(args.seeds)
     seeds = [s for _ in variants for s in args.seeds]
@@ -291,35 +289,40 @@ def main(argv=None) -> tuple[list[dict], dict]:
     env = make_env(cfg.env)
     init = jax.jit(jax.vmap(lambda k, h: init_state(cfg, env, k, h)))
     chunk = jax.jit(jax.vmap(make_chunk(cfg, env)), donate_argnums=0)
-    print(f"sweep: {len(seeds)} agents ({[v['name'] for v in variants]} × seeds {args.seeds}), "
-          f"preset {cfg.preset}, N = {cfg.num_envs}, {num_chunks(cfg)} chunks of "
-          f"{cfg.iters_per_chunk} iterations, on {hw['jax_device']}; compiling…", flush=True)
+    print(f"sweep: {len(seeds)} agents ({[v['name'] for v in variants]} × seeds "
+          f"{list(args.seeds)}), preset {cfg.preset}, N = {cfg.num_envs}, {num_chunks(cfg)} "
+          f"chunks of {cfg.iters_per_chunk} iterations, on {hw['jax_device']}; compiling…",
+          flush=True)
     t0 = time.perf_counter()
     state = init(keys, hps)
     compiled = chunk.lower(state).compile()
     compile_s = time.perf_counter() - t0
     held_out = held_out_eval(env, args.final_pairs) if args.final_pairs else None
-    t0 = time.perf_counter()
+    total = num_chunks(cfg)
     per_chunk: list[dict] = []
     held: dict[int, np.ndarray] = {}
-    total = num_chunks(cfg)
-    for c in range(total):
-        state, m = compiled(state)
-        per_chunk.append({k: np.asarray(v) for k, v in jax.device_get(m).items()})
-        run_s = time.perf_counter() - t0
-        stop = (c + 1 == total or
-                (args.max_seconds is not None and run_s >= args.max_seconds))
-        if held_out is not None and (c + 1 > total - args.final_chunks or stop):
+    result: dict = {}
+
+    def record(c, state, m, run_s) -> None:
+        per_chunk.append(m)
+        # Stop after this chunk? Decided on its own run time, so that the last chunk run gets
+        # the held-out protocol.
+        result["stop"] = (c + 1 == total or
+                          (args.max_seconds is not None and run_s >= args.max_seconds))
+        if held_out is not None and (c + 1 > total - args.final_chunks or result["stop"]):
             held[c + 1] = np.asarray(held_out(state.agent.policy))
         metrics = {k: np.stack([pc[k] for pc in per_chunk], axis=1) for k in per_chunk[0]}
         rows, info = summarise(metrics, cfg, variants, seeds, n_seeds, hw, compile_s, run_s)
         for chunk_no, errors in held.items():
             add_held_out(rows, f"held_out_chunk{chunk_no}", errors, cfg.env.threshold)
+        result["rows"], result["info"] = rows, info
         write(args.out, rows, info)
         print(f"chunk {c + 1}: {run_s:7.1f} s  eval mm per agent "
               f"{np.round(metrics['eval_error_mm'][:, -1], 1).tolist()}", flush=True)
-        if stop:
-            break
+
+    state, done, _ = chunk_loop(compiled, state, total, on_chunk=record,
+                                should_stop=lambda c, state, m, elapsed: result["stop"])
+    rows, info = result["rows"], result["info"]
     for sigma in args.final_noise:
         errors = held_out_eval(env, args.noise_pairs, sigma)(state.agent.policy)
         add_held_out(rows, f"noise_{sigma:g}", errors, cfg.env.threshold)
@@ -335,11 +338,10 @@ def main(argv=None) -> tuple[list[dict], dict]:
     print(markdown(rows, info))
     print(f"\nwrote {args.out}.json and {args.out}.csv")
     if args.save_policies:
-        dirs = save_policies(args.save_policies, state, cfg, variants, seeds, n_seeds,
-                             len(per_chunk))
+        dirs = save_policies(args.save_policies, state, cfg, variants, seeds, n_seeds, done)
         print(f"wrote {len(dirs)} policies: {dirs[0]} … {dirs[-1]}")
     return rows, info
 
 
 if __name__ == "__main__":
-    main()
+    cli(main)

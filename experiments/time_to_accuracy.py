@@ -12,43 +12,71 @@ on any machine): every checkpoint's policy on the same held-out pairs, at the wa
 included). A threshold's time is then that of the first checkpoint below it, an upper bound
 on the crossing (checkpoints are kept every ``checkpoint_every`` chunks, the last 3 only).
 
-``--system sb3`` times Stable-Baselines3 SAC at the paper's settings instead (as in
-``bench_train.py``: 2 × 256, lr 3e-4, batch 256, one update per step, automatic α with target
-−9) on the Gymnasium version of the task, evaluated every ``--sb3-eval-every`` steps on the
-same held-out pairs with MuJoCo C (needs the ``baselines`` extra).
+``--system sb3`` times Stable-Baselines3 SAC at the paper's settings instead
+(:func:`experiments.common.sb3_sac`, as in ``bench_train``: 2 × 256, lr 3e-4, batch 256, one
+update per step, automatic α with target −9) on the Gymnasium version of the task, evaluated
+every ``--sb3-eval-every`` steps on the same held-out pairs with MuJoCo C (needs the
+``baselines`` extra).
 
-    python experiments/time_to_accuracy.py --preset gpu --budget-s 600 --run-dir runs/gpu
-    python experiments/time_to_accuracy.py --preset cpu --budget-s 1800 --out tta_cpu.json
-    python experiments/time_to_accuracy.py --system sb3 --budget-s 1800 --out tta_sb3.json
-    python experiments/time_to_accuracy.py --score-run runs/gpu --out tta_gpu.json
+Both systems run through :func:`bgcb_jax.training.runner.chunk_loop`, the stop rule being the
+budget or the last threshold. Every option of ``python -m bgcb_jax.train`` sets the config
+(``--preset``, ``--num-envs``, ``--agent.lr-actor``, ...); ``--total-env-steps`` does not
+bound the run, the budget does.
+
+    python -m experiments.time_to_accuracy --preset gpu --budget-s 600 --run-dir runs/gpu
+    python -m experiments.time_to_accuracy --preset cpu --budget-s 1800 --out tta_cpu.json
+    python -m experiments.time_to_accuracy --system sb3 --budget-s 1800 --out tta_sb3.json
+    python -m experiments.time_to_accuracy --score-run runs/gpu --out tta_gpu.json
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import platform
-import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import jax
 import numpy as np
-import tyro
 
 from bgcb_jax import config as config_lib
+from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
 from bgcb_jax.training import checkpoint, runner
 from bgcb_jax.training.evaluation import eval_pairs, evaluate
 from bgcb_jax.training.learner import init_state, make_chunk
+from experiments.common import Train, cli, cpu_name, hardware, parse, sb3_sac
 
 HELD_OUT_SEED = 777  # neither the training seed nor evaluation.EVAL_SEED
 THRESHOLDS_MM = (10.0, 5.0, 3.0)
 
 
-def hardware() -> str:
-    d = jax.devices()[0]
-    return f"{d.device_kind} ({d.platform}), host {platform.processor() or platform.machine()}"
+@dataclass(frozen=True)
+class TimeToAccuracyArgs:
+    """Options of ``python -m experiments.time_to_accuracy``."""
+
+    train: Train = field(default_factory=lambda: config_lib.preset("cpu"))
+    """The config trained (``--system bgcb``; the train command's options)."""
+    budget_s: float = 600.0
+    """Wall-clock budget in seconds, compile included; at least one chunk runs."""
+    pairs: int = 100
+    """Held-out (start, target) pairs each evaluation scores."""
+    out: str | None = None
+    """Write the result (thresholds' times, curve, hardware) as JSON here."""
+    run_dir: str | None = None
+    """Save the final train state as a run directory here (a new or empty one)."""
+    system: Literal["bgcb", "sb3"] = "bgcb"
+    """What is timed: this trainer, or SB3 SAC at the paper's settings."""
+    sb3_eval_every: int = 10_000
+    """With ``--system sb3``: environment steps between evaluations."""
+    score_run: str | None = None
+    """Score the checkpoints of this finished run directory instead of training."""
+
+
+def describe_hardware() -> str:
+    hw = hardware()
+    return f"{hw['jax_device']} ({hw['jax_platform']}), host {hw['cpu']}"
 
 
 class Clock:
@@ -62,9 +90,10 @@ class Clock:
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
 
-    def running(self) -> bool:
-        return (self.elapsed() < self.budget_s
-                and self.reached[f"{THRESHOLDS_MM[-1]:g}mm"] is None)
+    def stop(self, c, state, row, elapsed: float) -> bool:
+        """The stop rule of :func:`runner.chunk_loop`: budget spent or last threshold beaten."""
+        return (elapsed >= self.budget_s
+                or self.reached[f"{THRESHOLDS_MM[-1]:g}mm"] is not None)
 
     def record(self, env_steps: int, err_mm: float, elapsed: float | None = None) -> None:
         """One evaluation; ``elapsed`` defaults to now on this clock."""
@@ -77,8 +106,9 @@ class Clock:
                 self.reached[f"{t:g}mm"] = elapsed
 
     def result(self, system: str, pairs: int, hw: str | None = None) -> dict:
-        return {"preset": system, "hardware": hw or hardware(), "budget_s": self.budget_s,
-                "pairs": pairs, "reached_s": self.reached, "curve": self.curve,
+        return {"preset": system, "hardware": hw or describe_hardware(),
+                "budget_s": self.budget_s, "pairs": pairs, "reached_s": self.reached,
+                "curve": self.curve,
                 "best_mm": min(c["error_mm"] for c in self.curve) if self.curve else None}
 
 
@@ -90,12 +120,17 @@ def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
     chunk = jax.jit(make_chunk(cfg, env, with_eval=False), donate_argnums=0)
     score = jax.jit(lambda p: evaluate(env, p, starts, targets).final_error)
     state = jax.jit(lambda k: init_state(cfg, env, k))(jax.random.PRNGKey(cfg.seed))
-    chunks = 0
-    while chunks == 0 or clock.running():  # at least one chunk, whatever the budget
+
+    def step(state):
         state, _ = chunk(state)
-        chunks += 1
-        err_mm = float(np.mean(np.asarray(score(state.agent.policy)))) * 1e3
-        clock.record(int(state.iteration) * cfg.num_envs, err_mm)
+        return state, score(state.agent.policy)
+
+    def row(c, state, err):
+        return int(state.iteration) * cfg.num_envs, float(np.mean(np.asarray(err))) * 1e3
+
+    state, chunks, _ = runner.chunk_loop(
+        step, state, None, to_row=row, t0=clock.t0, should_stop=clock.stop,
+        on_chunk=lambda c, state, r, elapsed: clock.record(*r, elapsed=elapsed))
     if run_dir is not None:
         Path(run_dir).mkdir(parents=True, exist_ok=True)
         config_lib.save(cfg, Path(run_dir) / "config.json")
@@ -110,7 +145,7 @@ def score_run(run_dir: str, pairs: int) -> dict:
     run_dir = Path(run_dir)
     steps = checkpoint.all_steps(run_dir)
     if not steps:
-        raise SystemExit(f"--score-run: {str(run_dir)!r} holds no checkpoint")
+        raise ConfigError(f"score_run: {str(run_dir)!r} holds no checkpoint")
     timing = {r["chunk"]: r for r in runner.read_jsonl(run_dir / runner.TIMING)}
     cfg = config_lib.load(run_dir / "config.json")
     env = make_env(cfg.env)
@@ -130,20 +165,12 @@ def run_sb3(budget_s: float, pairs: int, eval_every: int, seed: int = 0) -> dict
     """SB3 SAC (paper settings) on the Gymnasium task, scored like :func:`run`."""
     import gymnasium
     import torch
-    from stable_baselines3 import SAC
-
-    import bgcb_jax.env.gym  # noqa: F401  (registers bgcb_jax/ArmReach-v0)
 
     clock = Clock(budget_s)
-    torch.set_num_threads(1)
     env = make_env(config_lib.EnvConfig())
     starts, targets = (np.asarray(a) for a in eval_pairs(env, pairs, seed=HELD_OUT_SEED))
-    train_env = gymnasium.make("bgcb_jax/ArmReach-v0")
+    model = sb3_sac(learning_starts=10_000, seed=seed, threads=1)
     eval_env = gymnasium.make("bgcb_jax/ArmReach-v0")
-    model = SAC("MlpPolicy", train_env, learning_rate=3e-4, buffer_size=1_000_000,
-                learning_starts=10_000, batch_size=256, tau=0.005, gamma=0.99, train_freq=1,
-                gradient_steps=1, ent_coef="auto", target_entropy=-9.0,
-                policy_kwargs={"net_arch": [256, 256]}, device="cpu", seed=seed, verbose=0)
 
     def score() -> float:
         errs = []
@@ -157,42 +184,31 @@ def run_sb3(budget_s: float, pairs: int, eval_every: int, seed: int = 0) -> dict
             errs.append(info["distance"])
         return float(np.mean(errs)) * 1e3
 
-    steps = 0
-    while steps == 0 or clock.running():
+    def learn(steps: int) -> tuple[int, float]:
         model.learn(total_timesteps=eval_every, reset_num_timesteps=False, progress_bar=False)
-        steps += eval_every
-        clock.record(steps, score())
-    hw = f"torch {torch.__version__} on 1 CPU thread, host {platform.processor() or 'cpu'}"
+        return steps + eval_every, score()
+
+    runner.chunk_loop(learn, 0, None, to_row=lambda c, steps, err: (steps, err), t0=clock.t0,
+                      on_chunk=lambda c, steps, r, elapsed: clock.record(*r, elapsed=elapsed),
+                      should_stop=clock.stop)
+    hw = f"torch {torch.__version__} on 1 CPU thread, host {cpu_name()}"
     return clock.result("SB3 SAC (paper settings)", pairs, hw)
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--preset", default="cpu")
-    pre.add_argument("--budget-s", type=float, default=600.0)
-    pre.add_argument("--pairs", type=int, default=100)
-    pre.add_argument("--out", default=None)
-    pre.add_argument("--run-dir", default=None)
-    pre.add_argument("--system", default="bgcb", choices=("bgcb", "sb3"))
-    pre.add_argument("--sb3-eval-every", type=int, default=10_000)
-    pre.add_argument("--score-run", default=None)
-    known, rest = pre.parse_known_args(argv)
-    taken = checkpoint.all_steps(known.run_dir) if known.run_dir is not None else []
+def main(argv: list[str] | None = None) -> dict:
+    args = parse(TimeToAccuracyArgs, argv, "python -m experiments.time_to_accuracy", __doc__,
+                 preset="cpu")
+    taken = checkpoint.all_steps(args.run_dir) if args.run_dir is not None else []
     if taken:
         # Checked before training: the final save would otherwise fail after the whole budget.
-        print(f"--run-dir: {known.run_dir!r} already holds checkpoints {taken}; allowed: a new "
-              "or empty directory", file=sys.stderr)
-        return 2
-    if known.score_run:
-        res = score_run(known.score_run, known.pairs)
-    elif known.system == "sb3":
-        res = run_sb3(known.budget_s, known.pairs, known.sb3_eval_every)
+        raise ConfigError(f"run_dir: {args.run_dir!r} already holds checkpoints {taken}; "
+                          "allowed: a new or empty directory")
+    if args.score_run:
+        res = score_run(args.score_run, args.pairs)
+    elif args.system == "sb3":
+        res = run_sb3(args.budget_s, args.pairs, args.sb3_eval_every)
     else:
-        cfg = tyro.cli(config_lib.TrainConfig, default=config_lib.preset(known.preset),
-                       args=rest)
-        cfg = config_lib.validate(cfg)
-        res = run(cfg, known.budget_s, known.pairs, known.run_dir)
+        res = run(args.train, args.budget_s, args.pairs, args.run_dir)
     print("\n| preset | hardware | budget s | best mm | "
           + " | ".join(f"< {t:g} mm at s" for t in THRESHOLDS_MM) + " |")
     print("| --- | --- | ---: | ---: |" + " ---: |" * len(THRESHOLDS_MM))
@@ -200,11 +216,11 @@ def main(argv: list[str] | None = None) -> int:
                        for v in res["reached_s"].values())
     best = "n/a" if res["best_mm"] is None else f"{res['best_mm']:.1f}"
     print(f"| {res['preset']} | {res['hardware']} | {res['budget_s']:.0f} | {best} | {cells} |")
-    if known.out:
-        with open(known.out, "w") as f:
+    if args.out:
+        with open(args.out, "w") as f:
             json.dump(res, f, indent=2)
-    return 0
+    return res
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    cli(main)

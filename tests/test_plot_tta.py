@@ -1,13 +1,13 @@
-"""experiments/plot_tta.py on the committed time-to-accuracy results."""
+"""experiments.plot_tta on the committed time-to-accuracy results."""
 
-import sys
 from pathlib import Path
 
 import pytest
 
+from bgcb_jax.config import ConfigError
+from experiments import plot_tta
+
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
-sys.path.insert(0, str(RESULTS.parent))
-import plot_tta  # noqa: E402
 
 
 def test_labels_and_curves_from_committed_runs(tmp_path):
@@ -24,5 +24,7 @@ def test_labels_and_curves_from_committed_runs(tmp_path):
 def test_a_file_without_a_curve_is_refused(tmp_path):
     bad = tmp_path / "x.json"
     bad.write_text('{"info": {}}')
-    with pytest.raises(SystemExit, match="has no curve"):
+    with pytest.raises(ConfigError, match="has no curve"):
         plot_tta.load(str(bad))
+    with pytest.raises(ConfigError, match="files: none given"):
+        plot_tta.main([])

@@ -3,7 +3,7 @@
 ``experiments/results/g1_run`` (G1, the ``gpu`` preset's agent at learning rates 3e-4, on an
 H100), ``p5_run`` (P5, the ``cpu`` preset at learning rates 3e-4 on the 2-core development CPU),
 ``p7_run`` (P7, the ``cpu`` preset with its learning rates of 1e-3, the same CPU) and
-``g2_run``/``g3_run`` (G2/G3, ``time_to_accuracy.py --preset gpu`` on an H200, seeds 0 and 1,
+``g2_run``/``g3_run`` (G2/G3, ``time_to_accuracy --preset gpu`` on an H200, seeds 0 and 1,
 stopped below 3 mm) hold each run's last checkpoint (policy and meta; the train state is left
 out) with its config and logs; the ``*.eval.json`` files named below hold what ``python -m
 bgcb_jax.eval`` gave for them on that CPU (docs/results.md). This restores each as the CLI
@@ -17,7 +17,10 @@ from pathlib import Path
 
 import pytest
 
+from bgcb_jax.config import ConfigError
 from bgcb_jax.eval import evaluate_checkpoint, main
+from experiments import failure_modes as fm
+from experiments import time_to_accuracy as tta
 
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
 # run folder, its recorded evaluation, (step, env steps) of its checkpoint
@@ -60,13 +63,8 @@ def test_published_policy_scores_the_1000_pair_protocol(run):
 
 
 def test_time_to_accuracy_scores_a_finished_run():
-    """``time_to_accuracy.py --score-run``: each checkpoint on held-out pairs, at the run's own
+    """``time_to_accuracy --score-run``: each checkpoint on held-out pairs, at the run's own
     wall-clock (its timing.jsonl), thresholds from those scores."""
-    import sys
-
-    sys.path.insert(0, str(RESULTS.parent))
-    import time_to_accuracy as tta
-
     res = tta.score_run(str(RUN), pairs=8)
     (point,) = res["curve"]
     assert point["env_steps"] == 1_536_000 and point["elapsed_s"] == pytest.approx(172.02)
@@ -78,28 +76,28 @@ def test_time_to_accuracy_scores_a_finished_run():
             assert when is None, t
 
 
-def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys):
+def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys, monkeypatch):
     """A ``--run-dir`` with checkpoints is refused before training (exit 2, the directory
     named), not after the budget, when the final save would collide with step 1."""
     import sys
 
-    sys.path.insert(0, str(RESULTS.parent))
-    import time_to_accuracy as tta
+    from experiments.common import cli
 
-    assert tta.main(["--preset", "cpu", "--budget-s", "1", "--run-dir", str(RUN)]) == 2
+    argv = ["--preset", "cpu", "--budget-s", "1", "--run-dir", str(RUN)]
+    with pytest.raises(ConfigError, match="already holds checkpoints"):
+        tta.main(argv)
+    monkeypatch.setattr(sys, "argv", ["time_to_accuracy", *argv])
+    with pytest.raises(SystemExit) as e:
+        cli(tta.main)
     err = capsys.readouterr().err
-    assert "--run-dir" in err and str(RUN) in err and "already holds checkpoints" in err
+    assert e.value.code == 2
+    assert "run_dir" in err and str(RUN) in err and "already holds checkpoints" in err
 
 
 def test_failure_modes_splits_the_pairs_of_a_real_policy():
-    """``failure_modes.py``: the three classes partition the pairs, their parts add up to the
+    """``failure_modes``: the three classes partition the pairs, their parts add up to the
     mean error, and the success share equals the evaluation's success rate on those pairs."""
-    import sys
-
     import numpy as np
-
-    sys.path.insert(0, str(RESULTS.parent))
-    import failure_modes as fm
 
     out = fm.analyse(str(RUN), pairs=20, far_mm=20.0)
     classes = out["classes"]

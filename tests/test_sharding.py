@@ -23,9 +23,6 @@ import numpy as np
 import pytest
 from tiny import TINY
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
-import bench_devices  # noqa: E402
-
 from bgcb_jax.agent import replay
 from bgcb_jax.agent import update as agent_lib
 from bgcb_jax.agent.hparams import HParams
@@ -227,6 +224,8 @@ def test_sharded_training_layout_and_equality(two_devices, one_device_run):
 def test_runner_on_a_chosen_device_subset(two_devices, one_device_run):
     """``devices=`` gives a 1-device mesh inside a 2-device process, with the 1-device result;
     bench_devices reads the runs' logs."""
+    from experiments import bench_devices  # here: the 2-device child runs this file as a script
+
     out, report = two_devices
     assert " on 1 × cpu " in report["first_device_banner"], report["first_device_banner"]
     d = one_device_run

@@ -1,39 +1,57 @@
 """The sweep CLI: variant parsing and per-agent HParams (no compile), saved policies (a tiny
 sweep on the real arm)."""
 
-import sys
 from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
-import sweep  # noqa: E402
-
-from bgcb_jax.config import preset  # noqa: E402
+from bgcb_jax.config import ConfigError, preset
+from experiments import plot_sweep, sweep
 
 
 def test_variants_listed_then_grid_product():
-    v = sweep.build_variants(["lambda_nu=0,1e-3", "gamma=0.9,0.99"],
-                             ["base", "b10:bonus=10,rho_init=1"])
+    v = sweep.build_variants(("lambda_nu=0,1e-3", "gamma=0.9,0.99"),
+                             ("base", "b10:bonus=10,rho_init=1"))
     assert [x["name"] for x in v[:2]] == ["base", "b10"]
     assert v[0]["set"] == {} and v[1]["set"] == {"bonus": 10.0, "rho_init": 1.0}
     grid = [x["set"] for x in v[2:]]
     assert grid == [{"lambda_nu": a, "gamma": g} for a in (0.0, 1e-3) for g in (0.9, 0.99)]
     # Neither given: the λ_ν example grid.
-    assert [x["set"]["lambda_nu"] for x in sweep.build_variants(None, None)] == [0.0, 3e-4, 3e-3]
+    assert [x["set"]["lambda_nu"] for x in sweep.build_variants((), ())] == [0.0, 3e-4, 3e-3]
 
 
 @pytest.mark.parametrize("bad", ["bonus", "nosuch=1", "bonus=ten"])
 def test_bad_variant_names_the_problem(bad):
-    with pytest.raises(SystemExit, match="sweep: --variant"):
-        sweep.build_variants(None, [f"x:{bad}"])
+    with pytest.raises(ConfigError, match="variant: got"):
+        sweep.build_variants((), (f"x:{bad}",))
+
+
+def test_options_are_the_train_commands_over_the_preset():
+    """``--preset`` picks the defaults, TrainConfig options keep the train command's names,
+    repeated --variant / --grid collect, and a bad value is refused before any compile."""
+    args = sweep.parse(sweep.SweepArgs, [
+        "--preset", "gpu", "--num-envs", "4", "--agent.hidden", "32", "--env.no-obs-scaling",
+        "--variant", "base", "--variant", "b:bonus=1", "--grid", "gamma=0.9",
+        "--seeds", "3", "4", "--max-seconds", "5"], "sweep", None, preset="cpu")
+    gpu = preset("gpu")
+    assert args.train.preset == "gpu" and args.train.total_env_steps == gpu.total_env_steps
+    assert (args.train.num_envs, args.train.agent.hidden) == (4, 32)
+    assert args.train.env.obs_scaling is False and args.train.env.bonus == gpu.env.bonus
+    assert args.variant == ("base", "b:bonus=1") and args.grid == ("gamma=0.9",)
+    assert args.seeds == (3, 4) and args.max_seconds == 5.0
+    with pytest.raises(ConfigError, match="agent.gamma"):
+        sweep.main(["--agent.gamma", "1.5"])
+    with pytest.raises(ConfigError, match="seed: got 2"):
+        sweep.main(["--seed", "2"])
+    with pytest.raises(ConfigError, match="preset: unknown value 'nosuch'"):
+        sweep.main(["--preset", "nosuch"])
 
 
 def test_batched_hparams_variant_major_with_config_defaults():
     cfg = preset("cpu")
-    v = sweep.build_variants(None, ["base", "b1000:bonus=1000,lr_actor=1e-3"])
+    v = sweep.build_variants((), ("base", "b1000:bonus=1000,lr_actor=1e-3"))
     hp = sweep.batched_hparams(cfg, v, n_seeds=2)
     np.testing.assert_allclose(np.asarray(hp.bonus), [cfg.env.bonus] * 2 + [1000.0] * 2)
     np.testing.assert_allclose(np.asarray(hp.lr_actor), [cfg.agent.lr_actor] * 2 + [1e-3] * 2)
@@ -44,8 +62,6 @@ def test_batched_hparams_variant_major_with_config_defaults():
 def test_plot_sweep_overlays_committed_sweeps_against_updates(tmp_path):
     """Two recorded sweeps of different N on one updates axis (docs/results.md, replay ratio)."""
     import json
-
-    import plot_sweep
 
     results = Path(__file__).resolve().parents[1] / "experiments" / "results"
     files = [results / "study_cpu_n128.json", results / "study_cpu_n128_lr1e-3.json"]
@@ -67,9 +83,10 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     out = tmp_path / "sw"
     rows, info = sweep.main([
         "--preset", "cpu", "--seeds", "3", "--variant", "base", "--variant", "fast:lr_actor=0.01",
-        "--num-envs", "2", "--hidden", "16", "--batch-size", "8", "--buffer-size", "256",
-        "--total-env-steps", "80", "--iters-per-chunk", "20", "--learning-starts", "16",
-        "--eval-pairs", "2", "--out", str(out), "--save-policies", str(tmp_path / "pol")])
+        "--num-envs", "2", "--agent.hidden", "16", "--agent.batch-size", "8",
+        "--agent.buffer-size", "256", "--agent.recent-size", "256", "--total-env-steps", "80",
+        "--iters-per-chunk", "20", "--learning-starts", "16", "--eval-pairs", "2",
+        "--out", str(out), "--save-policies", str(tmp_path / "pol")])
     assert info["chunks_done"] == 2
     for row in rows:
         run_dir = tmp_path / "pol" / f"agent{row['agent']:03d}"
@@ -88,6 +105,6 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
              zip(jax.tree.leaves(p0), jax.tree.leaves(p1), strict=True)]
     assert max(diffs) > 0
     # Saving again into the same directory is refused before any compile.
-    with pytest.raises(SystemExit, match="already holds saved policies"):
+    with pytest.raises(ConfigError, match="already holds saved policies"):
         sweep.main(["--seeds", "0", "--variant", "base", "--out", str(out),
                     "--save-policies", str(tmp_path / "pol")])

@@ -7,6 +7,11 @@ same loop; only process 0 writes the logs and the run directory's config.
 Between chunks it writes metrics (``metrics.jsonl``, TensorBoard under ``tb/``), shows progress
 and saves checkpoints. SIGTERM and Ctrl-C finish the current chunk, save a checkpoint at the
 current step, wait until it is on disk, and return normally.
+
+The loop itself is :func:`chunk_loop`: any ``state -> (state, metrics)`` function, one agent's
+chunk or ``jax.vmap`` of it over a batch of agents, with a per-chunk callback and a stop rule.
+:func:`execute` drives it, and so do the experiment scripts (sweeps, time to accuracy,
+benchmarks).
 """
 
 from __future__ import annotations
@@ -14,7 +19,10 @@ from __future__ import annotations
 import json
 import signal
 import time
+from collections.abc import Callable
+from itertools import count
 from pathlib import Path
+from typing import Any
 
 import jax
 import numpy as np
@@ -52,6 +60,46 @@ class _StopFlag:
     def __exit__(self, *exc):
         for sig, old in self._old.items():
             signal.signal(sig, old)
+
+
+def fetch(c: int, state, metrics):
+    """The default row of :func:`chunk_loop`: the chunk's metrics on the host (numpy)."""
+    return jax.device_get(metrics)
+
+
+def chunk_loop(chunk_fn: Callable, state, n_chunks: int | None, *, start: int = 0,
+               to_row: Callable = fetch, on_chunk: Callable | None = None,
+               should_stop: Callable | None = None,
+               t0: float | None = None) -> tuple[Any, int, Any]:
+    """Run ``state, metrics = chunk_fn(state)`` for chunks ``start .. n_chunks - 1`` (without
+    end when ``n_chunks`` is None: then ``should_stop`` ends it); return (state, chunks done,
+    last row or None when no chunk ran).
+
+    After each chunk ``c`` (0-based; ``c + 1`` chunks are then done, counting from the start of
+    the run, so a resumed run continues its count):
+
+    - ``row = to_row(c, state, metrics)`` brings what the callbacks need to the host (default
+      :func:`fetch`: the metrics, ``jax.device_get``), which also waits for the chunk;
+    - ``on_chunk(c, state, row, elapsed)`` logs, saves, prints; ``elapsed`` is seconds since
+      ``t0`` (``time.perf_counter()``; default: when the loop starts) taken after ``to_row``;
+    - ``should_stop(c, state, row, elapsed)`` returning True ends the loop there (a time budget,
+      an accuracy threshold, a signal); its ``elapsed`` is taken after ``on_chunk``, so the
+      callback's own time counts against a budget.
+
+    ``chunk_fn`` may be one agent's jitted chunk or ``jax.jit(jax.vmap(chunk))`` over stacked
+    states: the loop only passes the state on and the metrics out, whatever their shapes.
+    """
+    t0 = time.perf_counter() if t0 is None else t0
+    done, row = start, None
+    for c in count(start) if n_chunks is None else range(start, n_chunks):
+        state, m = chunk_fn(state)
+        row = to_row(c, state, m)
+        done = c + 1
+        if on_chunk is not None:
+            on_chunk(c, state, row, time.perf_counter() - t0)
+        if should_stop is not None and should_stop(c, state, row, time.perf_counter() - t0):
+            break
+    return state, done, row
 
 
 def read_jsonl(path: str | Path) -> list[dict]:
@@ -166,11 +214,15 @@ def run(cfg: TrainConfig | None, run_dir: str | Path, resume: bool = False, devi
 
 def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool = True,
             tensorboard: bool = True, max_chunks: int | None = None,
-            max_seconds: float | None = None, devices=None) -> dict:
-    """The chunk loop over a prepared run directory. ``max_chunks`` / ``max_seconds`` stop
-    early (after a whole chunk, with a checkpoint); neither is part of the config.
-    ``devices`` (default: every device) is the list the mesh spans, so a scaling benchmark
-    can compare device counts in one process."""
+            max_seconds: float | None = None, devices=None, on_chunk: Callable | None = None,
+            should_stop: Callable | None = None) -> dict:
+    """The chunk loop (:func:`chunk_loop`) over a prepared run directory. ``max_chunks`` /
+    ``max_seconds`` stop early (after a whole chunk, with a checkpoint); neither is part of
+    the config. ``on_chunk(c, state, row, elapsed)`` and ``should_stop(c, state, row,
+    elapsed)`` are called after this loop's own logging, saving and stop checks, with the row
+    metrics.jsonl gets; a True from ``should_stop`` ends the run with a checkpoint, as
+    ``max_seconds`` does. ``devices`` (default: every device) is the list the mesh spans, so a
+    scaling benchmark can compare device counts in one process."""
     env = make_env(cfg.env)
     n_dev = sharding.check_devices(cfg, None if devices is None else len(devices))
     mesh = sharding.make_mesh(devices)
@@ -207,40 +259,50 @@ def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: boo
     bar = tqdm(total=total * steps_per_chunk, initial=done_chunks * steps_per_chunk,
                unit="step", unit_scale=True, disable=not progress or not primary,
                dynamic_ncols=True)
-    row: dict = {}
     t0 = time.perf_counter()
-    last = done_chunks
+
+    def step(state):
+        state, m = chunk_fn(state)
+        if eval_fn is not None:
+            m = {**m, **eval_fn(state.agent.policy)}
+        return state, m
+
+    def to_row(c, state, m) -> dict:
+        m = {k: float(np.asarray(v)) for k, v in jax.device_get(m).items()}
+        if m["train_episodes"] == 0:  # no episode ended: no training-episode stats
+            for k in ("train_final_error_mm", "train_success_rate", "episode_return"):
+                m.pop(k)
+        return {"chunk": c + 1, "env_steps": (c + 1) * steps_per_chunk,
+                "updates": int(jax.device_get(state.agent.num_updates)), **m}
+
+    def log(c, state, row, elapsed) -> None:
+        logger.log(row, elapsed)
+        bar.update(steps_per_chunk)
+        bar.set_postfix(err=f"{row.get('eval_error_mm', float('nan')):.1f}mm",
+                        rho=f"{row['rho_state']:.3f}", alpha=f"{row['alpha_state']:.3g}")
+        if (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or flag.stop:
+            checkpoint.save(mngr, c + 1, state, cfg)
+        if on_chunk is not None:
+            on_chunk(c, state, row, elapsed)
+
+    def stop(c, state, row, elapsed) -> bool:
+        if max_seconds is not None and elapsed > max_seconds:
+            bar.write(f"time budget of {max_seconds:.0f} s reached at chunk {c + 1}")
+            return True
+        if flag.stop:
+            bar.write(f"stopped by signal; checkpoint at chunk {c + 1} is complete")
+            return True
+        return should_stop is not None and bool(should_stop(c, state, row, elapsed))
+
+    end = total if max_chunks is None else min(total, done_chunks + max_chunks)
     try:
         with _StopFlag() as flag:
-            for c in range(done_chunks, total):
-                if max_chunks is not None and c - done_chunks >= max_chunks:
-                    break
-                state, m = chunk_fn(state)
-                if eval_fn is not None:
-                    m = {**m, **eval_fn(state.agent.policy)}
-                m = {k: float(np.asarray(v)) for k, v in jax.device_get(m).items()}
-                if m["train_episodes"] == 0:  # no episode ended: no training-episode stats
-                    for k in ("train_final_error_mm", "train_success_rate", "episode_return"):
-                        m.pop(k)
-                row = {"chunk": c + 1, "env_steps": (c + 1) * steps_per_chunk,
-                       "updates": int(jax.device_get(state.agent.num_updates)), **m}
-                logger.log(row, time.perf_counter() - t0)
-                bar.update(steps_per_chunk)
-                bar.set_postfix(err=f"{m.get('eval_error_mm', float('nan')):.1f}mm",
-                                rho=f"{m['rho_state']:.3f}", alpha=f"{m['alpha_state']:.3g}")
-                last = c + 1
-                if (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or flag.stop:
-                    checkpoint.save(mngr, c + 1, state, cfg)
-                if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
-                    bar.write(f"time budget of {max_seconds:.0f} s reached at chunk {c + 1}")
-                    break
-                if flag.stop:
-                    bar.write(f"stopped by signal; checkpoint at chunk {c + 1} is complete")
-                    break
+            state, last, row = chunk_loop(step, state, end, start=done_chunks, to_row=to_row,
+                                          on_chunk=log, should_stop=stop, t0=t0)
         if last > done_chunks and mngr.latest_step() != last:
             checkpoint.save(mngr, last, state, cfg)
     finally:
         bar.close()
         logger.close()
         mngr.close()
-    return row
+    return row or {}

@@ -1,0 +1,160 @@
+"""What the experiment scripts share: their command line, the hardware they name, the MuJoCo C
+reference rollout and Stable-Baselines3 SAC at the paper's settings.
+
+Every script is a module of this package, run from the repository root as
+``python -m experiments.NAME`` (``--help`` lists its options with their docstrings). Its
+options are one frozen dataclass parsed by :func:`parse` with tyro, as
+``python -m bgcb_jax.train`` parses :class:`~bgcb_jax.config.TrainConfig`: a script that trains
+nests the whole TrainConfig in a field ``train`` of type :data:`Train`, whose options keep the
+train command's names (``--num-envs``, ``--agent.batch-size``, ``--env.bonus``, ...), over the
+defaults of ``--preset NAME``. Bad input raises :class:`~bgcb_jax.config.ConfigError`, which
+:func:`cli` turns into a message and exit code 2, before anything compiles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+from collections.abc import Callable
+from datetime import date
+from typing import Annotated, TypeVar
+
+import tyro
+
+from bgcb_jax import config as config_lib
+from bgcb_jax.config import ConfigError, TrainConfig
+
+T = TypeVar("T")
+
+Train = Annotated[TrainConfig, tyro.conf.arg(name="")]
+"""A script's training config: its options are TrainConfig's own, without a prefix."""
+
+
+def parse(cls: type[T], argv: list[str] | None, prog: str, description: str | None,
+          preset: str | None = None,
+          adjust: Callable[[TrainConfig], TrainConfig] | None = None) -> T:
+    """``cls`` (a frozen dataclass whose fields all have defaults) from ``argv``.
+
+    With ``preset`` (the script's default preset) ``cls`` has a field ``train: Train``:
+    ``--preset NAME`` picks its defaults (``adjust`` then changes those a script needs, before
+    the command line can override them) and the result is validated
+    (:func:`bgcb_jax.config.validate`)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    kw = {}
+    if preset is not None:
+        pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+        pre.add_argument("--preset", default=preset)
+        known, argv = pre.parse_known_args(argv)
+        train = config_lib.preset(known.preset)
+        kw["default"] = cls(train=adjust(train) if adjust else train)
+    args = tyro.cli(cls, args=argv, prog=prog, description=description, **kw)
+    if preset is not None:
+        config_lib.validate(args.train)
+    return args
+
+
+def at_least_one(name: str, values: tuple) -> None:
+    """Refuse an empty list of positional arguments (tyro accepts none)."""
+    if not values:
+        raise ConfigError(f"{name}: none given; allowed: one or more")
+
+
+def cli(main: Callable[[list[str] | None], object]) -> None:
+    """Run a script's ``main`` on ``sys.argv``; exit 2 with the message on bad input."""
+    try:
+        main(None)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def hardware() -> dict:
+    """Host CPU, cores, the first JAX device, library versions, date and load average."""
+    import jax
+    import mujoco
+
+    dev = jax.devices()[0]
+    return {
+        "cpu": cpu_name(),
+        "cores": os.cpu_count(),
+        "jax_platform": dev.platform,
+        "jax_device": dev.device_kind,
+        "jax": jax.__version__,
+        "mujoco": mujoco.__version__,
+        "python": platform.python_version(),
+        "date": date.today().isoformat(),
+        "loadavg_start": round(os.getloadavg()[0], 2),
+    }
+
+
+def prepare_c(env, n: int, steps: int, nthread: int, chunk: int, seed: int = 0):
+    """Return a runner for n × steps MuJoCo C steps (rollout in chunks), warmed up once."""
+    import jax
+    import mujoco
+    import mujoco.rollout
+    import numpy as np
+
+    from bgcb_jax.env import reset_batch
+
+    m = env.arm.mj_model
+    rng = np.random.default_rng(seed)
+    b = min(n, chunk)
+    # Initial states: the reset's own starts (IK of points in the circle), zero velocity.
+    state = reset_batch(env, jax.random.PRNGKey(seed), b)
+    qpos = np.asarray(state.data.qpos, np.float64)
+    d = mujoco.MjData(m)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    x0 = np.empty((b, mujoco.mj_stateSize(m, spec)))
+    for i in range(b):
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = qpos[i]
+        mujoco.mj_getState(m, d, x0[i], spec)
+    ctrl = rng.uniform(0.0, 1.0, (b, steps, m.nu))
+    datas = [mujoco.MjData(m) for _ in range(nthread)]
+    out = np.empty((b, steps, x0.shape[1]))
+    sens = np.empty((b, steps, m.nsensordata))
+    n_chunks, rest = divmod(n, b)
+    if rest:
+        raise ConfigError(f"sizes: N = {n} must be a multiple of the C chunk {b}")
+
+    def run():
+        for _ in range(n_chunks):
+            mujoco.rollout.rollout(m, datas, x0, ctrl, state=out, sensordata=sens,
+                                   persistent_pool=True)
+
+    run()  # warm-up: thread pool, page-in
+    assert np.all(np.isfinite(out[:, -1])), "MuJoCo C rollout diverged"
+    return run
+
+
+def sb3_sac(learning_starts: int, seed: int = 0, threads: int = 1):
+    """Stable-Baselines3 SAC at the paper's settings (2 × 256, lr 3e-4, batch 256, γ 0.99,
+    τ 0.005, one update per step, automatic α with target −9, buffer 10⁶) on the Gymnasium
+    task ``bgcb_jax/ArmReach-v0`` (MuJoCo C, one environment), torch on the CPU with
+    ``threads`` threads. Raises ImportError without the ``baselines`` extra."""
+    import gymnasium
+    import torch
+    from stable_baselines3 import SAC
+
+    import bgcb_jax.env.gym  # noqa: F401  (registers bgcb_jax/ArmReach-v0)
+
+    torch.set_num_threads(threads)
+    env = gymnasium.make("bgcb_jax/ArmReach-v0")
+    return SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=1_000_000,
+               learning_starts=learning_starts, batch_size=256, tau=0.005, gamma=0.99,
+               train_freq=1, gradient_steps=1, ent_coef="auto", target_entropy=-9.0,
+               policy_kwargs={"net_arch": [256, 256]}, device="cpu", seed=seed, verbose=0)
+
