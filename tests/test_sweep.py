@@ -9,6 +9,7 @@ import pytest
 
 from bgcb_jax.config import ConfigError, preset
 from experiments import plot_sweep, sweep
+from experiments.common import parse
 
 
 def test_variants_listed_then_grid_product():
@@ -31,7 +32,7 @@ def test_bad_variant_names_the_problem(bad):
 def test_options_are_the_train_commands_over_the_preset():
     """``--preset`` picks the defaults, TrainConfig options keep the train command's names,
     repeated --variant / --grid collect, and a bad value is refused before any compile."""
-    args = sweep.parse(sweep.SweepArgs, [
+    args = parse(sweep.SweepArgs, [
         "--preset", "gpu", "--num-envs", "4", "--agent.hidden", "32", "--env.no-obs-scaling",
         "--variant", "base", "--variant", "b:bonus=1", "--grid", "gamma=0.9",
         "--seeds", "3", "4", "--max-seconds", "5"], "sweep", None, preset="cpu")
