@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
+CEREBELLUM_STEPS = ("sgd", "adam")
+"""Allowed values of :attr:`AgentConfig.cerebellum_step`."""
 DEFAULT_MODEL = "assets/arm9.xml"
 
 
@@ -86,7 +88,13 @@ class AgentConfig:
     lr_actor: float = hparam(3e-4)
     """Adam learning rate λ_π of the actor (eq 13)."""
     lambda_nu: float = hparam(3e-4)
-    """Step size λ_ν of the cerebellar correction of the feature layers (eq 16), plain SGD."""
+    """Step size λ_ν of the cerebellar correction of the feature layers (eqs 15–16); the
+    direction it scales is set by `cerebellum_step`."""
+    cerebellum_step: str = "sgd"
+    """Reading of the cerebellar correction ψ ← ψ − λ_ν·d (eq 15), g = ∇_ψ μ_ω(ν_ψ(s)):
+    "sgd", d = g (eq 15 as written); "adam", d = m̂/(√v̂ + ε), Adam's normalisation with its own
+    moments of g carried across updates (Table 1 lists λ_ν among the Adam learning rates).
+    Either step is a differentiable function of ω, as eq 18 needs."""
     lr_cerebellum: float = hparam(3e-4)
     """Adam learning rate λ_μ of the cerebellum (eq 18)."""
     lr_alpha: float = hparam(3e-4)
@@ -275,6 +283,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         v = getattr(a, name)
         _require(isinstance(v, (int, float)) and v > 0, f"agent.{name}", v, "a number > 0")
     _require(a.lambda_nu >= 0, "agent.lambda_nu", a.lambda_nu, "a number ≥ 0")
+    _require(a.cerebellum_step in CEREBELLUM_STEPS, "agent.cerebellum_step", a.cerebellum_step,
+             " | ".join(CEREBELLUM_STEPS))
     _require(0 < a.gamma < 1, "agent.gamma", a.gamma, "0 < gamma < 1")
     _require(0 < a.tau <= 1, "agent.tau", a.tau, "0 < tau ≤ 1")
     _require(a.hidden >= 1, "agent.hidden", a.hidden, "an integer ≥ 1")

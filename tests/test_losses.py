@@ -130,7 +130,8 @@ def test_actor_objective(params):
 def test_cerebellar_step_changes_psi_only(params):
     actor, _, cb = params
     obs = _batch().obs
-    phi = jax.jit(L.cerebellar_step)(actor, cb, obs, 0.1)
+    phi, step_state = jax.jit(L.cerebellar_step)(actor, cb, obs, 0.1)
+    assert jax.tree.leaves(step_state) == []  # the plain step keeps no state
     assert jax.tree.structure(phi) == jax.tree.structure(actor)
     np.testing.assert_array_equal(phi["SNr_GPi"]["kernel"], actor["SNr_GPi"]["kernel"])
     np.testing.assert_array_equal(phi["SNr_GPi"]["bias"], actor["SNr_GPi"]["bias"])
@@ -138,7 +139,7 @@ def test_cerebellar_step_changes_psi_only(params):
         assert not np.array_equal(phi[name]["kernel"], actor[name]["kernel"]), name
     # It is a descent step on mean μ_ω(ν_ψ(s)).
     mu = lambda p: float(jnp.mean(nw.cerebellum_apply(cb, nw.actor_features(p, obs))))  # noqa: E731
-    phi_small = L.cerebellar_step(actor, cb, obs, 1e-3)
+    phi_small, _ = L.cerebellar_step(actor, cb, obs, 1e-3)
     assert mu(phi_small) < mu(actor)
 
 
@@ -157,7 +158,8 @@ def _x64():
         jax.config.update("jax_enable_x64", old)
 
 
-def test_cerebellum_gradient_matches_finite_differences():
+@pytest.mark.parametrize("kind", ["sgd", "adam"])
+def test_cerebellum_gradient_matches_finite_differences(kind):
     with _x64():
         f64 = lambda t: jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), t)  # noqa: E731
         k = jax.random.split(jax.random.PRNGKey(7), 6)
@@ -167,10 +169,17 @@ def test_cerebellum_gradient_matches_finite_differences():
         cb = f64(jax.jit(nw.init_cerebellum, static_argnums=(1, 2))(k[2], h, h))
         obs = jax.random.normal(k[3], (5, 4), jnp.float64)
         eps = jax.random.normal(k[4], (5, 2), jnp.float64)
-        lam, alpha = 0.5, 0.2
+        # Adam moves every coordinate by ≈ λ_ν, so a smaller λ_ν; its moments are warm (one
+        # earlier step on other states), as in training: from zero moments the first step is
+        # sign-like and its derivative nearly vanishes.
+        lam, alpha = (0.5 if kind == "sgd" else 0.05), 0.2
+        warm = None
+        if kind == "adam":
+            obs0 = jax.random.normal(k[5], (5, 4), jnp.float64)
+            warm = L.cerebellar_step(actor, cb, obs0, lam, kind)[1]
 
         def dj(w):
-            return L.cerebellum_objective(w, actor, critic, obs, eps, alpha, lam)[0]
+            return L.cerebellum_objective(w, actor, critic, obs, eps, alpha, lam, kind, warm)[0]
 
         flat, unravel = jax.flatten_util.ravel_pytree(cb)
         # Central differences along 3 random directions and the 3 largest-gradient coordinates.
@@ -190,10 +199,27 @@ def test_cerebellum_gradient_matches_finite_differences():
             np.testing.assert_allclose(float(fd(d)), float(g0 @ d), rtol=1e-4, atol=1e-9)
 
 
+def test_adam_cerebellar_step_is_differentiable_at_dead_units(params):
+    # A DS unit dead on every input has exactly zero ψ gradients, and from zero moments v = 0
+    # there: ∇_ω must stay finite (√ at 0 has an infinite slope; ε_root keeps it finite).
+    actor, critic, cb = params
+    ds = actor["DS"]
+    dead = {**actor, "DS": {**ds, "bias": ds["bias"].at[0].set(-1e3)}}
+    obs, eps = _batch().obs, _eps()
+
+    (_, (phi, moments)), g = jax.jit(jax.value_and_grad(
+        lambda w: L.cerebellum_objective(w, dead, critic, obs, eps, 0.2, 1e-3, "adam"),
+        has_aux=True))(cb)
+    assert float(jnp.abs(moments.nu["DS"]["kernel"][:, 0]).max()) == 0.0  # the dead unit
+    assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g))
+    assert float(jnp.abs(jax.flatten_util.ravel_pytree(g)[0]).max()) > 0
+    assert int(moments.count) == 1 and np.all(np.isfinite(phi["DS"]["kernel"]))
+
+
 def test_cerebellum_objective_value(params):
     actor, critic, cb = params
     obs, eps = _batch().obs, _eps()
-    dj, phi = L.cerebellum_objective(cb, actor, critic, obs, eps, 0.2, 0.05)
+    dj, (phi, _) = L.cerebellum_objective(cb, actor, critic, obs, eps, 0.2, 0.05)
     j_phi, _ = L.actor_objective(phi, critic, obs, eps, 0.2)
     j_pi, _ = L.actor_objective(actor, critic, obs, eps, 0.2)
     np.testing.assert_allclose(dj, np.tanh(j_phi - j_pi), rtol=1e-5, atol=1e-7)

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import optax
 
 from bgcb_jax.agent import networks as nw
+from bgcb_jax.config import CEREBELLUM_STEPS, ConfigError
 
 _LOG_2PI = jnp.log(2.0 * jnp.pi)
 
@@ -96,10 +98,34 @@ def actor_objective(actor_params, critic_params, obs, eps, alpha):
 # ----------------------------------------------------------------------------- cerebellum
 
 
-def cerebellar_step(actor_params, cb_params, s, lambda_nu):
-    """φ from φ_π (eqs 14–16): ψ ← ψ − λ_ν ∇_ψ mean_s μ_ω(ν_ψ(s)); φ∖ψ is passed through as is.
+PSI_ADAM_EPS_ROOT = 1e-16
+"""ε_root of the Adam reading of the cerebellar step: Adam's denominator is √(v̂ + ε_root) + ε."""
 
-    A plain gradient step, hence a differentiable function of ω (eq 18 differentiates it).
+
+def psi_step_transform(kind: str) -> optax.GradientTransformation:
+    """The direction d(g) of the cerebellar step ψ ← ψ − λ_ν·d (eq 15), g = ∇_ψ μ_ω(ν_ψ(s)).
+
+    ``"sgd"``: d = g (``optax.identity``, no state; eq 15 as written). ``"adam"``:
+    ``optax.scale_by_adam`` (β = 0.9, 0.999, ε = 1e-8), d = m̂/(√(v̂ + ε_root) + ε) with its own
+    moments of g; plain jnp, so differentiable in g. ε_root = :data:`PSI_ADAM_EPS_ROOT` keeps
+    the derivative of the square root finite where a coordinate of g and of v is exactly 0 (a
+    ReLU unit dead on the whole batch), which eq 18 differentiates through (∞·0 would be NaN);
+    next to ε it changes no step measurably.
+    """
+    if kind == "sgd":
+        return optax.identity()
+    if kind == "adam":
+        return optax.scale_by_adam(eps_root=PSI_ADAM_EPS_ROOT)
+    allowed = " | ".join(CEREBELLUM_STEPS)
+    raise ConfigError(f"agent.cerebellum_step: got {kind!r}; allowed: {allowed}")
+
+
+def cerebellar_step(actor_params, cb_params, s, lambda_nu, kind: str = "sgd", step_state=None):
+    """φ from φ_π (eqs 14–16): ψ ← ψ − λ_ν·d(∇_ψ mean_s μ_ω(ν_ψ(s))) → (φ, new step state).
+
+    d is :func:`psi_step_transform` (``kind``) and ``step_state`` its state (None: a fresh
+    one); φ∖ψ is passed through as is. φ is a differentiable function of ω (eq 18
+    differentiates it): g depends on ω, and under ``"adam"`` so do the moments built from it.
     """
     psi, rest = nw.split_psi(actor_params)
 
@@ -108,20 +134,25 @@ def cerebellar_step(actor_params, cb_params, s, lambda_nu):
         return jnp.mean(nw.cerebellum_apply(cb_params, x))
 
     grads = jax.grad(cerebellar_output)(psi)
-    new_psi = jax.tree.map(lambda p, g: p - lambda_nu * g, psi, grads)
-    return nw.merge_psi(new_psi, rest)
+    tx = psi_step_transform(kind)
+    direction, step_state = tx.update(grads, tx.init(psi) if step_state is None else step_state)
+    new_psi = jax.tree.map(lambda p, d: p - lambda_nu * d, psi, direction)
+    return nw.merge_psi(new_psi, rest), step_state
 
 
-def cerebellum_objective(cb_params, actor_params_pi, critic_params, obs, eps, alpha, lambda_nu):
-    """ΔJ_π = tanh(J_π(φ) − J_π(φ_π)) (eq 17) with φ = cerebellar_step(φ_π, ω) → (ΔJ, φ).
+def cerebellum_objective(cb_params, actor_params_pi, critic_params, obs, eps, alpha, lambda_nu,
+                         kind: str = "sgd", step_state=None):
+    """ΔJ_π = tanh(J_π(φ) − J_π(φ_π)) (eq 17), φ = cerebellar_step(φ_π, ω) → (ΔJ, (φ, step state)).
 
     Same ε and critics in both terms. ∇_ω ΔJ (eq 18) flows through the cerebellar step (second
-    order); J_π(φ_π) does not depend on ω and is the baseline.
+    order); J_π(φ_π) does not depend on ω and is the baseline. ``kind`` and ``step_state`` are
+    those of :func:`cerebellar_step`; the new step state is returned with φ.
     """
-    phi = cerebellar_step(actor_params_pi, cb_params, obs, lambda_nu)
+    phi, step_state = cerebellar_step(actor_params_pi, cb_params, obs, lambda_nu, kind,
+                                      step_state)
     j_phi, _ = actor_objective(phi, critic_params, obs, eps, alpha)
     j_pi, _ = actor_objective(actor_params_pi, critic_params, obs, eps, alpha)
-    return jnp.tanh(j_phi - jax.lax.stop_gradient(j_pi)), phi
+    return jnp.tanh(j_phi - jax.lax.stop_gradient(j_pi)), (phi, step_state)
 
 
 # ----------------------------------------------------------------------------- temperature

@@ -4,7 +4,8 @@ One :func:`update`, in the order of SPEC §4:
 
 1. critics θ1, θ2 on J_Q (eqs 4–6), Adam;
 2. actor φ → φ_π on J_π (eqs 11–13), Adam, against the critics just updated;
-3. cerebellar step φ_π → φ: ψ ← ψ − λ_ν ∇_ψ μ_ω(ν_ψ(s)) (eqs 14–16), plain SGD;
+3. cerebellar step φ_π → φ: ψ ← ψ − λ_ν·d(∇_ψ μ_ω(ν_ψ(s))) (eqs 14–16), d the gradient
+   itself (``cfg.cerebellum_step = "sgd"``) or its Adam normalisation (``"adam"``, own moments);
 4. cerebellum ω on ΔJ_π (eqs 17–18), Adam, the gradient through step 3;
 5. temperature log α (eqs 22–23), Adam, target H*(ρ) (eq 26) or a fixed H*;
 6. the ρ rule (eq 27);
@@ -30,6 +31,9 @@ Choices where the paper is silent:
 * ``hp.actor_ema`` > 0 keeps a Polyak copy of the acting actor φ, ``r·copy + (1 − r)·φ`` after
   each update, which evaluation and the published policy use (:attr:`AgentState.policy`); at 0
   the copy equals φ exactly.
+* ``cfg.cerebellum_step = "adam"``: the cerebellar step's Adam moments (:attr:`AgentState.psi_opt`)
+  advance once per update; ∇_ω (eq 18) flows through this update's moments, the earlier ones
+  are constants. The step is neither clipped nor scaled by ``lr_scale``.
 * Non-finite guard: if any loss, gradient or resulting parameter of an update is not finite, the
   whole update is dropped (every parameter, optimiser state, log α, ρ and its counter, targets)
   and ``skipped_updates`` grows by one. ``num_updates`` counts every call, skipped ones included.
@@ -93,6 +97,9 @@ class AgentState:
     actor_opt: Any
     critic_opt: Any
     cerebellum_opt: Any
+    psi_opt: Any
+    """State of the cerebellar step's direction on ψ (eq 15): Adam moments of ∇_ψ μ_ω with
+    ``cerebellum_step = "adam"``, empty (no leaves) with ``"sgd"``."""
     alpha_opt: Any
     log_alpha: jnp.ndarray
     rho: jnp.ndarray
@@ -129,6 +136,7 @@ def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
         actor_opt=opt.init(actor),
         critic_opt=opt.init(critic),
         cerebellum_opt=opt.init(cb),
+        psi_opt=L.psi_step_transform(cfg.cerebellum_step).init(nw.split_psi(actor)[0]),
         alpha_opt=optimizer(0.0).init(log_alpha),
         log_alpha=log_alpha,
         rho=jnp.asarray(cfg.rho_init, jnp.float32),
@@ -180,13 +188,14 @@ def update(
 
     # 3–4. cerebellar correction φ_π → φ (eqs 14–16) and cerebellum learning (eqs 17–18)
     if cfg.use_cerebellum:
-        (cb_loss, actor), g_w = jax.value_and_grad(L.cerebellum_objective, has_aux=True)(
-            state.cerebellum_params, actor_pi, critic, batch.obs, eps, alpha, hp.lambda_nu
-        )
+        (cb_loss, (actor, psi_opt)), g_w = jax.value_and_grad(
+            L.cerebellum_objective, has_aux=True
+        )(state.cerebellum_params, actor_pi, critic, batch.obs, eps, alpha, hp.lambda_nu,
+          cfg.cerebellum_step, state.psi_opt)
         cb, cb_opt = _opt_step(state.cerebellum_params, g_w, state.cerebellum_opt,
                                hp.lr_cerebellum * lr_scale, clip)
     else:
-        cb_loss, actor, g_w = jnp.zeros(()), actor_pi, None
+        cb_loss, actor, g_w, psi_opt = jnp.zeros(()), actor_pi, None, state.psi_opt
         cb, cb_opt = state.cerebellum_params, state.cerebellum_opt
 
     # 5. temperature (eqs 22–23) against H*(ρ) (eq 26) or the fixed target
@@ -213,7 +222,8 @@ def update(
     )
 
     finite = _all_finite(
-        c_loss, a_loss, cb_loss, al_loss, g_c, g_a, g_w, g_al, critic, actor, cb, log_alpha
+        c_loss, a_loss, cb_loss, al_loss, g_c, g_a, g_w, g_al, critic, actor, cb, psi_opt,
+        log_alpha
     )
     r = hp.actor_ema
     actor_ema = jax.tree.map(lambda e, p: r * e + (1.0 - r) * p, state.actor_ema_params, actor)
@@ -226,6 +236,7 @@ def update(
         actor_opt=actor_opt,
         critic_opt=critic_opt,
         cerebellum_opt=cb_opt,
+        psi_opt=psi_opt,
         alpha_opt=alpha_opt,
         log_alpha=log_alpha,
         rho=rho,
