@@ -79,12 +79,16 @@ def _log_pi_u(actor, obs, u):
     return jnp.sum(log_n - log_det, axis=-1)
 
 
-def _q_min(critic, obs, a):
-    """min_i Q_θi(s, a) (eq 19), each critic applied on its own."""
+def _q_each(critic, obs, a):
+    """[Q_θ1(s, a), Q_θ2(s, a)], each critic applied on its own (not through twin_q)."""
     module = nw.Critic(critic["VS1"]["kernel"].shape[-1], "VS1_ln" in critic)
-    qs = [module.apply({"params": jax.tree.map(lambda x, i=i: x[i], critic)}, obs, a)
-          for i in range(2)]
-    return jnp.minimum(*qs)
+    return [module.apply({"params": jax.tree.map(lambda x, i=i: x[i], critic)}, obs, a)
+            for i in range(2)]
+
+
+def _q_min(critic, obs, a):
+    """min_i Q_θi(s, a) (eq 19)."""
+    return jnp.minimum(*_q_each(critic, obs, a))
 
 
 def _eq12_grad(actor, critic, obs, eps, alpha, q_path=True):
@@ -186,20 +190,20 @@ def test_temperature_and_rho_measure_the_entropy_of_phi():
 
 def test_td_abs_is_eq_30_on_a_hand_built_batch():
     s = _state(seed=3)
-    k = jax.random.split(jax.random.PRNGKey(8), 5)
+    k = jax.random.split(jax.random.PRNGKey(8), 4)
     # Target critics unlike the critics (another initialisation), α ≠ 1, mixed terminals.
     target = _state(seed=4).critic_params
     s = s.replace(target_critic_params=target, log_alpha=jnp.float32(np.log(0.3)))
     gamma, alpha = 0.9, 0.3
     hp = HP.replace(gamma=jnp.float32(gamma))
     batch = Transition(
-        obs=jax.random.normal(k[1], (B, OBS)),
-        action=jnp.tanh(jax.random.normal(k[2], (B, ACT))),
+        obs=jax.random.normal(k[0], (B, OBS)),
+        action=jnp.tanh(jax.random.normal(k[1], (B, ACT))),
         reward=jnp.linspace(-2.0, 3.0, B),
-        next_obs=jax.random.normal(k[3], (B, OBS)),
+        next_obs=jax.random.normal(k[2], (B, OBS)),
         terminal=jnp.arange(B) % 3 == 0,
     )
-    key = k[4]
+    key = k[3]
     got = np.asarray(jax.jit(ag.td_abs)(s, batch, key, hp))
 
     # By hand: a′ = tanh(χ + σ⊙ε′), ε′ drawn from the key as td_abs does.
@@ -210,9 +214,7 @@ def test_td_abs_is_eq_30_on_a_hand_built_batch():
     q_bar = _q_min(target, batch.next_obs, jnp.tanh(u_next))
     not_done = 1.0 - np.asarray(batch.terminal, np.float32)
     y = np.asarray(batch.reward) + gamma * not_done * np.asarray(q_bar - alpha * log_pi_next)
-    q = [nw.Critic(16, CFG.critic_layernorm).apply(
-        {"params": jax.tree.map(lambda x, i=i: x[i], s.critic_params)}, batch.obs, batch.action)
-        for i in range(2)]
+    q = _q_each(s.critic_params, batch.obs, batch.action)
     want = 0.5 * (np.abs(np.asarray(q[0]) - y) + np.abs(np.asarray(q[1]) - y))
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
     # Terminal rows score against y = r alone.
