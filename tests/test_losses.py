@@ -170,8 +170,7 @@ def test_cerebellum_gradient_matches_finite_differences(kind):
         obs = jax.random.normal(k[3], (5, 4), jnp.float64)
         eps = jax.random.normal(k[4], (5, 2), jnp.float64)
         # Adam moves every coordinate by ≈ λ_ν, so a smaller λ_ν; its moments are warm (one
-        # earlier step on other states), as in training: from zero moments the first step is
-        # sign-like and its derivative nearly vanishes.
+        # earlier step on other states), the case of every update after the first.
         lam, alpha = (0.5 if kind == "sgd" else 0.05), 0.2
         warm = None
         if kind == "adam":
