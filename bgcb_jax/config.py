@@ -17,8 +17,6 @@ from pathlib import Path
 from typing import Any
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
-CEREBELLUM_STEPS = ("sgd", "adam")
-"""Allowed values of :attr:`AgentConfig.cerebellum_step`."""
 DEFAULT_MODEL = "assets/arm9.xml"
 
 
@@ -75,6 +73,10 @@ class EnvConfig:
     """Departure from the paper: multiply the reward by this before it is stored (1 = paper)."""
     solver_iterations: int = 1
     """Constraint-solver iterations; only joint limits constrain the arm, so 1 suffices."""
+
+
+CEREBELLUM_STEPS = ("sgd", "adam")
+"""Allowed values of :attr:`AgentConfig.cerebellum_step`."""
 
 
 @dataclass(frozen=True)
