@@ -229,7 +229,7 @@ def test_td_abs_is_eq_30_on_a_hand_built_batch():
 
 def test_sweep_lr_actor_reaches_its_own_agent(env):
     # test_learner's config and program shapes: the persistent cache holds it after either test.
-    assert TINY.env == EnvConfig()  # the session's `env` fixture is TINY's arm
+    assert TINY.env == EnvConfig()  # conftest's `env` fixture is TINY's arm
     train = jax.jit(jax.vmap(make_train(TINY, env)))
     key = jax.random.PRNGKey(0)
     keys = jnp.stack([key, key])
