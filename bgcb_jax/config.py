@@ -4,6 +4,7 @@ Three dataclasses nest: :class:`EnvConfig` (the arm and the reaching task), :cla
 (the BG–CB learner, paper Table 1) and :class:`TrainConfig` (vectorisation, budget, logging).
 Float hyperparameters that a sweep may vary per agent are also gathered at run time into
 :class:`bgcb_jax.agent.hparams.HParams` (a pytree), so ``jax.vmap`` can map over them.
+:class:`RenderConfig` (video of evaluation episodes) stands apart: no run records it.
 
 Configs are never edited after creation; derive variants with :func:`dataclasses.replace`.
 """
@@ -153,6 +154,40 @@ class TrainConfig:
     @property
     def num_iterations(self) -> int:
         return max(1, self.total_env_steps // self.num_envs)
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Video of evaluation episodes (``bgcb_jax.env.render``, ``python -m bgcb_jax.eval
+    --video``). Not part of a run's config: it changes no number, only the pictures."""
+
+    width: int = 320
+    """Frame width in pixels (even: the mp4 encoder's yuv420p needs even sizes)."""
+    height: int = 240
+    """Frame height in pixels (even)."""
+    frame_ms: int = 10
+    """Simulated milliseconds between two frames (the 1 ms steps are subsampled)."""
+    fps: int = 25
+    """Frames per second of the video (10 ms frames at 25 fps: a quarter of real speed)."""
+    hold_frames: int = 12
+    """Frames the last pose of each episode is held, so its final error can be read."""
+    shadows: bool = False
+    """MuJoCo's shadow pass: ≈ 4× the software-rendering time for a planar arm lit from the
+    camera's side, where the shadows add little."""
+    trail: bool = True
+    """Draw the wrist path of the episode so far."""
+
+
+def validate_render(r: RenderConfig) -> RenderConfig:
+    """Check a :class:`RenderConfig`; raises :class:`ConfigError` naming the field."""
+    for name in ("width", "height"):
+        v = getattr(r, name)
+        _require(isinstance(v, int) and 16 <= v <= 4096 and v % 2 == 0, f"render.{name}", v,
+                 "an even integer in 16..4096")
+    _require(r.frame_ms >= 1, "render.frame_ms", r.frame_ms, "an integer ≥ 1")
+    _require(1 <= r.fps <= 240, "render.fps", r.fps, "an integer in 1..240")
+    _require(r.hold_frames >= 0, "render.hold_frames", r.hold_frames, "an integer ≥ 0")
+    return r
 
 
 # ----------------------------------------------------------------------------- presets

@@ -5,6 +5,10 @@ metadata), runs the 20-pair and the 1000-pair protocols of SPEC §8 with the det
 policy, prints mean ± std final error in mm and the success rate, and writes ``results.json``
 and a trajectory plot like the paper's Fig. 8 (``trajectories.png``) into ``--out``. The run
 directory is only read, never written, so this works while training still writes there.
+
+``--video out.mp4`` (or ``.gif``) also renders the first ``--episodes`` episodes of the first
+protocol (of the first ``--noise`` protocol when given, the burst shown on screen) with MuJoCo's
+renderer (``bgcb_jax.env.render``; GL backend ``MUJOCO_GL``, OSMesa by default; docs/video.md).
 """
 
 from __future__ import annotations
@@ -18,13 +22,17 @@ import jax
 import numpy as np
 
 from bgcb_jax import config as config_lib
+from bgcb_jax import video
 from bgcb_jax.config import ConfigError
 
 
 def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
-                        noise_sigmas: tuple[float, ...] = ()) -> tuple[dict, dict]:
+                        noise_sigmas: tuple[float, ...] = (),
+                        record_states: bool = False) -> tuple[dict, dict]:
     """(results, paths): results per protocol; the first protocol's pairs, wrist paths and
-    final errors, with the task's circle and success threshold."""
+    final errors, with the task's circle and success threshold. ``record_states`` adds
+    ``paths["states"]``: the env and the per-step qpos, activations and burst flags of the
+    first protocol's episodes (of the first noise protocol's, if any), for a video."""
     from bgcb_jax.env import make_env
     from bgcb_jax.training import checkpoint
     from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
@@ -35,20 +43,34 @@ def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
     results = {"checkpoint": str(ckpt), "step": meta["step"], "env_steps": meta["env_steps"],
                "version": meta["version"], "device": jax.devices()[0].device_kind}
     paths = {}
-    run = jax.jit(lambda p, s, t, sig, k: evaluate(env, p, s, t, record_path=True,
-                                                   noise_sigma=sig, noise_key=k),
-                  static_argnums=3)
-    for n in pairs:
+    run = jax.jit(lambda p, s, t, sig, k, rec: evaluate(env, p, s, t, record_path=True,
+                                                        noise_sigma=sig, noise_key=k,
+                                                        record_states=rec),
+                  static_argnums=(3, 5))
+
+    def recorded(res, targets, sigma):  # episode-major: (P, T, ...)
+        return {"env": env, "targets": np.asarray(targets), "sigma": sigma,
+                "error": np.asarray(res.final_error),
+                **{k: np.asarray(getattr(res, k)).swapaxes(0, 1)
+                   for k in ("qpos", "act", "noise_on")}}
+
+    for i, n in enumerate(pairs):
         starts, targets = eval_pairs(env, n)
-        res = run(params, starts, targets, 0.0, jax.random.PRNGKey(1))
+        rec = record_states and i == 0 and not noise_sigmas
+        res = run(params, starts, targets, 0.0, jax.random.PRNGKey(1), rec)
         results[f"pairs_{n}"] = summary(res.final_error, env.cfg.threshold)
         if not paths:
             paths = {"starts": np.asarray(starts), "targets": np.asarray(targets),
                      "wrist": np.asarray(res.wrist_path), "error": np.asarray(res.final_error)}
-    for sig in noise_sigmas:
+        if rec:
+            paths["states"] = recorded(res, targets, 0.0)
+    for j, sig in enumerate(noise_sigmas):
         starts, targets = eval_pairs(env, pairs[0])
-        res = run(params, starts, targets, float(sig), jax.random.PRNGKey(2))
+        rec = record_states and j == 0
+        res = run(params, starts, targets, float(sig), jax.random.PRNGKey(2), rec)
         results[f"noise_{sig:g}"] = summary(res.final_error, env.cfg.threshold)
+        if rec:
+            paths["states"] = recorded(res, targets, float(sig))
     return results, {**paths, "center": env.cfg.center, "radius": env.cfg.radius,
                      "threshold": env.cfg.threshold}
 
@@ -89,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--noise", type=float, nargs="*", default=[],
                    help="robustness protocol: std of one 10-100 ms command-noise burst")
     p.add_argument("--out", help="output folder (default eval-<run>-<step> in the cwd)")
+    video.add_arguments(p)
     args = p.parse_args(argv)
     ckpt = args.checkpoint or args.run_dir
     try:
@@ -98,7 +121,9 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"checkpoint: {ckpt!r} does not exist")
         if any(n < 1 for n in args.pairs):
             raise ConfigError(f"pairs: got {args.pairs}; allowed: integers ≥ 1")
-        results, paths = evaluate_checkpoint(ckpt, tuple(args.pairs), tuple(args.noise))
+        rcfg = video.check(args)  # None without --video; before anything compiles
+        results, paths = evaluate_checkpoint(ckpt, tuple(args.pairs), tuple(args.noise),
+                                             record_states=rcfg is not None)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -117,6 +142,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {k:12s} final error {v['mean_mm']:.3f} ± {v['std_mm']:.3f} mm "
                   f"(median {v['median_mm']:.3f}), success ≤ 3 mm {100 * v['success_rate']:.1f}%")
     print(f"wrote {out / 'results.json'} and {out / 'trajectories.png'}")
+    if rcfg is not None:
+        video.write(paths["states"], args.video, args.episodes, rcfg, run_name)
     return 0
 
 

@@ -1,5 +1,9 @@
 """The batched MJX arm environment: pure reset/step functions over a frozen config."""
 
+# Before anything imports mujoco: the renderer's GL backend (MUJOCO_GL) is read at that import.
+from bgcb_jax.env import gl  # noqa: F401
+
+# isort: split
 from bgcb_jax.env.arm import Arm, Geometry, forward_kinematics, inverse_kinematics, load_arm
 from bgcb_jax.env.task import (
     OBS_DIM,

@@ -23,6 +23,11 @@ class EvalResult(NamedTuple):
     final_error: jnp.ndarray  # (P,) metres
     ep_return: jnp.ndarray  # (P,)
     wrist_path: jnp.ndarray | None  # (T + 1, P, 2) when recorded
+    # With ``record_states``, the state each step starts from (t = 0 … T − 1 ms; the state after
+    # the last step is the one the episode is scored on, but ``step`` has already reset it):
+    qpos: jnp.ndarray | None = None  # (T, P, nq) joint positions
+    act: jnp.ndarray | None = None  # (T, P, na) muscle activations
+    noise_on: jnp.ndarray | None = None  # (T, P) bool: the command-noise burst is on
 
 
 def eval_pairs(env: Env, n: int, seed: int = EVAL_SEED) -> tuple[jnp.ndarray, jnp.ndarray]:
@@ -51,11 +56,13 @@ def evaluate(
     record_path: bool = False,
     noise_sigma: float = 0.0,
     noise_key: jnp.ndarray | None = None,
+    record_states: bool = False,
 ) -> EvalResult:
     """Run every pair for one episode with the deterministic policy (jit-able, vmapped).
 
     With ``noise_sigma > 0`` a burst of Gaussian noise is added to the command before it is
-    clipped to [−1, 1] (robustness protocol).
+    clipped to [−1, 1] (robustness protocol). ``record_states`` also returns each step's joint
+    positions, activations and burst flag (what ``bgcb_jax.env.render`` draws).
     """
     steps = env.cfg.episode_steps
     n = starts.shape[0]
@@ -74,14 +81,21 @@ def evaluate(
             a = deterministic_action(actor_params, observe(env, s.data, s.target))
             a = jnp.clip(a + jnp.where(burst, e, 0.0), -1.0, 1.0)
             s2, tr = step(env, s, a)
-            return (s2, ret + tr.reward), (tr.final_distance, tr.wrist)
+            states = (s.data.qpos, s.data.act) if record_states else ()
+            return (s2, ret + tr.reward), (tr.final_distance, tr.wrist, states)
 
-        (_, ret), (dist, path) = jax.lax.scan(body, (state, jnp.zeros(())), (on, eps))
-        return dist[-1], ret, jnp.concatenate([x0[None], path])
+        (_, ret), (dist, path, states) = jax.lax.scan(body, (state, jnp.zeros(())), (on, eps))
+        if record_states:  # a zero-σ burst is no burst
+            states = (*states, on & (jnp.asarray(noise_sigma) > 0))
+        return dist[-1], ret, jnp.concatenate([x0[None], path]), states
 
     keys = jax.random.split(noise_key, n)
-    err, ret, path = jax.vmap(one)(starts, targets, keys)
-    return EvalResult(err, ret, jnp.swapaxes(path, 0, 1) if record_path else None)
+    err, ret, path, states = jax.vmap(one)(starts, targets, keys)
+    path = jnp.swapaxes(path, 0, 1) if record_path else None
+    if not record_states:
+        return EvalResult(err, ret, path)
+    qpos, act, on = states
+    return EvalResult(err, ret, path, jnp.swapaxes(qpos, 0, 1), jnp.swapaxes(act, 0, 1), on.T)
 
 
 def summary(final_error, threshold: float) -> dict:

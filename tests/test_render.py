@@ -1,0 +1,146 @@
+"""Video of evaluation episodes: MuJoCo's renderer on the CPU (OSMesa) draws the published G3
+policy's recorded episodes, and ``python -m bgcb_jax.eval --video`` writes a file that reads
+back. The in-process rollout and the CLI's compile the same program, so the CLI subprocess
+reads it from the persistent compilation cache (conftest.py)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bgcb_jax.config import RenderConfig
+from bgcb_jax.env import render
+from bgcb_jax.eval import evaluate_checkpoint, main
+
+RUN = Path(__file__).resolve().parents[1] / "experiments" / "results" / "g3_run"
+RCFG = RenderConfig(frame_ms=50, hold_frames=2)
+
+
+def _gl_ok() -> bool:
+    try:
+        render.probe()
+    except render.NoGLError:
+        return False
+    return True
+
+
+pytestmark = pytest.mark.skipif(
+    not _gl_ok() and not os.environ.get("CI"),
+    reason="no GL backend for MuJoCo (apt-get install libosmesa6); CI installs it, and fails")
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    """Two recorded episodes of the published policy (the CLI's --pairs 2 rollout)."""
+    results, paths = evaluate_checkpoint(RUN, pairs=(2,), record_states=True)
+    return results, paths["states"]
+
+
+def test_rollout_records_the_scored_states(episodes):
+    results, st = episodes
+    steps = st["env"].cfg.episode_steps
+    assert st["qpos"].shape == (2, steps, 2) and st["act"].shape == (2, steps, 9)
+    assert st["noise_on"].shape == (2, steps) and not st["noise_on"].any()  # no noise asked
+    assert np.all((st["act"] >= 0) & (st["act"] <= 1)) and st["act"].max() > 0.1
+    assert results["pairs_2"]["pairs"] == 2
+
+
+def test_frames_show_the_arm_the_target_and_its_motion(episodes):
+    _, st = episodes
+    env = st["env"]
+    q0, a0, target = st["qpos"][0][0], st["act"][0][0], st["targets"][0]
+    other = np.asarray(env.cfg.center) + [0.0, -0.1]
+    with render.ArmRenderer(env.arm, env.cfg, RCFG) as r:
+        frames = r.episode(st["qpos"][0], st["act"][0], target, title=("g3",))
+        here, there = r.frame(q0, a0, target), r.frame(q0, a0, other)
+        px_here, px_there = r.to_pixel(target), r.to_pixel(other)
+        rest = r.frame(q0, np.zeros(9), target)
+        full = r.frame(q0, np.ones(9), target)
+    steps = env.cfg.episode_steps
+    assert frames.shape == (len(range(0, steps, 50)) + 1 + 2, 240, 320, 3)
+    assert frames.dtype == np.uint8
+    for f in frames:  # not blank: spread out, many colours
+        assert f.std() > 10
+        assert len(np.unique(f.reshape(-1, 3), axis=0)) > 50
+    # The arm moves: later frames differ from the first in many pixels.
+    changed = [(np.abs(f.astype(int) - frames[0]).max(-1) > 40).mean() for f in frames[1:]]
+    assert max(changed) > 0.01, changed
+    # The target marker is drawn where the camera projects the target: moving the target
+    # changes pixels around its two projections only.
+    rows, cols = np.nonzero(np.abs(here.astype(int) - there).max(-1) > 30)
+    near = np.hypot(cols - px_here[0], rows - px_here[1]) < np.hypot(cols - px_there[0],
+                                                                     rows - px_there[1])
+    assert near.sum() > 5 and (~near).sum() > 5
+    assert np.hypot(cols[near].mean() - px_here[0], rows[near].mean() - px_here[1]) < 1.5
+    assert np.hypot(cols[~near] - px_there[0], rows[~near] - px_there[1]).max() < 6
+    # Muscles are coloured by activation: red where all are fully on, hardly any at rest.
+    def red(x):
+        x = x.astype(int)
+        return ((x[..., 0] > 180) & (x[..., 1] < 90) & (x[..., 2] < 90)).sum()
+
+    assert red(full) > 200 and red(full) > 5 * red(rest)
+
+
+def test_noise_burst_is_shown(episodes):
+    _, st = episodes
+    env = st["env"]
+    with render.ArmRenderer(env.arm, env.cfg, RCFG) as r:
+        calm = r.frame(st["qpos"][0][0], st["act"][0][0], st["targets"][0])
+        burst = r.frame(st["qpos"][0][0], st["act"][0][0], st["targets"][0], burst=True)
+    border = burst[:3].reshape(-1, 3)
+    assert np.all(border == render.BURST_RGB) and not np.all(calm[:3].reshape(-1, 3) == 230)
+
+
+def test_eval_cli_writes_a_video_that_reads_back(tmp_path, episodes):
+    import imageio.v3 as iio
+
+    out = tmp_path / "ep.mp4"
+    r = subprocess.run([sys.executable, "-m", "bgcb_jax.eval", str(RUN), "--pairs", "2",
+                        "--video", str(out), "--episodes", "1", "--video-frame-ms", "100",
+                        "--video-hold-frames", "3", "--out", str(tmp_path / "eval")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    frames = np.stack(list(iio.imiter(out, plugin="FFMPEG")))
+    steps = episodes[1]["env"].cfg.episode_steps
+    assert frames.shape == (len(range(0, steps, 100)) + 1 + 3, 240, 320, 3)
+    assert frames[0].std() > 10 and np.abs(frames[-1].astype(int) - frames[0]).mean() > 0.5
+    assert f"wrote {out}" in r.stdout
+
+
+def test_gif_output(tmp_path, episodes):
+    import imageio.v3 as iio
+
+    _, st = episodes
+    env = st["env"]
+    frames = render.render_episodes(env.arm, env.cfg, RenderConfig(frame_ms=100, hold_frames=0),
+                                    st["qpos"], st["act"], st["targets"], st["noise_on"])
+    path = render.write_video(tmp_path / "ep.gif", frames, fps=10)
+    back = iio.imread(path)
+    assert back.shape[1:3] == (240, 320) and back.shape[0] == len(frames) == 2 * 6
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--video", "x.avi"], "video"),
+    (["--video", "x.mp4", "--episodes", "3", "--pairs", "2"], "episodes"),
+    (["--video", "x.mp4", "--video-width", "321"], "render.width"),
+    (["--video", "x.gif", "--video-fps", "0"], "render.fps"),
+])
+def test_bad_video_options_exit_2(tmp_path, capsys, args, field):
+    assert main([str(RUN), *args, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert field in err and "allowed" in err
+    assert not list(tmp_path.iterdir()), "nothing is evaluated or written"
+
+
+def test_no_gl_backend_exits_2_with_what_to_install(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    env["MUJOCO_GL"] = "glfw"
+    r = subprocess.run([sys.executable, "-m", "bgcb_jax.eval", str(RUN), "--pairs", "2",
+                        "--video", str(tmp_path / "x.mp4"), "--out", str(tmp_path / "e")],
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "MUJOCO_GL" in r.stderr and "osmesa" in r.stderr and "glfw" in r.stderr
+    assert not (tmp_path / "x.mp4").exists()
