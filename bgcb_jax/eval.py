@@ -21,8 +21,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from bgcb_jax import compile_cache, video
 from bgcb_jax import config as config_lib
-from bgcb_jax import video
 from bgcb_jax.config import ConfigError
 
 
@@ -112,9 +112,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="robustness protocol: std of one 10-100 ms command-noise burst")
     p.add_argument("--out", help="output folder (default eval-<run>-<step> in the cwd)")
     video.add_arguments(p)
+    compile_cache.add_arguments(p)
     args = p.parse_args(argv)
     ckpt = args.checkpoint or args.run_dir
     try:
+        compile_cache.configure(args.compile_cache, args.no_compile_cache)
         if ckpt is None:
             raise ConfigError("checkpoint: give RUN_DIR or --checkpoint PATH")
         if not Path(ckpt).exists():

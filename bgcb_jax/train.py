@@ -13,6 +13,10 @@ Training is data-parallel over every visible device. A multi-process launch (Slu
 ``mpirun``, or ``JAX_COORDINATOR_ADDRESS`` + ``JAX_NUM_PROCESSES`` + ``JAX_PROCESS_ID``) calls
 ``jax.distributed.initialize()`` first
 (``bgcb_jax.training.sharding.maybe_initialize_distributed``).
+
+Compiled programs are kept in JAX's persistent compilation cache (``~/.cache/bgcb_jax/jax``),
+so a ``--resume`` starts without compiling again: ``--compile-cache DIR`` moves it,
+``--no-compile-cache`` or ``BGCB_COMPILE_CACHE=off`` turns it off (``bgcb_jax.compile_cache``).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from pathlib import Path
 
 import tyro
 
+from bgcb_jax import compile_cache
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError, TrainConfig
 
@@ -54,6 +59,7 @@ def parse(argv: list[str]) -> tuple[TrainConfig | None, Path, bool, float | None
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
+        argv = compile_cache.setup(argv)  # --compile-cache DIR / --no-compile-cache
         cfg, run_dir, resume, max_seconds = parse(argv)
         from bgcb_jax.training import sharding  # heavy imports only once the arguments parse
 

@@ -2,14 +2,18 @@ import os
 
 # Tests run on the host CPU; keep XLA from grabbing every core's worth of threads twice.
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
-# Tests (and the CLI subprocesses they start) compile the same programs more than once; a
-# persistent compilation cache turns the repeats into disk reads.
+# Tests (and the subprocesses they start) compile the same programs more than once; a
+# persistent compilation cache turns the repeats into disk reads. JAX's own variable reaches
+# every subprocess (the commands keep it: bgcb_jax.compile_cache); this process is configured
+# as the commands configure themselves.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", "/tmp/bgcb_jax_test_xla_cache")
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
 
 import pytest  # noqa: E402
 
+from bgcb_jax import compile_cache  # noqa: E402
 from bgcb_jax.config import EnvConfig  # noqa: E402
+
+compile_cache.configure()
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,96 @@
+"""The commands' persistent compilation cache (bgcb_jax.compile_cache): where it goes, that a
+tiny training run fills it, and that the flag and the variable turn it off.
+
+The cache is chosen once per process, so every check that compiles runs in a subprocess with
+its own directories (the environment of conftest.py is replaced, not inherited)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bgcb_jax import compile_cache as cc
+
+TINY_ARGS = ["--num-envs", "2", "--updates-per-iter", "1", "--learning-starts", "16",
+             "--total-env-steps", "20", "--iters-per-chunk", "10", "--eval-pairs", "0",
+             "--agent.hidden", "16", "--agent.batch-size", "8", "--agent.buffer-size", "256",
+             "--agent.recent-size", "128"]
+
+
+def _env(**kw) -> dict:
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("JAX_COMPILATION_CACHE_DIR", cc.ENV_VAR, "XDG_CACHE_HOME")}
+    return {**env, "TQDM_DISABLE": "1", **{k: str(v) for k, v in kw.items()}}
+
+
+def _files(d: Path) -> list[str]:
+    return sorted(p.name for p in d.rglob("*") if p.is_file()) if d.exists() else []
+
+
+@pytest.mark.parametrize("flag, disabled, environ, want", [
+    (None, False, {}, "HOME/.cache/bgcb_jax/jax"),
+    (None, False, {"XDG_CACHE_HOME": "/x"}, "/x/bgcb_jax/jax"),
+    (None, False, {"JAX_COMPILATION_CACHE_DIR": "/j"}, "/j"),
+    (None, False, {cc.ENV_VAR: "/b", "JAX_COMPILATION_CACHE_DIR": "/j"}, "/b"),
+    (None, False, {cc.ENV_VAR: "OFF", "JAX_COMPILATION_CACHE_DIR": "/j"}, None),
+    (None, False, {cc.ENV_VAR: "0"}, None),
+    ("/f", False, {cc.ENV_VAR: "off"}, "/f"),
+    ("/f", True, {cc.ENV_VAR: "/b"}, None),
+    (None, True, {}, None),
+])
+def test_resolve_precedence(flag, disabled, environ, want):
+    got = cc.resolve(flag, disabled, environ)
+    if want is not None:
+        want = Path(want.replace("HOME", str(Path.home())))
+    assert got == want
+
+
+def test_setup_takes_its_flags_out_of_argv():
+    """The train command hands the rest to its own parser (and tyro) unchanged."""
+    code = ("import json, sys, jax; from bgcb_jax import compile_cache as cc; "
+            "rest = cc.setup(sys.argv[1:]); "
+            "print(json.dumps([rest, jax.config.jax_enable_compilation_cache, "
+            "jax.config.jax_compilation_cache_dir]))")
+
+    def run(*argv, **env):
+        r = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
+                           timeout=120, env=_env(**env))
+        assert r.returncode == 0, r.stderr[-2000:]
+        return json.loads(r.stdout.strip().splitlines()[-1])
+
+    rest, on, where = run("--preset", "cpu", "--compile-cache", "/tmp/x", "--num-envs", "4")
+    assert rest == ["--preset", "cpu", "--num-envs", "4"] and on and where == "/tmp/x"
+    rest, on, _ = run("--resume", "r", "--no-compile-cache", BGCB_COMPILE_CACHE="/tmp/y")
+    assert rest == ["--resume", "r"] and not on
+    _, on, _ = run(BGCB_COMPILE_CACHE="off", JAX_COMPILATION_CACHE_DIR="/tmp/z")
+    assert not on
+
+
+def test_a_tiny_train_run_fills_the_cache(tmp_path):
+    cache = tmp_path / "xdg" / "bgcb_jax" / "jax"  # the default place, under XDG_CACHE_HOME
+    r = subprocess.run([sys.executable, "-m", "bgcb_jax.train", *TINY_ARGS, "--run-dir",
+                        str(tmp_path / "run")], capture_output=True, text=True, timeout=600,
+                       env=_env(XDG_CACHE_HOME=tmp_path / "xdg"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    names = _files(cache)
+    assert any(n.startswith("jit_chunk") for n in names), names  # the learner chunk
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["flag", "env"])
+def test_flag_and_variable_leave_the_cache_empty(tmp_path, how):
+    """A whole tiny run compiles with nothing written to any candidate directory."""
+    dirs = {k: tmp_path / k for k in ("xdg", "bgcb", "jax")}
+    env = {"XDG_CACHE_HOME": dirs["xdg"], "JAX_COMPILATION_CACHE_DIR": dirs["jax"],
+           cc.ENV_VAR: dirs["bgcb"] if how == "flag" else "off"}
+    extra = ["--no-compile-cache"] if how == "flag" else []
+    r = subprocess.run([sys.executable, "-m", "bgcb_jax.train", *TINY_ARGS, *extra,
+                        "--run-dir", str(tmp_path / "run")], capture_output=True, text=True,
+                       timeout=600, env=_env(**env))
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (tmp_path / "run" / "checkpoints").is_dir()
+    for d in dirs.values():
+        assert _files(d) == [], d
