@@ -172,8 +172,8 @@ class RenderConfig:
     hold_frames: int = 12
     """Frames the last pose of each episode is held, so its final error can be read."""
     shadows: bool = False
-    """MuJoCo's shadow pass: ≈ 4× the software-rendering time for a planar arm lit from the
-    camera's side, where the shadows add little."""
+    """MuJoCo's shadow pass: 2.5–4× the software-rendering time (docs/video.md) for a planar
+    arm lit from the camera's side, where the shadows add little."""
     trail: bool = True
     """Draw the wrist path of the episode so far."""
 

@@ -10,6 +10,7 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", "/tmp/bgcb_jax_test_xla_cache
 
 import pytest  # noqa: E402
 
+import bgcb_jax.env  # noqa: E402, F401  (first: it picks MUJOCO_GL before a test imports mujoco)
 from bgcb_jax import compile_cache  # noqa: E402
 from bgcb_jax.config import EnvConfig  # noqa: E402
 

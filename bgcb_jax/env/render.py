@@ -192,7 +192,7 @@ class ArmRenderer:
         if burst:
             b = max(2, self.rcfg.height // 40)
             px[:b], px[-b:], px[:, :b], px[:, -b:] = BURST_RGB, BURST_RGB, BURST_RGB, BURST_RGB
-        return self._text(px, text, burst)
+        return self.overlay(px, text, burst)
 
     def episode(self, qpos, act, target, noise_on=None, title: tuple[str, ...] = ()
                 ) -> np.ndarray:
@@ -238,7 +238,7 @@ class ArmRenderer:
         pts = np.asarray(self.cfg.center) + self.cfg.radius * np.stack([np.cos(th), np.sin(th)], 1)
         self._add_polyline(scene, pts, CIRCLE_RGBA, 1.0, every=2)  # every other segment: dashed
 
-    def _text(self, px: np.ndarray, lines: tuple[str, ...], burst: bool) -> np.ndarray:
+    def overlay(self, px: np.ndarray, lines: tuple[str, ...], burst: bool) -> np.ndarray:
         """Text lines top left, the activation colour scale bottom left, and "noise burst"
         under it while a burst is on; each on a darkened box so it reads over anything."""
         from PIL import Image, ImageDraw

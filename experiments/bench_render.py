@@ -1,0 +1,83 @@
+"""Milliseconds per video frame of ``bgcb_jax.env.render`` on this host's GL backend.
+
+Records two episodes of a published policy (the evaluation rollout, as ``python -m
+bgcb_jax.eval --video`` does), then renders the first one at 10 ms per frame several times
+and reports min and median ms per frame: whole frames (MuJoCo scene, markers, text) with and
+without MuJoCo's shadow pass, and the text overlay alone.
+
+    python experiments/bench_render.py                       # 320x240, g3_run
+    MUJOCO_GL=egl python experiments/bench_render.py --width 640 --height 480 --out r.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import statistics
+import time
+from functools import partial
+from pathlib import Path
+
+from bgcb_jax.config import RenderConfig
+from bgcb_jax.env import render
+from bgcb_jax.eval import evaluate_checkpoint
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _per_frame(fn, n: int, repeats: int) -> list[float]:
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append(1e3 * (time.perf_counter() - t0) / n)
+    return out
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--run", default=str(REPO / "experiments" / "results" / "g3_run"))
+    p.add_argument("--width", type=int, default=RenderConfig.width)
+    p.add_argument("--height", type=int, default=RenderConfig.height)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--out", default=None)
+    args = p.parse_args(argv)
+
+    _, paths = evaluate_checkpoint(args.run, pairs=(2,), record_states=True)
+    st = paths["states"]
+    env = st["env"]
+    base = RenderConfig(width=args.width, height=args.height, frame_ms=10, hold_frames=0)
+    res = {"what": "ms per frame of ArmRenderer.episode (one 500 ms episode, a frame per 10 ms)",
+           "run": Path(args.run).name, "size": f"{args.width}x{args.height}",
+           "gl": render.backend(), "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
+           "cores": os.cpu_count(), "date": time.strftime("%Y-%m-%d")}
+    q, a, target = st["qpos"][0], st["act"][0], st["targets"][0]
+    lines = ("g3_run", "episode 1/1", "t = 0 ms", "error 1.0 mm")
+    for name, rcfg in (("frame", base), ("frame_shadows", dataclasses.replace(base, shadows=True))):
+        with render.ArmRenderer(env.arm, env.cfg, rcfg) as r:
+            n = len(r.episode(q, a, target))  # warm-up; also the frame count
+            ms = _per_frame(partial(r.episode, q, a, target, title=lines[:2]), n, args.repeats)
+            res[name] = {"min_ms": min(ms), "median_ms": statistics.median(ms), "frames": n}
+            if name == "frame":
+                px = r.frame(q[0], a[0], target)
+
+                def texts(r=r, px=px, n=n):
+                    for _ in range(n):
+                        r.overlay(px, lines, False)
+
+                t = _per_frame(texts, n, args.repeats)
+                res["text_only"] = {"min_ms": min(t), "median_ms": statistics.median(t)}
+    res["load_average_1min_at_end"] = os.getloadavg()[0]
+    for k in ("frame", "frame_shadows", "text_only"):
+        print(f"{k:14s} min {res[k]['min_ms']:6.1f} ms  median {res[k]['median_ms']:6.1f} ms")
+    print(f"({res['size']}, GL backend {res['gl']}, load {res['load_average_1min_at_end']:.1f})")
+    if args.out:
+        Path(args.out).write_text(json.dumps(res, indent=2))
+        print(f"wrote {args.out}")
+    return res
+
+
+if __name__ == "__main__":
+    main()
