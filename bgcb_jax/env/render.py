@@ -53,7 +53,7 @@ MARGIN = 0.06  # metres around the circle and the shoulder
 
 
 class NoGLError(ConfigError):
-    """MuJoCo's renderer has no working OpenGL backend (``MUJOCO_GL``) on this host."""
+    """MuJoCo's renderer finds no working OpenGL backend (``MUJOCO_GL``) where it runs."""
 
 
 def backend() -> str:
@@ -127,6 +127,8 @@ class ArmRenderer:
         extent = max(hi[1] - lo[1], (hi[0] - lo[0]) / aspect)
         m.vis.global_.orthographic = 1
         m.vis.global_.fovy = float(extent)  # an orthographic free camera's fovy is a height
+        m.vis.global_.offwidth = max(m.vis.global_.offwidth, rcfg.width)  # offscreen buffer
+        m.vis.global_.offheight = max(m.vis.global_.offheight, rcfg.height)
         self.model, self.data = m, mujoco.MjData(m)
         self.camera = mujoco.MjvCamera()
         self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
