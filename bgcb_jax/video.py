@@ -30,11 +30,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         f"{DEFAULT_EPISODES} or all its pairs if fewer")
     for f in dataclasses.fields(RenderConfig):
         flag = f"--video-{f.name.replace('_', '-')}"
+        kw = {"default": f.default, "dest": f"video_{f.name}",
+              "help": f"RenderConfig.{f.name} (default {f.default})"}
         if f.type in ("bool", bool):
-            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default,
-                           dest=f"video_{f.name}")
+            g.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
         else:
-            g.add_argument(flag, type=int, default=f.default, dest=f"video_{f.name}")
+            g.add_argument(flag, type=int, metavar="N", **kw)
 
 
 def check(args: argparse.Namespace) -> RenderConfig | None:
