@@ -81,8 +81,8 @@ from bgcb_jax import config
 from bgcb_jax.env.arm import check_arm
 
 published = config.load(sys.argv[1])
-model, _, _ = check_arm(config.EnvConfig())
-model_old, _, _ = check_arm(published.env)
+model = check_arm(config.EnvConfig()).model
+model_old = check_arm(published.env).model
 print(json.dumps({
     "package": bgcb_jax.__file__,
     "default": str(config.resolve_model_path(config.DEFAULT_MODEL)),
