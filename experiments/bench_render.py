@@ -5,15 +5,13 @@ bgcb_jax.eval --video`` does), then renders the first one at 10 ms per frame sev
 and reports min and median ms per frame: whole frames (MuJoCo scene, markers, text) with and
 without MuJoCo's shadow pass, and the text overlay alone.
 
-    python experiments/bench_render.py                       # 320x240, g3_run
-    MUJOCO_GL=egl python experiments/bench_render.py --width 640 --height 480 --out r.json
+    python -m experiments.bench_render                       # 320x240, g3_run
+    MUJOCO_GL=egl python -m experiments.bench_render --width 640 --height 480 --out r.json
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import os
 import statistics
 import time
@@ -23,6 +21,7 @@ from pathlib import Path
 from bgcb_jax.config import RenderConfig
 from bgcb_jax.env import render
 from bgcb_jax.eval import evaluate_checkpoint
+from experiments import common
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -36,14 +35,23 @@ def _per_frame(fn, n: int, repeats: int) -> list[float]:
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    run: str = str(REPO / "experiments" / "results" / "g3_run")
+    """Run directory whose policy is rendered."""
+    width: int = RenderConfig.width
+    """Frame width in pixels."""
+    height: int = RenderConfig.height
+    """Frame height in pixels."""
+    repeats: int = 5
+    """Timed repetitions of each measurement."""
+    out: str | None = None
+    """JSON file to write (default: print only)."""
+
+
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--run", default=str(REPO / "experiments" / "results" / "g3_run"))
-    p.add_argument("--width", type=int, default=RenderConfig.width)
-    p.add_argument("--height", type=int, default=RenderConfig.height)
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--out", default=None)
-    args = p.parse_args(argv)
+    args = common.parse(Args, argv, "python -m experiments.bench_render",
+                        __doc__.split("\n")[0])
 
     _, paths = evaluate_checkpoint(args.run, pairs=(2,), record_states=True)
     st = paths["states"]
@@ -73,11 +81,8 @@ def main(argv=None) -> dict:
     for k in ("frame", "frame_shadows", "text_only"):
         print(f"{k:14s} min {res[k]['min_ms']:6.1f} ms  median {res[k]['median_ms']:6.1f} ms")
     print(f"({res['size']}, GL backend {res['gl']}, load {res['load_average_1min_at_end']:.1f})")
-    if args.out:
-        Path(args.out).write_text(json.dumps(res, indent=2))
-        print(f"wrote {args.out}")
-    return res
+    return common.report(res, args.out)
 
 
 if __name__ == "__main__":
-    main()
+    common.cli(main)

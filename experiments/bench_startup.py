@@ -9,16 +9,15 @@ compile or cache read, one chunk, evaluation and checkpoint):
 - "first" starts: each with an empty compilation cache (``--compile-cache`` to a fresh dir);
 - "second" starts: each with the cache the first starts filled.
 
-    python experiments/bench_startup.py                      # 3 starts of each
-    python experiments/bench_startup.py --starts 5 --out experiments/results/startup_cpu.json
+    python -m experiments.bench_startup                      # 3 starts of each
+    python -m experiments.bench_startup --starts 5 --out experiments/results/startup_cpu.json
 
 Prints a table and writes JSON (min and median of each, every start, hardware, load).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
+import dataclasses
 import os
 import platform
 import shutil
@@ -28,6 +27,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from experiments import common
 
 REPO = Path(__file__).resolve().parent.parent
 RUN_ARGS = ["--preset", "cpu", "--iters-per-chunk", "50", "--total-env-steps", "1600",
@@ -57,11 +58,17 @@ def _train(args: list[str], cache: Path | None) -> float:
     return dt
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    starts: int = 3
+    """Timed starts of each kind."""
+    out: str | None = None
+    """JSON file to write (default: print only)."""
+
+
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--starts", type=int, default=3, help="timed starts of each kind")
-    p.add_argument("--out", default=None, help="JSON file to write (default: print only)")
-    args = p.parse_args(argv)
+    args = common.parse(Args, argv, "python -m experiments.bench_startup",
+                        __doc__.split("\n")[0])
 
     with tempfile.TemporaryDirectory(prefix="bench_startup_") as tmp:
         tmp = Path(tmp)
@@ -110,11 +117,8 @@ def main(argv=None) -> dict:
     print(f"{'second':8s} {s['min']:8.1f} {s['median']:9.1f}")
     print(f"saved per start (median): {f['median'] - s['median']:.1f} s; cache entries: "
           f"{', '.join(e.split('-')[0] for e in entries)}")
-    if args.out:
-        Path(args.out).write_text(json.dumps(res, indent=2))
-        print(f"wrote {args.out}")
-    return res
+    return common.report(res, args.out)
 
 
 if __name__ == "__main__":
-    main()
+    common.cli(main)

@@ -14,11 +14,13 @@ defaults of ``--preset NAME``. Bad input raises :class:`~bgcb_jax.config.ConfigE
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import sys
 from collections.abc import Callable
 from datetime import date
+from pathlib import Path
 from typing import Annotated, TypeVar
 
 import tyro
@@ -68,6 +70,14 @@ def cli(main: Callable[[list[str] | None], object]) -> None:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
+
+
+def report(res: dict, out: str | None) -> dict:
+    """Write a benchmark's result as JSON to ``out`` (when given), say so, and return it."""
+    if out:
+        Path(out).write_text(json.dumps(res, indent=2))
+        print(f"wrote {out}")
+    return res
 
 
 def cpu_name() -> str:
