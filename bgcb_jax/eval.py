@@ -5,6 +5,12 @@ metadata), runs the 20-pair and the 1000-pair protocols of SPEC §8 with the det
 policy, prints mean ± std final error in mm and the success rate, and writes ``results.json``
 and a trajectory plot like the paper's Fig. 8 (``trajectories.png``) into ``--out``. The run
 directory is only read, never written, so this works while training still writes there.
+
+What it restores is checked: every leaf of the policy must have the shape and dtype the
+checkpoint's config implies. Given a run directory, a newest step that does not restore is
+passed over (one warning line) for the newest that does; given a step folder that does not
+restore, or no step that restores, it exits with code 2. A failed write of the results exits
+with 3, running out of device memory with 4.
 """
 
 from __future__ import annotations
@@ -25,15 +31,27 @@ def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
                         noise_sigmas: tuple[float, ...] = ()) -> tuple[dict, dict]:
     """(results, paths): results per protocol; the first protocol's pairs, wrist paths and
     final errors, with the task's circle and success threshold."""
+    from bgcb_jax.agent.networks import init_actor
     from bgcb_jax.env import make_env
     from bgcb_jax.training import checkpoint
     from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
 
-    params, meta = checkpoint.restore_policy(ckpt)
+    def abstract_policy(meta):  # the actor the checkpoint's config builds, shapes only
+        c = config_lib.from_dict(meta["config"])
+        e = make_env(c.env)
+        return jax.eval_shape(lambda: init_actor(jax.random.PRNGKey(0), e.obs_dim,
+                                                 e.action_dim, c.agent.hidden))
+
+    params, meta, skipped = checkpoint.load_policy(ckpt, abstract_policy)
+    for e in skipped:
+        print(f"warning: {e}; evaluating step {meta['step']}, the newest that restores",
+              file=sys.stderr)
     cfg = config_lib.from_dict(meta["config"])
     env = make_env(cfg.env)
     results = {"checkpoint": str(ckpt), "step": meta["step"], "env_steps": meta["env_steps"],
                "version": meta["version"], "device": jax.devices()[0].device_kind}
+    if skipped:
+        results["skipped_bad_steps"] = [e.step for e in skipped]
     paths = {}
     run = jax.jit(lambda p, s, t, sig, k: evaluate(env, p, s, t, record_path=True,
                                                    noise_sigma=sig, noise_key=k),
@@ -99,18 +117,30 @@ def main(argv: list[str] | None = None) -> int:
         if any(n < 1 for n in args.pairs):
             raise ConfigError(f"pairs: got {args.pairs}; allowed: integers ≥ 1")
         results, paths = evaluate_checkpoint(ckpt, tuple(args.pairs), tuple(args.noise))
+        run_name = Path(ckpt).resolve()
+        if run_name.parent.name == "checkpoints":
+            run_name = run_name.parent.parent
+        run_name = run_name.name
+        out = Path(args.out or f"eval-{run_name}-{results['step']}")
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "results.json").write_text(json.dumps(results, indent=2))
+        plot_trajectories(paths, out / "trajectories.png",
+                          f"{run_name}: {results['env_steps']:,} env steps")
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    run_name = Path(ckpt).resolve()
-    if run_name.parent.name == "checkpoints":
-        run_name = run_name.parent.parent
-    run_name = run_name.name
-    out = Path(args.out or f"eval-{run_name}-{results['step']}")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps(results, indent=2))
-    plot_trajectories(paths, out / "trajectories.png",
-                      f"{run_name}: {results['env_steps']:,} env steps")
+    except OSError as e:  # the results could not be written
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+    except Exception as e:
+        from bgcb_jax.training import checkpoint, runner
+
+        if not runner.is_out_of_memory(e):
+            raise
+        print(f"error: memory: XLA ran out of device memory ({checkpoint.first_line(e)}); "
+              "evaluate fewer pairs at a time (--pairs) or use a device with more memory",
+              file=sys.stderr)
+        return 4
     print(f"checkpoint {ckpt} (chunk {results['step']}, {results['env_steps']:,} env steps)")
     for k, v in results.items():
         if isinstance(v, dict):

@@ -24,6 +24,17 @@ In the same run, for reference:
 
     python experiments/bench_train.py                  # CPU sizes, or GPU sizes on a GPU
     python experiments/bench_train.py --sizes 1 16 --iters 20 --out bench_train.json
+
+``--deterministic-pair`` instead times one preset's learner chunk (``--preset``, default
+``gpu``: its N, n_g, network, batch, buffer and ``iters_per_chunk``; ``--sizes`` / ``--n-g`` /
+``--batch`` / ``--hidden`` / ``--buffer-size`` / ``--iters`` override) twice, each in its own
+subprocess since XLA reads ``XLA_FLAGS`` once when JAX starts: without and with
+``--xla_gpu_deterministic_ops=true`` (what ``python -m bgcb_jax.train --deterministic`` sets).
+It reports both and the slowdown. On a CPU the flag changes nothing (a check of the harness):
+
+    python experiments/bench_train.py --deterministic-pair --out det_pair.json   # on a GPU
+    python experiments/bench_train.py --deterministic-pair --sizes 2 --iters 5 --batch 8 \
+        --hidden 16 --buffer-size 256 --reps 2                                   # tiny, CPU
 """
 
 from __future__ import annotations
@@ -33,6 +44,9 @@ import dataclasses
 import json
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 
 import jax
@@ -43,6 +57,7 @@ from bgcb_jax import config as config_lib
 from bgcb_jax.agent import replay
 from bgcb_jax.env import make_env
 from bgcb_jax.training.learner import init_state, make_chunk
+from bgcb_jax.training.sharding import DETERMINISTIC_FLAG, with_deterministic_ops
 
 try:  # run as a script (experiments/ on sys.path) or as a module
     from bench_env import hardware, prepare_c
@@ -82,9 +97,9 @@ def prefill(state, rows: int, obs_dim: int, act_dim: int, seed: int = 1):
     return state.replace(buffer=buf, inserted=state.inserted + rows)
 
 
-def bench_learner(n: int, args, seed: int = 0) -> dict:
-    cfg = learner_config(n, args.iters, args.n_g, args.batch, args.hidden, args.buffer_size,
-                         not args.no_daer, not args.no_cerebellum)
+def time_chunk(cfg: config_lib.TrainConfig, reps: int, seed: int = 0) -> dict:
+    """Compile time and ``reps`` timed calls of the learner chunk of ``cfg`` (learning from the
+    first iteration on a pre-filled buffer); the updates per call, read back from the state."""
     env = make_env(cfg.env)
     state = jax.jit(lambda k: init_state(cfg, env, k))(jax.random.PRNGKey(seed))
     state = jax.jit(lambda s: prefill(s, 4 * cfg.agent.batch_size, env.obs_dim,
@@ -96,12 +111,22 @@ def bench_learner(n: int, args, seed: int = 0) -> dict:
     compile_s = time.perf_counter() - t0
     u0 = int(state.agent.num_updates)
     times = []
-    for _ in range(args.reps):
+    for _ in range(reps):
         t0 = time.perf_counter()
         state, m = chunk(state)
         jax.block_until_ready((state, m))
         times.append(time.perf_counter() - t0)
-    updates = (int(state.agent.num_updates) - u0) / args.reps
+    return {"times": times, "compile_s": compile_s,
+            "updates": (int(state.agent.num_updates) - u0) / reps,
+            "skipped_updates": int(state.agent.skipped_updates),
+            "finite": bool(np.isfinite(float(m["critic_loss"])))}
+
+
+def bench_learner(n: int, args, seed: int = 0) -> dict:
+    cfg = learner_config(n, args.iters, args.n_g, args.batch, args.hidden, args.buffer_size,
+                         not args.no_daer, not args.no_cerebellum)
+    t = time_chunk(cfg, args.reps, seed)
+    times, updates = t["times"], t["updates"]
     expect = args.iters * args.n_g
     if updates != expect:
         print(f"  warning: {updates:g} updates per call, expected {expect}", flush=True)
@@ -115,10 +140,76 @@ def bench_learner(n: int, args, seed: int = 0) -> dict:
         "n_g": args.n_g, "batch": args.batch, "hidden": args.hidden, "iters": args.iters,
         "steps_per_s": steps / best, "steps_per_s_median": steps / med,
         "updates_per_s": updates / best, "updates_per_s_median": updates / med,
-        "ms_per_iter": 1e3 * best / args.iters, "compile_s": compile_s, "times": times,
-        "skipped_updates": int(state.agent.skipped_updates),
-        "finite": bool(np.isfinite(float(m["critic_loss"]))),
+        "ms_per_iter": 1e3 * best / args.iters, "compile_s": t["compile_s"], "times": times,
+        "skipped_updates": t["skipped_updates"], "finite": t["finite"],
     }
+
+
+def preset_chunk_config(args) -> config_lib.TrainConfig:
+    """``--preset``'s config with the given overrides, learning from the first iteration."""
+    cfg = config_lib.preset(args.preset)
+    a = cfg.agent
+    buffer_size = args.buffer_size or a.buffer_size
+    agent = dataclasses.replace(a, batch_size=args.batch or a.batch_size,
+                                hidden=args.hidden or a.hidden, buffer_size=buffer_size,
+                                recent_size=min(a.recent_size, buffer_size))
+    n = args.sizes[0] if args.sizes else cfg.num_envs
+    iters = args.iters or cfg.iters_per_chunk
+    cfg = dataclasses.replace(cfg, agent=agent, num_envs=n, learning_starts=0,
+                              updates_per_iter=args.n_g or cfg.updates_per_iter,
+                              iters_per_chunk=iters,
+                              total_env_steps=max(n * iters, cfg.total_env_steps))
+    return config_lib.validate(cfg)
+
+
+def bench_preset_chunk(args) -> dict:
+    """One row: ``--preset``'s learner chunk timed under this process's XLA_FLAGS."""
+    cfg = preset_chunk_config(args)
+    t = time_chunk(cfg, args.reps)
+    best, med = min(t["times"]), statistics.median(t["times"])
+    steps = cfg.num_envs * cfg.iters_per_chunk
+    flags = os.environ.get("XLA_FLAGS", "")
+    return {"system": f"bgcb_jax {args.preset}-preset learner chunk "
+                      f"({jax.devices()[0].platform})",
+            "deterministic_ops": DETERMINISTIC_FLAG in flags.split(), "xla_flags": flags,
+            "n": cfg.num_envs, "n_g": cfg.updates_per_iter, "batch": cfg.agent.batch_size,
+            "hidden": cfg.agent.hidden, "buffer_size": cfg.agent.buffer_size,
+            "iters": cfg.iters_per_chunk, "chunk_s": best, "chunk_s_median": med,
+            "steps_per_s": steps / best, "steps_per_s_median": steps / med,
+            "updates_per_s": t["updates"] / best, "ms_per_iter": 1e3 * best / cfg.iters_per_chunk,
+            **t}
+
+
+def deterministic_pair(args, argv: list[str]) -> list[dict]:
+    """The preset chunk timed in two fresh processes: XLA_FLAGS without, then with the
+    deterministic-ops flag (every other flag given is kept in both)."""
+    base = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split()
+                    if not f.startswith(DETERMINISTIC_FLAG.split("=")[0]))
+    inner = [a for a in argv if a not in ("--deterministic-pair",)]
+    if "--out" in inner:  # the parent writes the combined file
+        i = inner.index("--out")
+        del inner[i:i + 2]
+    rows = []
+    for flags in (base, with_deterministic_ops(base)):
+        with tempfile.TemporaryDirectory() as d:
+            out = os.path.join(d, "row.json")
+            env = {**os.environ, "XLA_FLAGS": flags}
+            subprocess.run([sys.executable, os.path.abspath(__file__), "--preset-chunk", *inner,
+                            "--out", out], env=env, check=True)
+            with open(out) as f:
+                rows.append(json.load(f))
+    plain, det = rows
+    if plain["updates"] != det["updates"]:
+        print(f"  warning: {plain['updates']} vs {det['updates']} updates per call", flush=True)
+    for r in rows:
+        print(f"{r['system']:42s} deterministic ops {'on ' if r['deterministic_ops'] else 'off'}"
+              f"  N={r['n']} batch {r['batch']} hidden {r['hidden']} × {r['iters']} iters: "
+              f"{r['chunk_s']:.3f} s / chunk (median {r['chunk_s_median']:.3f}), "
+              f"{r['steps_per_s']:,.0f} env steps/s, compile {r['compile_s']:.1f} s", flush=True)
+    print(f"deterministic / default time per chunk: {det['chunk_s'] / plain['chunk_s']:.3f} "
+          f"(best of {args.reps}), {det['chunk_s_median'] / plain['chunk_s_median']:.3f} "
+          f"(medians)", flush=True)
+    return rows
 
 
 def bench_mujoco_c(threads: int, n: int = 1024, steps: int = 500, reps: int = 3) -> dict:
@@ -222,10 +313,11 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--iters", type=int, default=None,
                    help="learner iterations per timed chunk (default 30 CPU, 200 GPU)")
     p.add_argument("--reps", type=int, default=3, help="timed chunk calls per size")
-    p.add_argument("--n-g", type=int, default=1, help="updates per iteration")
-    p.add_argument("--batch", type=int, default=256, help="minibatch size")
-    p.add_argument("--hidden", type=int, default=256, help="units per layer")
-    p.add_argument("--buffer-size", type=int, default=1_000_000, help="replay capacity")
+    p.add_argument("--n-g", type=int, default=None, help="updates per iteration (default 1)")
+    p.add_argument("--batch", type=int, default=None, help="minibatch size (default 256)")
+    p.add_argument("--hidden", type=int, default=None, help="units per layer (default 256)")
+    p.add_argument("--buffer-size", type=int, default=None,
+                   help="replay capacity (default 1,000,000)")
     p.add_argument("--no-daer", action="store_true", help="uniform replay (ablation)")
     p.add_argument("--no-cerebellum", action="store_true", help="no cerebellum (ablation)")
     p.add_argument("--no-c", action="store_true", help="skip the MuJoCo C row")
@@ -239,7 +331,30 @@ def main(argv=None) -> list[dict]:
                         "gain little from more, and on a shared small machine 2 threads ran "
                         "7× slower than 1)")
     p.add_argument("--out", default=None, help="write rows and hardware to this JSON file")
+    p.add_argument("--deterministic-pair", action="store_true",
+                   help="time --preset's learner chunk without and with deterministic XLA GPU "
+                        "ops, each in a subprocess (the other rows are not run)")
+    p.add_argument("--preset", default="gpu", help="preset of --deterministic-pair")
+    p.add_argument("--preset-chunk", action="store_true", help=argparse.SUPPRESS)
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = p.parse_args(argv)
+
+    if args.preset_chunk:  # one side of --deterministic-pair, in its own process
+        row = bench_preset_chunk(args)
+        with open(args.out, "w") as f:
+            json.dump(row, f)
+        return [row]
+    if args.deterministic_pair:
+        rows = deterministic_pair(args, argv)
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump({"hardware": hardware(), "args": vars(args), "rows": rows}, f,
+                          indent=2)
+        return rows
+    for name, default in (("n_g", 1), ("batch", 256), ("hidden", 256),
+                          ("buffer_size", 1_000_000)):
+        if getattr(args, name) is None:
+            setattr(args, name, default)
 
     hw = hardware()
     gpu = hw["jax_platform"] == "gpu"

@@ -7,12 +7,20 @@ same loop; only process 0 writes the logs and the run directory's config.
 Between chunks it writes metrics (``metrics.jsonl``, TensorBoard under ``tb/``), shows progress
 and saves checkpoints. SIGTERM and Ctrl-C finish the current chunk, save a checkpoint at the
 current step, wait until it is on disk, and return normally.
+
+Faults (docs/reliability.md): a config whose start-up memory exceeds what the device has free
+is refused before anything is allocated; a save that fails raises ``checkpoint.SaveError``
+after a warning, ahead of it, when the disk has less room than the last checkpoint took; a
+resume passes over checkpoint steps that do not restore, sets them aside and notes it in the
+next line of ``metrics.jsonl``.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import signal
+import sys
 import time
 from pathlib import Path
 
@@ -68,22 +76,190 @@ def _truncate_jsonl(path: Path, upto_chunk: int) -> None:
     path.write_text("".join(ln + "\n" for ln in keep))
 
 
-def _check_memory(abstract, shardings, cfg: TrainConfig) -> int:
-    """Bytes of the replay buffer (all devices); refuses to start, before allocating, when a
-    device's share cannot fit it."""
-    nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(abstract.buffer))
-    per_dev = sharding.per_device_bytes(abstract.buffer, shardings.buffer)
-    dev = jax.local_devices()[0]
+SET_ASIDE = "checkpoints_set_aside"
+"""Run-directory folder that receives checkpoint steps a resume passes over (unreadable ones,
+or newer ones than ``--resume-step``), so the resumed run can write those steps again."""
+
+MEMORY_FIELDS = "num_envs, agent.batch_size and agent.buffer_size"
+
+
+def _free_memory(dev) -> tuple[int, str] | None:
+    """(bytes, what they are) a run can still allocate on ``dev``: the allocator's limit less
+    what is in use on an accelerator, the host's available memory on CPU; None if unknown."""
     stats = dev.memory_stats() if hasattr(dev, "memory_stats") else None
     if stats and "bytes_limit" in stats:
-        free = stats["bytes_limit"] - stats.get("bytes_in_use", 0)
-        if per_dev > 0.9 * free:
-            raise ConfigError(
-                f"agent.buffer_size: {cfg.agent.buffer_size} transitions need "
-                f"{per_dev / 2**30:.2f} GiB per device, more than the {free / 2**30:.2f} GiB "
-                f"free on {dev}"
-            )
+        return stats["bytes_limit"] - stats.get("bytes_in_use", 0), f"free on {dev}"
+    if dev.platform == "cpu":
+        import psutil  # a dependency of orbax: host memory on any OS
+
+        return psutil.virtual_memory().available, "of host memory available"
+    return None
+
+
+def memory_estimate(abstract, shardings, cfg: TrainConfig) -> dict[str, int]:
+    """Bytes one device needs at start-up, by part: the replay buffer, the N environment
+    states (:data:`ENV_COPIES` of them), the rest of the state (parameters, optimiser states)
+    and one minibatch update (:data:`UPDATE_FLOATS_PER_UNIT` float32 per hidden unit and sample,
+    plus the sampled rows). An estimate: what XLA allocates beyond it is caught where it fails
+    (:func:`is_out_of_memory`)."""
+    n_dev = max(1, shardings.buffer.obs.mesh.size)
+    buffer = sharding.per_device_bytes(abstract.buffer, shardings.buffer)
+    envs = sharding.per_device_bytes(abstract.env_state, shardings.env_state)
+    whole = sharding.per_device_bytes(abstract, shardings)
+    row = sum(int(np.prod(x.shape[1:])) * np.dtype(x.dtype).itemsize
+              for x in jax.tree.leaves(abstract.buffer) if x.ndim >= 1)
+    samples = -(-cfg.agent.batch_size // n_dev)
+    return {"replay buffer": buffer, "environment states": ENV_COPIES * envs,
+            "parameters and optimiser": whole - buffer - envs,
+            "minibatch update": samples * (row + UPDATE_FLOATS_PER_UNIT * cfg.agent.hidden * 4)}
+
+
+UPDATE_FLOATS_PER_UNIT = 48
+"""float32 temporaries of one update per minibatch sample and hidden unit. XLA's
+``memory_analysis`` of the CPU chunk (gpu preset, hidden 64; 2026-12-15, 2-core CPU) gave
+2.7 MB of temporaries at batch 256 and 22.3 MB at batch 2048: 10.9 kB per sample, 43 floats
+per unit; 48 leaves a margin."""
+
+ENV_COPIES = 3
+"""Environment states counted: the state, the stepped state and the step's working arrays.
+On CPU the chunk updates the states in place (its temporaries grew by 19 kB from N = 16 to
+256, same measurement); the other two are a margin for accelerators, where it was not
+measured."""
+
+
+def _check_memory(abstract, shardings, cfg: TrainConfig) -> int:
+    """Bytes of the replay buffer (all devices); refuses to start (``ConfigError``, before
+    anything is allocated) when :func:`memory_estimate` exceeds 90 % of what the device has
+    free (on CPU, what the host has available for all of this process's devices together)."""
+    nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(abstract.buffer))
+    parts = memory_estimate(abstract, shardings, cfg)
+    dev = jax.local_devices()[0]
+    free = _free_memory(dev)
+    if free is None:
+        return nbytes
+    avail, what = free
+    share = 1
+    if dev.platform == "cpu":  # host memory holds every local device's share
+        share = sum(d.process_index == jax.process_index()
+                    for d in shardings.buffer.obs.mesh.devices.flat)
+    need = share * sum(parts.values())
+    if need > 0.9 * avail:
+        raise ConfigError(memory_advice(
+            f"this config needs ≈ {need / 2**30:.2f} GiB at start-up"
+            + (f" ({share} devices)" if share > 1 else " per device") + " ("
+            + ", ".join(f"{k} {v / 2**30:.2f} GiB" for k, v in parts.items()) + "), more "
+            f"than 90 % of the {avail / 2**30:.2f} GiB {what}", cfg))
     return nbytes
+
+
+def memory_advice(problem: str, cfg: TrainConfig | None = None) -> str:
+    """The message for a config that does not fit memory: the problem, then which fields to
+    lower (with their values when ``cfg`` is given)."""
+    if cfg is None:
+        fields = MEMORY_FIELDS
+    else:
+        fields = (f"num_envs ({cfg.num_envs}), agent.batch_size ({cfg.agent.batch_size}) and "
+                  f"agent.buffer_size ({cfg.agent.buffer_size})")
+    return (f"memory: {problem}; lower {fields} (e.g. --agent.buffer-size, --num-envs, "
+            "--agent.batch-size), or use a device with more memory")
+
+
+def is_out_of_memory(e: BaseException) -> bool:
+    """Whether ``e`` is XLA running out of device memory (at compile or run time)."""
+    return isinstance(e, jax.errors.JaxRuntimeError) and "RESOURCE_EXHAUSTED" in str(e)
+
+
+def report_out_of_memory(e: BaseException, cfg: TrainConfig | None) -> None:
+    """XLA's RESOURCE_EXHAUSTED in one line on stderr (its first line, no traceback) with the
+    fields to lower; the train and eval commands print this and exit 4."""
+    why = f"XLA ran out of device memory ({checkpoint.first_line(e)})"
+    print(f"error: {memory_advice(why, cfg)}", file=sys.stderr)
+
+
+def _memory_guard(cfg: TrainConfig, devices=None) -> None:
+    """:func:`_check_memory` from shapes alone (nothing allocated, nothing compiled), so a
+    config that cannot fit is refused before its run directory is written."""
+    env = make_env(cfg.env)
+    abstract = jax.eval_shape(lambda: init_state(cfg, env, jax.random.PRNGKey(cfg.seed)))
+    mesh = sharding.make_mesh(devices)
+    _check_memory(abstract, sharding.state_shardings(abstract, mesh, cfg.num_envs), cfg)
+
+
+def _set_aside(run_dir: Path, steps: list[int]) -> Path | None:
+    """Move checkpoint steps out of ``checkpoints/`` into :data:`SET_ASIDE` (kept, never
+    deleted); returns that folder, or None when there was nothing to move."""
+    if not steps:
+        return None
+    dest = run_dir / SET_ASIDE
+    dest.mkdir(exist_ok=True)
+    for s in steps:
+        target = dest / str(s)
+        k = 1
+        while target.exists():
+            k += 1
+            target = dest / f"{s}-{k}"
+        shutil.move(str(run_dir / checkpoint.CKPT_DIR / str(s)), str(target))
+    return dest
+
+
+def _resume(run_dir: Path, abstract, shardings, resume_step: int | None, primary: bool):
+    """(state, chunks done, fields for the next metrics line) of a resume: the step asked for,
+    else the newest that restores. Steps passed over (unreadable, or newer than the one asked
+    for) are set aside, in one line on stderr, and the logs cut back to the step resumed."""
+    state, meta, skipped = checkpoint.restore_newest(run_dir, abstract, shardings, resume_step)
+    done = int(meta["step"])
+    newer = [s for s in checkpoint.all_steps(run_dir) if s > done]
+    note: dict = {}
+    if newer:
+        note = {"resumed_from_step": done,
+                "skipped_bad_steps": [e.step for e in skipped]}
+    if primary:
+        where = _set_aside(run_dir, newer)
+        if skipped:
+            which = ", ".join(str(e.step) for e in skipped)
+            why = "; ".join(f"step {e.step}: {e.reason}" if len(skipped) > 1 else e.reason
+                            for e in skipped)
+            print(f"resume: checkpoint step{'s' if len(skipped) > 1 else ''} {which} of "
+                  f"{run_dir} {'do' if len(skipped) > 1 else 'does'} not restore ({why}); "
+                  f"resuming from step {done}, the newest that does; set aside in {where}",
+                  file=sys.stderr)
+        elif newer:
+            print(f"resume: from step {done} as asked; the newer steps {newer} are set aside "
+                  f"in {where}", file=sys.stderr)
+        _truncate_jsonl(run_dir / METRICS, done)
+        _truncate_jsonl(run_dir / TIMING, done)
+    return state, done, note
+
+
+class _Saver:
+    """The run's checkpoint writer: warns once, before a save, when the disk has less room
+    than the last checkpoint took; after a failed save closes orbax quietly."""
+
+    def __init__(self, run_dir: Path, cfg: TrainConfig, primary: bool):
+        self.mngr = checkpoint.manager(run_dir)
+        self.cfg, self.primary = cfg, primary
+        self.warned = self.failed = False
+
+    def latest_step(self) -> int | None:
+        return self.mngr.latest_step()
+
+    def save(self, step: int, state) -> None:
+        if self.primary and not self.warned:
+            short = checkpoint.space_short(self.mngr)
+            if short is not None:
+                free, need, last = short
+                tqdm.write(f"warning: {free / 2**20:.1f} MiB free on the disk of "
+                           f"{self.mngr.directory}, the last checkpoint (step {last}) took "
+                           f"{need / 2**20:.1f} MiB: the next save may fail", file=sys.stderr)
+                self.warned = True
+        try:
+            checkpoint.save(self.mngr, step, state, self.cfg)
+        except checkpoint.SaveError:
+            self.failed = True
+            raise
+
+    def close(self) -> None:
+        checkpoint.close(self.mngr, quiet=self.failed)
 
 
 class Logger:
@@ -96,6 +272,7 @@ class Logger:
         self.metrics = open(run_dir / METRICS, "a")
         self.timing = open(run_dir / TIMING, "a")
         self.tb = None
+        self.pending: dict = {}  # fields for the next metrics line only (e.g. a resume's note)
         if tensorboard:
             from tensorboardX import SummaryWriter
 
@@ -104,7 +281,8 @@ class Logger:
     def log(self, row: dict, elapsed: float) -> None:
         if not self.enabled:
             return
-        self.metrics.write(json.dumps(row, sort_keys=True) + "\n")
+        self.metrics.write(json.dumps({**row, **self.pending}, sort_keys=True) + "\n")
+        self.pending = {}
         self.metrics.flush()
         self.timing.write(json.dumps({"chunk": row["chunk"], "env_steps": row["env_steps"],
                                       "elapsed_s": round(elapsed, 3)}) + "\n")
@@ -126,10 +304,10 @@ class Logger:
 
 
 def prepare(cfg: TrainConfig | None, run_dir: str | Path, resume: bool,
-            devices=None) -> tuple[TrainConfig, Path]:
+            devices=None, resume_step: int | None = None) -> tuple[TrainConfig, Path]:
     """Validate and set up the run directory (before any compile or allocation). Counting the
     devices (``sharding.check_devices``; ``devices`` as in :func:`execute`) starts the JAX
-    backend but compiles nothing."""
+    backend but compiles nothing. ``resume_step`` (with ``resume``) must be a complete step."""
     run_dir = Path(run_dir)
     if resume:
         cfg_path = run_dir / "config.json"
@@ -140,14 +318,15 @@ def prepare(cfg: TrainConfig | None, run_dir: str | Path, resume: bool,
         except (TypeError, ValueError, KeyError) as e:
             raise ConfigError(
                 f"resume: {str(cfg_path)!r} is not a config of this version: {e}") from e
-        if checkpoint.latest_step(run_dir) is None:
-            raise ConfigError(f"resume: {str(run_dir)!r} holds no complete checkpoint")
-        meta = checkpoint.read_meta(run_dir)
+        meta = checkpoint.read_meta(run_dir, resume_step)  # ConfigError if none reads
         checkpoint.check_compatible(meta, cfg, "resume")
+    elif resume_step is not None:
+        raise ConfigError(f"resume_step: got {resume_step}; allowed only with --resume")
     config_lib.validate(cfg)
     check_arm(cfg.env)  # model file, MJCF, joint and site names: before any compile
     # N and the minibatch split evenly over the devices
     sharding.check_devices(cfg, None if devices is None else len(devices))
+    _memory_guard(cfg, devices)
     if not resume and jax.process_index() == 0:
         if (run_dir / "config.json").exists():
             raise ConfigError(f"run_dir: {str(run_dir)!r} already holds a run; "
@@ -158,19 +337,21 @@ def prepare(cfg: TrainConfig | None, run_dir: str | Path, resume: bool,
 
 
 def run(cfg: TrainConfig | None, run_dir: str | Path, resume: bool = False, devices=None,
-        **kw) -> dict:
+        resume_step: int | None = None, **kw) -> dict:
     """Prepare and execute: train to the end of the budget; return the last metrics row."""
-    cfg, run_dir = prepare(cfg, run_dir, resume, devices)
-    return execute(cfg, run_dir, resume, devices=devices, **kw)
+    cfg, run_dir = prepare(cfg, run_dir, resume, devices, resume_step)
+    return execute(cfg, run_dir, resume, devices=devices, resume_step=resume_step, **kw)
 
 
 def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool = True,
             tensorboard: bool = True, max_chunks: int | None = None,
-            max_seconds: float | None = None, devices=None) -> dict:
+            max_seconds: float | None = None, devices=None,
+            resume_step: int | None = None) -> dict:
     """The chunk loop over a prepared run directory. ``max_chunks`` / ``max_seconds`` stop
     early (after a whole chunk, with a checkpoint); neither is part of the config.
     ``devices`` (default: every device) is the list the mesh spans, so a scaling benchmark
-    can compare device counts in one process."""
+    can compare device counts in one process. A resume starts from ``resume_step``, else
+    from the newest step that restores (:func:`_resume`)."""
     env = make_env(cfg.env)
     n_dev = sharding.check_devices(cfg, None if devices is None else len(devices))
     mesh = sharding.make_mesh(devices)
@@ -179,18 +360,15 @@ def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: boo
     abstract = jax.eval_shape(lambda: init_state(cfg, env, jax.random.PRNGKey(cfg.seed)))
     shardings = sharding.state_shardings(abstract, mesh, cfg.num_envs)
     nbytes = _check_memory(abstract, shardings, cfg)
-    mngr = checkpoint.manager(run_dir)
+    note: dict = {}
     if resume:
-        state, meta = checkpoint.restore_state(run_dir, abstract, shardings=shardings)
-        done_chunks = int(meta["step"])
-        if primary:
-            _truncate_jsonl(run_dir / METRICS, done_chunks)
-            _truncate_jsonl(run_dir / TIMING, done_chunks)
+        state, done_chunks, note = _resume(run_dir, abstract, shardings, resume_step, primary)
     else:
         # Built in place, already laid out over the mesh (no host copy, no inputs to place).
         state = jax.jit(lambda: init_state(cfg, env, jax.random.PRNGKey(cfg.seed)),
                         out_shardings=shardings)()
         done_chunks = 0
+    mngr = _Saver(run_dir, cfg, primary)  # after the resume, which may set steps aside
     total = num_chunks(cfg)
     steps_per_chunk = cfg.iters_per_chunk * cfg.num_envs
     if primary:
@@ -204,6 +382,7 @@ def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: boo
     eval_fn = (jax.jit(make_eval(cfg, env), in_shardings=(rep,), out_shardings=rep)
                if cfg.eval_pairs else None)
     logger = Logger(run_dir, tensorboard, enabled=primary)
+    logger.pending.update(note)
     bar = tqdm(total=total * steps_per_chunk, initial=done_chunks * steps_per_chunk,
                unit="step", unit_scale=True, disable=not progress or not primary,
                dynamic_ncols=True)
@@ -230,7 +409,7 @@ def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: boo
                                 rho=f"{m['rho_state']:.3f}", alpha=f"{m['alpha_state']:.3g}")
                 last = c + 1
                 if (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or flag.stop:
-                    checkpoint.save(mngr, c + 1, state, cfg)
+                    mngr.save(c + 1, state)
                 if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
                     bar.write(f"time budget of {max_seconds:.0f} s reached at chunk {c + 1}")
                     break
@@ -238,7 +417,7 @@ def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: boo
                     bar.write(f"stopped by signal; checkpoint at chunk {c + 1} is complete")
                     break
         if last > done_chunks and mngr.latest_step() != last:
-            checkpoint.save(mngr, last, state, cfg)
+            mngr.save(last, state)
     finally:
         bar.close()
         logger.close()

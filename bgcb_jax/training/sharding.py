@@ -152,6 +152,32 @@ def maybe_initialize_distributed(environ: Mapping[str, str] | None = None) -> bo
     return True
 
 
+DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
+"""XLA flag that makes GPU reductions and scatters bit-reproducible (at a cost in speed;
+ignored on CPU, which is deterministic already)."""
+
+
+def with_deterministic_ops(xla_flags: str | None) -> str:
+    """An ``XLA_FLAGS`` value: ``xla_flags`` with :data:`DETERMINISTIC_FLAG` appended (any
+    earlier setting of that flag dropped, every other flag kept in order)."""
+    keep = [f for f in (xla_flags or "").split()
+            if not f.startswith(DETERMINISTIC_FLAG.split("=")[0])]
+    return " ".join([*keep, DETERMINISTIC_FLAG])
+
+
+def enable_deterministic_ops(environ: dict | None = None) -> str:
+    """Switch on deterministic GPU ops in ``XLA_FLAGS``; returns the new value. XLA reads the
+    variable once, when JAX starts its backend, so this must run before that (it refuses
+    after, rather than do nothing)."""
+    from jax._src import xla_bridge
+
+    env = os.environ if environ is None else environ
+    if environ is None and getattr(xla_bridge, "backends_are_initialized", lambda: False)():
+        raise RuntimeError("deterministic ops must be set before JAX starts its backend")
+    env["XLA_FLAGS"] = with_deterministic_ops(env.get("XLA_FLAGS"))
+    return env["XLA_FLAGS"]
+
+
 def per_device_bytes(abstract_tree, shardings) -> int:
     """Bytes one device holds of ``abstract_tree`` laid out by ``shardings`` (same structure)."""
     total = 0
