@@ -27,20 +27,25 @@ from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
 
 
+def abstract_policy(meta: dict):
+    """The actor parameters the config in a checkpoint's ``meta`` builds, as shapes and
+    dtypes only (what :func:`checkpoint.load_policy` checks a stored policy against)."""
+    from bgcb_jax.agent.networks import init_actor
+    from bgcb_jax.env import make_env
+
+    cfg = config_lib.from_dict(meta["config"])
+    env = make_env(cfg.env)
+    return jax.eval_shape(lambda: init_actor(jax.random.PRNGKey(0), env.obs_dim,
+                                             env.action_dim, cfg.agent.hidden))
+
+
 def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
                         noise_sigmas: tuple[float, ...] = ()) -> tuple[dict, dict]:
     """(results, paths): results per protocol; the first protocol's pairs, wrist paths and
     final errors, with the task's circle and success threshold."""
-    from bgcb_jax.agent.networks import init_actor
     from bgcb_jax.env import make_env
     from bgcb_jax.training import checkpoint
     from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
-
-    def abstract_policy(meta):  # the actor the checkpoint's config builds, shapes only
-        c = config_lib.from_dict(meta["config"])
-        e = make_env(c.env)
-        return jax.eval_shape(lambda: init_actor(jax.random.PRNGKey(0), e.obs_dim,
-                                                 e.action_dim, c.agent.hidden))
 
     params, meta, skipped = checkpoint.load_policy(ckpt, abstract_policy)
     for e in skipped:

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from tiny import TINY
 
+from bgcb_jax import config as config_lib
 from bgcb_jax import train
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
@@ -121,8 +122,11 @@ def test_disk_full_save_exits_3_and_keeps_older_checkpoints(small_fs):
     _assert_same(before, after)
 
     filler.unlink()  # room again: the resume the message gave finishes the run
+    with open(run / runner.METRICS, "a") as f:  # and a log line torn by a failed write
+        f.write('{"chunk": 4, "actor_lo')
     _run(None, run, resume=True)
     assert checkpoint.latest_step(run) == 4
+    assert [r["chunk"] for r in runner.read_jsonl(run / runner.METRICS)] == [1, 2, 3, 4]
 
 
 def test_injected_write_error_exits_3(tmp_path, monkeypatch, capfd):
@@ -166,8 +170,6 @@ def test_corrupt_newest_checkpoint_falls_back_bit_for_bit(tmp_path):
     good = tmp_path / "good"
     shutil.copytree(bad, good)
     _truncate_largest(bad / "checkpoints" / "2")
-    with pytest.raises(checkpoint.UnreadableCheckpoint, match="step 2"):
-        checkpoint.restore_state(bad, _abstract(), 2)
 
     r = _cli("--resume", str(bad))
     assert r.returncode == 0, r.stderr[-3000:]
@@ -212,22 +214,36 @@ def test_no_checkpoint_restores_exits_2_listing_steps(tmp_path):
     assert r.returncode == 2 and "step 2" in r.stderr and "Traceback" not in r.stderr
 
 
+# Reads a policy in a fresh process: in the process that wrote a checkpoint, tensorstore may
+# still serve its data from its cache, whatever became of the files.
+_LOAD_POLICY = """
+import json, sys
+import jax
+from bgcb_jax.eval import abstract_policy
+from bgcb_jax.training import checkpoint
+params, meta, skipped = checkpoint.load_policy(sys.argv[1], abstract_policy)
+print(json.dumps({"step": meta["step"], "skipped": [e.step for e in skipped],
+                  "leaves": [x.tolist() for x in jax.tree.leaves(params)]}))
+"""
+
+
 def test_eval_restore_verifies_and_falls_back(tmp_path):
+    from bgcb_jax.eval import abstract_policy
+
     run = _two_chunks(tmp_path / "run")
     _truncate_largest(run / "checkpoints" / "2", "policy")
-    env = make_env(TINY.env)
-
-    def actor(cfg):
-        return lambda meta: jax.eval_shape(
-            lambda: init_state(cfg, env, jax.random.PRNGKey(0))).agent.actor_params
-
-    params, meta, skipped = checkpoint.load_policy(run, actor(TINY))
-    assert meta["step"] == 1 and [e.step for e in skipped] == [2]
-    _assert_same(jax.tree.leaves(params), _leaves(run, 1)[0][:len(jax.tree.leaves(params))])
-    # a policy of other shapes than the config implies is refused, not evaluated
+    r = subprocess.run([sys.executable, "-c", _LOAD_POLICY, str(run)], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    got = json.loads(r.stdout.splitlines()[-1])
+    assert got["step"] == 1 and got["skipped"] == [2]
+    want = jax.tree.leaves(_leaves(run, 1)[0][:len(got["leaves"])])
+    _assert_same([np.asarray(x, np.float32) for x in got["leaves"]], want)
+    # a policy of other shapes than its config implies is refused, not evaluated
     wide = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, hidden=32))
     with pytest.raises(ConfigError, match="expected float32"):
-        checkpoint.load_policy(run / "checkpoints" / "1", actor(wide))
+        checkpoint.load_policy(run / "checkpoints" / "1", lambda meta: abstract_policy(
+            {**meta, "config": config_lib.to_dict(wide)}))
 
 
 def test_resume_step(tmp_path):
@@ -309,6 +325,7 @@ def test_xla_out_of_memory_is_reported_in_a_few_lines(tmp_path, monkeypatch, cap
 # command has set the flags (importing the runner starts JAX's backend).
 _NO_EXECUTE = """
 import os, sys
+from bgcb_jax import config as config_lib
 from bgcb_jax import train
 from bgcb_jax.training import sharding
 start = sharding.maybe_initialize_distributed

@@ -71,8 +71,14 @@ def _truncate_jsonl(path: Path, upto_chunk: int) -> None:
     """Drop log lines written after the checkpoint we resume from (keeps logs exact)."""
     if not path.exists():
         return
-    keep = [ln for ln in path.read_text().splitlines()
-            if ln and json.loads(ln)["chunk"] <= upto_chunk]
+    keep = []
+    for ln in path.read_text(errors="replace").splitlines():
+        try:
+            row = json.loads(ln)
+        except ValueError:  # empty, or torn by a write that failed (a full disk)
+            continue
+        if row["chunk"] <= upto_chunk:
+            keep.append(ln)
     path.write_text("".join(ln + "\n" for ln in keep))
 
 
@@ -145,11 +151,15 @@ def _check_memory(abstract, shardings, cfg: TrainConfig) -> int:
     need = share * sum(parts.values())
     if need > 0.9 * avail:
         raise ConfigError(memory_advice(
-            f"this config needs ≈ {need / 2**30:.2f} GiB at start-up"
+            f"this config needs ≈ {_size(need)} at start-up"
             + (f" ({share} devices)" if share > 1 else " per device") + " ("
-            + ", ".join(f"{k} {v / 2**30:.2f} GiB" for k, v in parts.items()) + "), more "
-            f"than 90 % of the {avail / 2**30:.2f} GiB {what}", cfg))
+            + ", ".join(f"{k} {_size(v)}" for k, v in parts.items()) + "), more "
+            f"than 90 % of the {_size(avail)} {what}", cfg))
     return nbytes
+
+
+def _size(n: int) -> str:
+    return f"{n / 2**30:.2f} GiB" if n >= 2**30 else f"{n / 2**20:.1f} MiB"
 
 
 def memory_advice(problem: str, cfg: TrainConfig | None = None) -> str:
@@ -262,6 +272,15 @@ class _Saver:
         checkpoint.close(self.mngr, quiet=self.failed)
 
 
+def _append(f, text: str) -> None:
+    """Write and flush a log line; a failure (a full disk) names the file."""
+    try:
+        f.write(text)
+        f.flush()
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, f.name) from None
+
+
 class Logger:
     """metrics.jsonl (deterministic numbers only), timing.jsonl, TensorBoard, terminal."""
 
@@ -281,12 +300,10 @@ class Logger:
     def log(self, row: dict, elapsed: float) -> None:
         if not self.enabled:
             return
-        self.metrics.write(json.dumps({**row, **self.pending}, sort_keys=True) + "\n")
+        _append(self.metrics, json.dumps({**row, **self.pending}, sort_keys=True) + "\n")
         self.pending = {}
-        self.metrics.flush()
-        self.timing.write(json.dumps({"chunk": row["chunk"], "env_steps": row["env_steps"],
-                                      "elapsed_s": round(elapsed, 3)}) + "\n")
-        self.timing.flush()
+        _append(self.timing, json.dumps({"chunk": row["chunk"], "env_steps": row["env_steps"],
+                                         "elapsed_s": round(elapsed, 3)}) + "\n")
         if self.tb is not None:
             for k, v in row.items():
                 if isinstance(v, float | int) and k != "chunk":
@@ -297,8 +314,11 @@ class Logger:
     def close(self) -> None:
         if not self.enabled:
             return
-        self.metrics.close()
-        self.timing.close()
+        for f in (self.metrics, self.timing):
+            try:
+                f.close()
+            except OSError:  # every line was flushed; only a line whose write failed is lost
+                pass
         if self.tb is not None:
             self.tb.close()
 
