@@ -117,15 +117,13 @@ def main(argv: list[str] | None = None) -> int:
     cfg = None
     try:
         launch = parse(argv)
+        from bgcb_jax.training import sharding  # heavy imports only once the arguments parse
+
         deterministic = launch.deterministic or (launch.resume
                                                  and _recorded_deterministic(launch.run_dir))
         if deterministic:  # XLA reads XLA_FLAGS when JAX starts its backend: before that
-            from bgcb_jax.training import sharding
-
             flags = sharding.enable_deterministic_ops()
             print(f"deterministic GPU ops on (XLA_FLAGS={flags})", file=sys.stderr)
-        from bgcb_jax.training import sharding  # heavy imports only once the arguments parse
-
         sharding.maybe_initialize_distributed()  # before anything touches a JAX backend
         import jax
 
