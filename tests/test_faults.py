@@ -8,6 +8,7 @@ import dataclasses
 import errno
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -52,6 +53,15 @@ def _assert_same(a, b):
 
 def _errors(stderr: str) -> list[str]:
     return [ln for ln in stderr.splitlines() if ln.startswith("error:")]
+
+
+def _take_report(line: str) -> None:
+    """The log file an error line names holds orbax's report of the failure; removed."""
+    m = re.search(r"\(orbax's report: (\S+)\)", line)
+    assert m, line
+    report = Path(m.group(1))
+    assert "No space left on device" in report.read_text(errors="replace")
+    report.unlink()
 
 
 def _two_chunks(run_dir: Path) -> Path:
@@ -107,6 +117,7 @@ def test_disk_full_save_exits_3_and_keeps_older_checkpoints(small_fs):
     assert len(err) == 1, r.stderr[-3000:]
     assert "step 3" in err[0] and str(run / "checkpoints" / "3") in err[0]
     assert "[Errno 28] No space left on device" in err[0]
+    _take_report(err[0])
     hint = r.stderr[r.stderr.index(err[0]) + len(err[0]):]
     assert "newest complete checkpoint is step 2" in hint
     assert f"python -m bgcb_jax.train --resume {run}" in hint
@@ -150,6 +161,7 @@ def test_injected_write_error_exits_3(tmp_path, monkeypatch, capfd):
     lines = _errors(err)
     assert len(lines) == 1 and "step 3" in lines[0], err[-3000:]
     assert "[Errno 28] No space left on device" in lines[0]
+    _take_report(lines[0])
     assert "newest complete checkpoint is step 2" in err
     assert checkpoint.all_steps(run) == [1, 2]
 

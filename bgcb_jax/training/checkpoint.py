@@ -24,6 +24,8 @@ import re
 import shutil
 import sys
 import tempfile
+import threading
+import time
 import traceback
 from importlib import metadata
 from pathlib import Path
@@ -119,6 +121,29 @@ class _StderrToFile:
         os.dup2(self._file.fileno(), 2)
         return self
 
+    def _settle(self, quiet_s: float = 1.0, limit_s: float = 30.0) -> None:
+        """After a failure: join orbax's threads, then wait until nothing more reaches the file
+        for ``quiet_s`` (tensorstore's writes still in flight fail one by one and report into
+        event loops orbax has closed), collecting garbage meanwhile; at most ``limit_s``."""
+        t0 = time.monotonic()
+        for t in threading.enumerate():
+            if t is not threading.current_thread() and type(t).__module__.startswith("orbax"):
+                try:  # orbax's threads re-raise their failure from join()
+                    t.join(timeout=max(0.0, limit_s - (time.monotonic() - t0)))
+                except Exception:  # noqa: BLE001
+                    pass
+        last, since = -1, time.monotonic()
+        while time.monotonic() - t0 < limit_s:
+            gc.collect()
+            sys.stderr.flush()
+            size = os.fstat(self._file.fileno()).st_size
+            now = time.monotonic()
+            if size != last:
+                last, since = size, now
+            elif now - since >= quiet_s:
+                break
+            time.sleep(0.1)
+
     def note(self, text: str) -> None:
         """Add ``text`` to the file (whatever ``sys.stderr`` is: a test may capture it)."""
         self._file.write(text.encode(errors="replace"))
@@ -127,7 +152,7 @@ class _StderrToFile:
     def __exit__(self, exc_type, exc, tb):
         failed = self.failed or exc_type is not None
         if failed:
-            gc.collect()
+            self._settle()
         sys.stderr.flush()
         os.dup2(self._saved, 2)
         os.close(self._saved)
