@@ -9,6 +9,12 @@ directory is only read, never written, so this works while training still writes
 ``--video out.mp4`` (or ``.gif``) also renders the first ``--episodes`` episodes of the first
 protocol (of the first ``--noise`` protocol when given, the burst shown on screen) with MuJoCo's
 renderer (``bgcb_jax.env.render``; GL backend ``MUJOCO_GL``, OSMesa by default; docs/video.md).
+
+What it restores is checked: every leaf of the policy must have the shape and dtype the
+checkpoint's config implies. Given a run directory, a newest step that does not restore is
+passed over (one warning line) for the newest that does; given a step folder that does not
+restore, or no step that restores, it exits with code 2. A failed write of the results exits
+with 3, running out of device memory with 4.
 """
 
 from __future__ import annotations
@@ -26,6 +32,18 @@ from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
 
 
+def abstract_policy(meta: dict):
+    """The actor parameters the config in a checkpoint's ``meta`` builds, as shapes and
+    dtypes only (what :func:`checkpoint.load_policy` checks a stored policy against)."""
+    from bgcb_jax.agent.networks import init_actor
+    from bgcb_jax.env import make_env
+
+    cfg = config_lib.from_dict(meta["config"])
+    env = make_env(cfg.env)
+    return jax.eval_shape(lambda: init_actor(jax.random.PRNGKey(0), env.obs_dim,
+                                             env.action_dim, cfg.agent.hidden))
+
+
 def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
                         noise_sigmas: tuple[float, ...] = (),
                         record_states: bool = False) -> tuple[dict, dict]:
@@ -37,11 +55,16 @@ def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
     from bgcb_jax.training import checkpoint
     from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
 
-    params, meta = checkpoint.restore_policy(ckpt)
+    params, meta, skipped = checkpoint.load_policy(ckpt, abstract_policy)
+    for e in skipped:
+        print(f"warning: {e}; evaluating step {meta['step']}, the newest that restores",
+              file=sys.stderr)
     cfg = config_lib.from_dict(meta["config"])
     env = make_env(cfg.env)
     results = {"checkpoint": str(ckpt), "step": meta["step"], "env_steps": meta["env_steps"],
                "version": meta["version"], "device": jax.devices()[0].device_kind}
+    if skipped:
+        results["skipped_bad_steps"] = [e.step for e in skipped]
     paths = {}
     run = jax.jit(lambda p, s, t, sig, k, rec: evaluate(env, p, s, t, record_path=True,
                                                         noise_sigma=sig, noise_key=k,
@@ -126,18 +149,30 @@ def main(argv: list[str] | None = None) -> int:
         rcfg = video.check(args)  # None without --video; before anything compiles
         results, paths = evaluate_checkpoint(ckpt, tuple(args.pairs), tuple(args.noise),
                                              record_states=rcfg is not None)
+        run_name = Path(ckpt).resolve()
+        if run_name.parent.name == "checkpoints":
+            run_name = run_name.parent.parent
+        run_name = run_name.name
+        out = Path(args.out or f"eval-{run_name}-{results['step']}")
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "results.json").write_text(json.dumps(results, indent=2))
+        plot_trajectories(paths, out / "trajectories.png",
+                          f"{run_name}: {results['env_steps']:,} env steps")
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    run_name = Path(ckpt).resolve()
-    if run_name.parent.name == "checkpoints":
-        run_name = run_name.parent.parent
-    run_name = run_name.name
-    out = Path(args.out or f"eval-{run_name}-{results['step']}")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps(results, indent=2))
-    plot_trajectories(paths, out / "trajectories.png",
-                      f"{run_name}: {results['env_steps']:,} env steps")
+    except OSError as e:  # the results could not be written
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+    except Exception as e:
+        from bgcb_jax.training import checkpoint, runner
+
+        if not runner.is_out_of_memory(e):
+            raise
+        print(f"error: memory: XLA ran out of device memory ({checkpoint.first_line(e)}); "
+              "evaluate fewer pairs at a time (--pairs) or use a device with more memory",
+              file=sys.stderr)
+        return 4
     print(f"checkpoint {ckpt} (chunk {results['step']}, {results['env_steps']:,} env steps)")
     for k, v in results.items():
         if isinstance(v, dict):
