@@ -1,5 +1,5 @@
 <!--
-  arm9: a planar two-joint, nine-muscle arm for the bgcb_jax reaching task (SPEC §1).
+  arm9: a planar two-joint, nine-muscle arm for the bgcb_jax reaching task (design.md §1).
 
   Geometry and inertia follow OpenSim's arm26: shoulder at x = -0.0175 m, humerus 0.29 m,
   forearm to wrist 0.2486 m (chosen so the wrist at shoulder -10 deg, elbow 90 deg is

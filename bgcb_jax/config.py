@@ -57,7 +57,7 @@ def resolve_model_path(path: str) -> Path:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """The musculoskeletal arm and the reaching task (SPEC §1–§2)."""
+    """The musculoskeletal arm and the reaching task (design.md §1–§2)."""
 
     model_path: str = DEFAULT_MODEL
     """MJCF file of the arm. Any planar two-joint arm with muscles can be plugged in here.
@@ -114,7 +114,7 @@ CEREBELLUM_STEPS = ("sgd", "adam")
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """The basal-ganglia / cerebellum learner (SPEC §3–§6, paper Table 1)."""
+    """The basal-ganglia / cerebellum learner (design.md §3–§6, paper Table 1)."""
 
     hidden: int = 256
     """Units per layer (N_h), for every nucleus."""
@@ -188,7 +188,7 @@ class AgentConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Vectorised training (SPEC §7): N environments, n_g updates per iteration."""
+    """Vectorised training (design.md §7): N environments, n_g updates per iteration."""
 
     env: EnvConfig = field(default_factory=EnvConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)

@@ -1,7 +1,7 @@
 """``python -m bgcb_jax.eval RUN_DIR`` (or ``--checkpoint RUN_DIR/checkpoints/STEP``).
 
 Restores the policy from the checkpoint alone (its config travels in the checkpoint's
-metadata), runs the 20-pair and the 1000-pair protocols of SPEC §8 with the deterministic
+metadata), runs the 20-pair and the 1000-pair protocols of design.md §8 with the deterministic
 policy, prints mean ± std final error in mm and the success rate, and writes ``results.json``
 and a trajectory plot like the paper's Fig. 8 (``trajectories.png``) into ``--out``. The run
 directory is only read, never written, so this works while training still writes there.

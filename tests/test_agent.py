@@ -1,4 +1,4 @@
-"""One agent update (SPEC §4): shapes, jit, the non-finite guard, ablations, learning.
+"""One agent update (design.md §4): shapes, jit, the non-finite guard, ablations, learning.
 
 Compilation dominates on a CPU, so the tests share two compiled updates: ``_update`` (full model,
 gradient clipping on but numerically inactive) and a vmapped update of ``NOCB`` (no cerebellum,

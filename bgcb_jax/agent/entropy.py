@@ -1,4 +1,4 @@
-"""Dopamine-modulated target entropy (paper §3.3, eqs 24–27; SPEC §5).
+"""Dopamine-modulated target entropy (paper §3.3, eqs 24–27; design.md §5).
 
 H*_max = |A| ln 2 (the uniform policy on [−1, 1]^|A|, eqs 24–25), H*_min = −|A|, and the target
 is affine in the dopamine proportion ρ: H*(ρ) = H*_max − ρ(H*_max − H*_min) (eq 26). ρ grows by

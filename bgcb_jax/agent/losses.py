@@ -1,4 +1,4 @@
-"""Loss functions of one update (paper eqs 4–23; SPEC §4), pure functions of parameter pytrees.
+"""Loss functions of one update (paper eqs 4–23; design.md §4), pure functions of parameter pytrees.
 
 Each function takes the noise ε explicitly, so one draw can be shared between objectives (eq 17
 requires J_π(φ) and J_π(φ_π) under the same ε). α enters the critic and actor objectives as a
@@ -50,7 +50,7 @@ def sample_action_key(actor_params, obs, key):
 
 
 def deterministic_action(actor_params, obs):
-    """The evaluation action tanh(χ_φ(s)) (SPEC §4)."""
+    """The evaluation action tanh(χ_φ(s)) (design.md §4)."""
     return jnp.tanh(nw.actor_apply(actor_params, obs)[0])
 
 
@@ -61,7 +61,7 @@ def td_target(actor_params, target_critic_params, batch, eps_next, alpha, gamma)
     """ŷ = r + γ(1 − terminal)(min_i Q_θ̄i(s′, a′) − α ln π(a′|s′)), a′ = f_φ(s′, ε′) (eqs 4, 20).
 
     Under stop_gradient. ``terminal`` is False at a time-limit truncation, so ŷ bootstraps
-    through it (SPEC §2).
+    through it (design.md §2).
     """
     a_next, logp_next = sample_action(actor_params, batch.next_obs, eps_next)
     q_next = jnp.min(nw.twin_q(target_critic_params, batch.next_obs, a_next), axis=0)
@@ -88,7 +88,7 @@ def critic_loss(critic_params, target_critic_params, actor_params, batch, eps_ne
 def actor_objective(actor_params, critic_params, obs, eps, alpha):
     """J_π(φ) = E[α ln π(f_φ(s, ε)|s) − min_i Q_θi(s, f_φ(s, ε))] (eqs 11, 19) → (J, H(π)).
 
-    H(π) = the batch mean of −ln π(a|s) for the same actions (SPEC §5).
+    H(π) = the batch mean of −ln π(a|s) for the same actions (design.md §5).
     """
     a, logp = sample_action(actor_params, obs, eps)
     q = jnp.min(nw.twin_q(critic_params, obs, a), axis=0)

@@ -1,4 +1,5 @@
-"""The three networks of the integration model (paper §3.2, Fig. 3; SPEC §3): one layer a nucleus.
+"""The three networks of the integration model (paper §3.2, Fig. 3; design.md §3), a layer a
+nucleus.
 
 * :class:`Actor` π_φ (dorsal striatum): ``DS → GPe → STN`` is the feature extractor ν_ψ (ψ = the
   parameters of those three layers); the action-selection stage ``SNr_GPi`` reads the STN features

@@ -1,4 +1,4 @@
-"""Replay buffer D and dopaminergic experience replay, DAER (paper §3.4, eqs 28–31; SPEC §6).
+"""Replay buffer D and dopaminergic experience replay, DAER (paper §3.4, eqs 28–31; design.md §6).
 
 D is a ring buffer in insertion order across all environments. The k-th newest transition
 (k = 0 the newest) lives at row ``(ptr − 1 − k) mod capacity``; until the buffer first wraps the
@@ -80,7 +80,7 @@ def gather(buf: ReplayBuffer, idx) -> Transition:
 def insert(buf: ReplayBuffer, tr: Transition, valid) -> ReplayBuffer:
     """Append N transitions (leading axis N) in order, skipping rows whose ``valid`` is False.
 
-    Invalid rows (a physics state that is not finite, SPEC §2) are never written: valid rows
+    Invalid rows (a physics state that is not finite, design.md §2) are never written: valid rows
     are compacted in their original order (cumsum positions) and scattered with
     ``mode='drop'`` at an out-of-range row for the invalid ones; ``ptr`` advances by the number
     written. N must not exceed the capacity.

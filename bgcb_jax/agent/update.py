@@ -1,6 +1,6 @@
-"""The BG–CB agent: its state pytree and one update (paper §3.2–3.3, eqs 4–27; SPEC §4–§5).
+"""The BG–CB agent: its state pytree and one update (paper §3.2–3.3, eqs 4–27; design.md §4–§5).
 
-One :func:`update`, in the order of SPEC §4:
+One :func:`update`, in the order of design.md §4:
 
 1. critics θ1, θ2 on J_Q (eqs 4–6), Adam;
 2. actor φ → φ_π on J_π (eqs 11–13), Adam, against the critics just updated;
@@ -82,7 +82,7 @@ METRIC_NAMES = (
 
 @struct.dataclass
 class AgentState:
-    """Everything of the learner that changes during training (SPEC §7)."""
+    """Everything of the learner that changes during training (design.md §7)."""
 
     actor_params: Any
     """φ: DS, GPe, STN (= ψ) and SNr_GPi."""
@@ -154,7 +154,7 @@ def _all_finite(*trees) -> jnp.ndarray:
 def update(
     state: AgentState, batch, key, hp: HParams, cfg: AgentConfig, lr_scale=1.0
 ) -> tuple[AgentState, dict[str, jnp.ndarray]]:
-    """One gradient update of every learner (SPEC §4) on a minibatch; ``cfg`` is static.
+    """One gradient update of every learner (design.md §4) on a minibatch; ``cfg`` is static.
 
     Returns the new state and scalar metrics named in :data:`METRIC_NAMES` (``skipped`` is 1.0
     when the non-finite guard dropped this update, and the loss metrics then show why).

@@ -1,4 +1,4 @@
-"""The reaching task (SPEC §2) as pure JAX functions over one environment.
+"""The reaching task (design.md §2) as pure JAX functions over one environment.
 
 Batch with ``jax.vmap``: :func:`reset_batch` and :func:`step_batch` do that. The
 environment knows nothing of the learner: it maps (state, action) to (state, transition).

@@ -1,4 +1,4 @@
-"""Evaluation protocols (SPEC §8): deterministic policy, fixed (start, target) pairs.
+"""Evaluation protocols (design.md §8): deterministic policy, fixed (start, target) pairs.
 
 Only the actor runs, a = tanh(χ_φ(s)). The error is the wrist-to-target distance at the end of
 the 500 ms episode. Pairs come from a fixed evaluation seed, independent of the training seed,

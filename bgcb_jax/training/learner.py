@@ -128,7 +128,7 @@ def _update_metrics_template(cfg: TrainConfig, state: TrainState, buf):
 
 def iteration(cfg: TrainConfig, env: Env, state: TrainState,
               mesh: Mesh | None = None) -> tuple[TrainState, dict]:
-    """One learner iteration (SPEC §7). Returns the new state and per-iteration metrics.
+    """One learner iteration (design.md §7). Returns the new state and per-iteration metrics.
 
     With a ``mesh`` the new state is constrained to the layout of
     :func:`~bgcb_jax.training.sharding.state_shardings` and minibatches are split over the
