@@ -243,7 +243,9 @@ def test_eval_restore_verifies_and_falls_back(tmp_path):
     from bgcb_jax.eval import abstract_policy
 
     run = _two_chunks(tmp_path / "run")
-    _truncate_largest(run / "checkpoints" / "2", "policy")
+    # every data file of step 2's policy, so no read of it can miss the damage
+    for f in (run / "checkpoints" / "2" / "policy").glob("ocdbt.process_*/d/*"):
+        os.truncate(f, min(1000, f.stat().st_size // 2))
     r = subprocess.run([sys.executable, "-c", _LOAD_POLICY, str(run)], capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-3000:]
