@@ -66,6 +66,7 @@ def _opt_step(params, grads, opt_state, lr, max_grad_norm: float = 0.0):
     updates, opt_state = optimizer(lr, max_grad_norm).update(grads, opt_state, params)
     return optax.apply_updates(params, updates), opt_state
 
+
 METRIC_NAMES = (
     "critic_loss",
     "actor_loss",
@@ -217,16 +218,14 @@ def update(
         rho, rho_counter = state.rho, state.rho_counter
 
     # 7. Polyak target critics
-    target = jax.tree.map(
-        lambda t, p: hp.tau * p + (1.0 - hp.tau) * t, state.target_critic_params, critic
-    )
+    target = optax.incremental_update(critic, state.target_critic_params, hp.tau)
 
     finite = _all_finite(
         c_loss, a_loss, cb_loss, al_loss, g_c, g_a, g_w, g_al, critic, actor, cb, psi_opt,
         log_alpha
     )
-    r = hp.actor_ema
-    actor_ema = jax.tree.map(lambda e, p: r * e + (1.0 - r) * p, state.actor_ema_params, actor)
+    # the copy's rate r on the old copy: r·copy + (1 − r)·φ
+    actor_ema = optax.incremental_update(state.actor_ema_params, actor, hp.actor_ema)
     proposed = state.replace(
         actor_params=actor,
         actor_ema_params=actor_ema,
