@@ -51,6 +51,7 @@ from bgcb_jax.env import make_env
 from bgcb_jax.training.learner import init_state, make_chunk
 from bgcb_jax.training.runner import chunk_loop
 from experiments.common import Train, cli, hardware, parse, prepare_c, sb3_sac
+from experiments.hlo_kernels import kernel_counts, loop_launches
 
 CPU_SIZES = (1, 16, 256)
 GPU_SIZES = (256, 4096, 16384, 65536)
@@ -120,8 +121,10 @@ def bench_learner(base: config_lib.TrainConfig, n: int, reps: int, seed: int = 0
     state = jax.jit(lambda k: init_state(cfg, env, k))(jax.random.PRNGKey(seed))
     state = jax.jit(lambda s: prefill(s, 4 * cfg.agent.batch_size, env.obs_dim,
                                       env.action_dim))(state)
-    chunk = jax.jit(make_chunk(cfg, env, with_eval=False), donate_argnums=0)
     t0 = time.perf_counter()
+    chunk = jax.jit(make_chunk(cfg, env, with_eval=False), donate_argnums=0).lower(
+        state).compile()
+    kernels = kernel_counts(chunk.as_text())
     state, m = chunk(state)
     jax.block_until_ready(state)
     compile_s = time.perf_counter() - t0
@@ -149,6 +152,9 @@ def bench_learner(base: config_lib.TrainConfig, n: int, reps: int, seed: int = 0
         "steps_per_s": steps / best, "steps_per_s_median": steps / med,
         "updates_per_s": updates / best, "updates_per_s_median": updates / med,
         "ms_per_iter": 1e3 * best / iters, "compile_s": compile_s, "times": times,
+        "launches_per_iter": loop_launches(kernels, iters),
+        "launches_per_update": loop_launches(kernels, n_g) if n_g > 1 else None,
+        "launches_total": kernels["total"],
         "skipped_updates": int(state.agent.skipped_updates),
         "finite": bool(np.isfinite(float(m["critic_loss"]))),
     }

@@ -1,0 +1,47 @@
+"""The launch counter of experiments/hlo_kernels.py on programs whose structure is known."""
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+from experiments.hlo_kernels import kernel_counts, loop_launches
+
+
+def _compiled_text(f, *args) -> str:
+    return jax.jit(f).lower(*args).compile().as_text()
+
+
+def _scan(n_ops: int, trips: int):
+    def f(x):
+        def body(c, _):
+            for i in range(n_ops):
+                # a matrix product per op: XLA cannot fuse two of them into one kernel
+                c = jnp.tanh(c @ c.T + i)
+            return c, None
+        return jax.lax.scan(body, x, None, trips)[0]
+    return f
+
+
+def test_loop_found_by_trip_count_and_grows_with_its_body():
+    x = jnp.ones((8, 8))
+    one = kernel_counts(_compiled_text(_scan(1, 7), x))
+    three = kernel_counts(_compiled_text(_scan(3, 7), x))
+    assert loop_launches(one, 7) is not None and loop_launches(three, 7) is not None
+    assert loop_launches(three, 7) > loop_launches(one, 7)
+    assert loop_launches(one, 5) is None
+    assert three["total"] >= loop_launches(three, 7)
+
+
+def test_nested_loops_count_the_inner_body_inside_the_outer():
+    def f(x):
+        def outer(c, _):
+            return _scan(2, 3)(c), None
+        return jax.lax.scan(outer, x, None, 4)[0]
+
+    k = kernel_counts(_compiled_text(f, jnp.ones((8, 8))))
+    assert loop_launches(k, 4) >= loop_launches(k, 3) > 0
+
+
+def test_no_entry_is_an_error():
+    with pytest.raises(ValueError, match="ENTRY"):
+        kernel_counts("HloModule empty\n")
