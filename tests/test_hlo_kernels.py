@@ -45,3 +45,25 @@ def test_nested_loops_count_the_inner_body_inside_the_outer():
 def test_no_entry_is_an_error():
     with pytest.raises(ValueError, match="ENTRY"):
         kernel_counts("HloModule empty\n")
+
+
+def test_bench_update_slope_separates_update_from_environment_step():
+    from experiments.bench_update import slopes
+
+    # 0.2 ms of environment step and loop per iteration, 0.5 ms per update
+    rows = [{"case": "base", "n_g": 2, "ms_per_iter": 0.2 + 2 * 0.5},
+            {"case": "base8", "n_g": 8, "ms_per_iter": 0.2 + 8 * 0.5},
+            {"case": "cmdbuf", "xla_flags": "x", "error": "failed"}]
+    s = slopes(rows)
+    assert set(s) == {"base8"}
+    assert s["base8"]["ms_per_update"] == pytest.approx(0.5)
+    assert s["base8"]["updates_per_s_from_slope"] == pytest.approx(2000)
+    assert s["base8"]["env_and_loop_ms_per_iter"] == pytest.approx(0.2)
+
+
+def test_bench_update_refuses_unknown_cases_before_running_any():
+    from bgcb_jax.config import ConfigError
+    from experiments.bench_update import main
+
+    with pytest.raises(ConfigError, match="cases: got \\['fast'\\]"):
+        main(["--cases", "fast"])
