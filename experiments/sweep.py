@@ -303,8 +303,11 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     held: dict[int, np.ndarray] = {}
     result: dict = {}
 
+    ends: list[float] = []
+
     def record(c, state, m, run_s) -> None:
         per_chunk.append(m)
+        ends.append(run_s)
         # Stop after this chunk? Decided on its own run time, so that the last chunk run gets
         # the held-out protocol.
         result["stop"] = (c + 1 == total or
@@ -313,6 +316,7 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
             held[c + 1] = np.asarray(held_out(state.agent.policy))
         metrics = {k: np.stack([pc[k] for pc in per_chunk], axis=1) for k in per_chunk[0]}
         rows, info = summarise(metrics, cfg, variants, seeds, n_seeds, hw, compile_s, run_s)
+        info["chunk_end_s"] = list(ends)  # run seconds at each chunk's end: curves over time
         for chunk_no, errors in held.items():
             add_held_out(rows, f"held_out_chunk{chunk_no}", errors, cfg.env.threshold)
         result["rows"], result["info"] = rows, info
