@@ -30,6 +30,7 @@ import numpy as np
 from bgcb_jax import compile_cache, video
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
+from bgcb_jax.training.evaluation import BURST_WINDOWS, NOISE_READINGS
 
 
 def abstract_policy(meta: dict):
@@ -46,9 +47,12 @@ def abstract_policy(meta: dict):
 
 def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
                         noise_sigmas: tuple[float, ...] = (),
-                        record_states: bool = False) -> tuple[dict, dict]:
+                        record_states: bool = False, noise_reading: str = "std",
+                        noise_window: str = "random") -> tuple[dict, dict]:
     """(results, paths): results per protocol; the first protocol's pairs, wrist paths and
-    final errors, with the task's circle and success threshold. ``record_states`` adds
+    final errors, with the task's circle and success threshold. The noise protocols read
+    each σ as ``noise_reading`` and place the burst by ``noise_window`` (design.md §11).
+    ``record_states`` adds
     ``paths["states"]``: the env and the per-step qpos, activations and burst flags of the
     first protocol's episodes (of the first noise protocol's, if any), for a video."""
     from bgcb_jax.env import make_env
@@ -70,9 +74,15 @@ def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
                                                         noise_sigma=sig, noise_key=k,
                                                         record_states=rec),
                   static_argnums=(3, 5))
+    # The noise protocols: σ traced, one program for every level (the noise-free protocols
+    # keep the program above; a traced zero differs from it in the last float bits).
+    run_noise = jax.jit(lambda p, s, t, sig, k, rec: evaluate(
+        env, p, s, t, record_path=True, noise_sigma=sig, noise_key=k, record_states=rec,
+        noise_reading=noise_reading, noise_window=noise_window), static_argnums=(5,))
 
     def recorded(res, targets, sigma):  # episode-major: (P, T, ...)
         return {"env": env, "targets": np.asarray(targets), "sigma": sigma,
+                "reading": noise_reading,
                 "error": np.asarray(res.final_error),
                 **{k: np.asarray(getattr(res, k)).swapaxes(0, 1)
                    for k in ("qpos", "act", "noise_on")}}
@@ -87,10 +97,13 @@ def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
                      "wrist": np.asarray(res.wrist_path), "error": np.asarray(res.final_error)}
         if rec:
             paths["states"] = recorded(res, targets, 0.0)
+    if noise_sigmas:
+        results["noise_protocol"] = {"reading": noise_reading, "window": noise_window,
+                                     "pairs": pairs[0], "noise_key": 2}
     for j, sig in enumerate(noise_sigmas):
         starts, targets = eval_pairs(env, pairs[0])
         rec = record_states and j == 0
-        res = run(params, starts, targets, float(sig), jax.random.PRNGKey(2), rec)
+        res = run_noise(params, starts, targets, np.float32(sig), jax.random.PRNGKey(2), rec)
         results[f"noise_{sig:g}"] = summary(res.final_error, env.cfg.threshold)
         if rec:
             paths["states"] = recorded(res, targets, float(sig))
@@ -132,7 +145,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pairs", type=int, nargs="+", default=[20, 1000],
                    help="protocol sizes (pairs from a fixed evaluation seed)")
     p.add_argument("--noise", type=float, nargs="*", default=[],
-                   help="robustness protocol: std of one 10-100 ms command-noise burst")
+                   help="robustness protocol (paper Fig. 11): the level x of one "
+                        "command-noise burst on each of the first --pairs protocol's pairs")
+    p.add_argument("--noise-reading", choices=NOISE_READINGS, default="std",
+                   help="x of the paper's N(0, x): std N(0, x^2) (default), variance "
+                        "N(0, x), uniform U(-x, x); docs/design.md section 11")
+    p.add_argument("--noise-window", choices=BURST_WINDOWS, default="random",
+                   help="the burst: random (10-100 ms at a random time, default) or fixed "
+                        "(from 10 to 100 ms of every episode)")
     p.add_argument("--out", help="output folder (default eval-<run>-<step> in the cwd)")
     video.add_arguments(p)
     compile_cache.add_arguments(p)
@@ -146,9 +166,13 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"checkpoint: {ckpt!r} does not exist")
         if any(n < 1 for n in args.pairs):
             raise ConfigError(f"pairs: got {args.pairs}; allowed: integers ≥ 1")
+        if any(not x >= 0 for x in args.noise):
+            raise ConfigError(f"noise: got {args.noise}; allowed: levels ≥ 0")
         rcfg = video.check(args)  # None without --video; before anything compiles
         results, paths = evaluate_checkpoint(ckpt, tuple(args.pairs), tuple(args.noise),
-                                             record_states=rcfg is not None)
+                                             record_states=rcfg is not None,
+                                             noise_reading=args.noise_reading,
+                                             noise_window=args.noise_window)
         run_name = Path(ckpt).resolve()
         if run_name.parent.name == "checkpoints":
             run_name = run_name.parent.parent
@@ -175,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         return 4
     print(f"checkpoint {ckpt} (chunk {results['step']}, {results['env_steps']:,} env steps)")
     for k, v in results.items():
-        if isinstance(v, dict):
+        if isinstance(v, dict) and "mean_mm" in v:
             print(f"  {k:12s} final error {v['mean_mm']:.3f} ± {v['std_mm']:.3f} mm "
                   f"(median {v['median_mm']:.3f}), success ≤ 3 mm {100 * v['success_rate']:.1f}%")
     print(f"wrote {out / 'results.json'} and {out / 'trajectories.png'}")

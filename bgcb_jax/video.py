@@ -66,7 +66,8 @@ def write(states: dict, path: str | Path, episodes: int, rcfg: RenderConfig,
     from bgcb_jax.env.render import backend, render_episodes, write_video
 
     env, k = states["env"], episodes
-    noise = (f"noise std {states['sigma']:g}",) if states["sigma"] else ()
+    noise = ((f"noise {states.get('reading', 'std')} {states['sigma']:g}",)
+             if states["sigma"] else ())
     titles = [(label, f"episode {i + 1}/{k}", *noise) for i in range(k)]
     t0 = time.perf_counter()
     frames = render_episodes(env.arm, env.cfg, rcfg, states["qpos"][:k], states["act"][:k],

@@ -39,7 +39,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import jax
 import jax.numpy as jnp
@@ -94,6 +94,10 @@ class SweepArgs:
     --noise-pairs pairs."""
     noise_pairs: int = 200
     """Pairs of the --final-noise evaluations."""
+    noise_reading: Literal["std", "variance", "uniform"] = "std"
+    """How --final-noise reads σ, as the eval command's --noise-reading (design.md §11)."""
+    noise_window: Literal["random", "fixed"] = "random"
+    """Where the --final-noise burst lies, as the eval command's --noise-window."""
     save_policies: str | None = None
     """At the end, write each agent's policy as SAVE_POLICIES/agentNNN, a run directory that
     ``python -m bgcb_jax.eval`` evaluates."""
@@ -234,16 +238,17 @@ def summarise(metrics: dict, cfg, variants, seeds, n_seeds, hw, compile_s, run_s
     return rows, info
 
 
-def held_out_eval(env, n_pairs: int, sigma: float = 0.0):
+def held_out_eval(env, n_pairs: int, sigma: float = 0.0, reading: str = "std",
+                  window: str = "random"):
     """``errors(policies) -> [agents, n_pairs]`` final errors (m) of every agent's policy on the
-    eval command's ``n_pairs`` protocol (``sigma`` > 0: its noise bursts, key 2), one vmapped
-    program."""
+    eval command's ``n_pairs`` protocol (``sigma`` > 0: its noise bursts, key 2, σ read as
+    ``reading``, the burst placed by ``window``), one vmapped program."""
     starts, targets = eval_pairs(env, n_pairs)
     key = jax.random.PRNGKey(2)
 
     def one(params):
-        return evaluate(env, params, starts, targets, noise_sigma=sigma,
-                        noise_key=key).final_error
+        return evaluate(env, params, starts, targets, noise_sigma=sigma, noise_key=key,
+                        noise_reading=reading, noise_window=window).final_error
 
     return jax.jit(jax.vmap(one))
 
@@ -324,8 +329,12 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
                                 should_stop=lambda c, state, m, elapsed: result["stop"])
     rows, info = result["rows"], result["info"]
     for sigma in args.final_noise:
-        errors = held_out_eval(env, args.noise_pairs, sigma)(state.agent.policy)
+        errors = held_out_eval(env, args.noise_pairs, sigma, args.noise_reading,
+                               args.noise_window)(state.agent.policy)
         add_held_out(rows, f"noise_{sigma:g}", errors, cfg.env.threshold)
+    if args.final_noise:
+        info["noise_protocol"] = {"reading": args.noise_reading, "window": args.noise_window,
+                                  "pairs": args.noise_pairs, "noise_key": 2}
     if held or args.final_noise:
         write(args.out, rows, info)
         for r in rows:

@@ -28,6 +28,8 @@ class EvalResult(NamedTuple):
     qpos: jnp.ndarray | None = None  # (T, P, nq) joint positions
     act: jnp.ndarray | None = None  # (T, P, na) muscle activations
     noise_on: jnp.ndarray | None = None  # (T, P) bool: the command-noise burst is on
+    policy_action: jnp.ndarray | None = None  # (T, P, A) the deterministic policy's action
+    command: jnp.ndarray | None = None  # (T, P, A) what the arm received: noise added, clipped
 
 
 def eval_pairs(env: Env, n: int, seed: int = EVAL_SEED) -> tuple[jnp.ndarray, jnp.ndarray]:
@@ -38,6 +40,32 @@ def eval_pairs(env: Env, n: int, seed: int = EVAL_SEED) -> tuple[jnp.ndarray, jn
     return pts[:n], pts[n:]
 
 
+NOISE_READINGS = ("std", "variance", "uniform")
+"""How the robustness protocol reads x in the paper's labels N(0, x) (design.md §11): ``std``
+N(0, x²), ``variance`` N(0, x), ``uniform`` U(−x, x)."""
+BURST_WINDOWS = ("random", "fixed")
+"""Where the burst lies (design.md §11): ``random`` 10–100 steps long at a random time,
+``fixed`` from step 10 to step 100 of every episode."""
+FIXED_WINDOW = (10, 100)  # steps (1 ms each): the fixed window's first step and its end
+
+
+def check_noise(reading: str, window: str = "random") -> None:
+    """Refuse an unknown noise reading or window (ValueError naming the allowed values)."""
+    _code(reading, NOISE_READINGS, "reading")
+    _code(window, BURST_WINDOWS, "window")
+
+
+def _code(value, names: tuple[str, ...], what: str):
+    """A reading or window as its index in ``names``: a name is checked and turned into its
+    index; an integer (possibly traced) is taken as the index already, so one compiled
+    program can serve every reading and window."""
+    if isinstance(value, str):
+        if value not in names:
+            raise ValueError(f"noise {what}: got {value!r}; allowed: {list(names)}")
+        return names.index(value)
+    return value
+
+
 def burst_window(k_len, k_start, steps: int, min_len: int = 10, max_len: int = 100):
     """(start, length) of one noise burst: length uniform in [min_len, max_len] steps, start
     uniform over the episode's steps where the whole burst fits."""
@@ -46,13 +74,46 @@ def burst_window(k_len, k_start, steps: int, min_len: int = 10, max_len: int = 1
     return start, length
 
 
-def noise_schedule(key, steps: int, sigma: float, min_len: int = 10, max_len: int = 100):
-    """One burst of N(0, σ²) command noise of 10–100 ms at a random time (Fig. 11 protocol)."""
+def noise_schedule(key, steps: int, sigma: float, min_len: int = 10, max_len: int = 100,
+                   window="random"):
+    """(on, key): the steps of one burst of command noise (Fig. 11 protocol) and the key of
+    its values. ``window`` (a name of :data:`BURST_WINDOWS` or its index): ``"random"``,
+    10–100 steps at a random time (:func:`burst_window`); ``"fixed"``, steps
+    FIXED_WINDOW[0] ≤ t < FIXED_WINDOW[1] of every episode. ``sigma`` does not move the
+    window, so every level gets the same bursts."""
     k_len, k_start, k_eps = jax.random.split(key, 3)
     start, length = burst_window(k_len, k_start, steps, min_len, max_len)
+    fixed = _code(window, BURST_WINDOWS, "window") == 1
+    start = jnp.where(fixed, FIXED_WINDOW[0], start)
+    length = jnp.where(fixed, FIXED_WINDOW[1] - FIXED_WINDOW[0], length)
     t = jnp.arange(steps)
     on = (t >= start) & (t < start + length)
     return on, k_eps
+
+
+def noise_values(key, shape, x, reading="std"):
+    """Command noise of the paper's level x under one reading (a name of
+    :data:`NOISE_READINGS` or its index): ``std`` x·N(0, 1), ``variance`` √x·N(0, 1),
+    ``uniform`` x·(2u − 1) with u ~ U[0, 1), all from the one ``key``. Each is exactly 0 at
+    x = 0."""
+    r = _code(reading, NOISE_READINGS, "reading")
+    normal = jax.random.normal(key, shape) * jnp.where(r == 1, jnp.sqrt(x), x)
+    uniform = (2.0 * jax.random.uniform(key, shape) - 1.0) * x
+    return jnp.where(r == 2, uniform, normal)
+
+
+def command_noise(key, steps: int, action_dim: int, x, reading="std", window="random"):
+    """(on [T], noise [T, A]) of one episode: the burst's steps and the noise added to the
+    command at each step (0 outside the burst)."""
+    on, k_eps = noise_schedule(key, steps, x, window=window)
+    eps = noise_values(k_eps, (steps, action_dim), x, reading)
+    return on, jnp.where(on[:, None], eps, 0.0)
+
+
+def noisy_command(action, noise):
+    """The command the arm receives: the policy's action plus the noise, then clipped to the
+    action space [−1, 1] (the noise is added before the clip)."""
+    return jnp.clip(action + noise, -1.0, 1.0)
 
 
 def evaluate(
@@ -64,13 +125,22 @@ def evaluate(
     noise_sigma: float = 0.0,
     noise_key: jnp.ndarray | None = None,
     record_states: bool = False,
+    noise_reading="std",
+    noise_window="random",
 ) -> EvalResult:
     """Run every pair for one episode with the deterministic policy (jit-able, vmapped).
 
-    With ``noise_sigma > 0`` a burst of Gaussian noise is added to the command before it is
-    clipped to [−1, 1] (robustness protocol). ``record_states`` also returns each step's joint
-    positions, activations and burst flag (what ``bgcb_jax.env.render`` draws).
+    With ``noise_sigma`` = x > 0, one burst of command noise per pair is added to the command
+    before it is clipped to [−1, 1] (robustness protocol, design.md §11): x read as
+    ``noise_reading`` (:data:`NOISE_READINGS`), the burst placed by ``noise_window``
+    (:data:`BURST_WINDOWS`); ``noise_key`` gives pair i the key ``split(noise_key, P)[i]``, so
+    every x draws the same bursts and the same unit noise. ``noise_sigma`` may be traced, and
+    so may the reading and the window given as their indices.
+    ``record_states`` also returns each step's joint positions, activations and burst flag
+    (what ``bgcb_jax.env.render`` draws), the policy's action and the command applied.
     """
+    noise_reading = _code(noise_reading, NOISE_READINGS, "reading")
+    noise_window = _code(noise_window, BURST_WINDOWS, "window")
     steps = env.cfg.episode_steps
     n = starts.shape[0]
     if noise_key is None:
@@ -78,20 +148,19 @@ def evaluate(
 
     def one(start, target, key):
         state = reset_to(env, start, target, jax.random.PRNGKey(0))
-        on, k_eps = noise_schedule(key, steps, noise_sigma)
-        eps = jax.random.normal(k_eps, (steps, env.action_dim)) * noise_sigma
+        on, noise = command_noise(key, steps, env.action_dim, noise_sigma, noise_reading,
+                                  noise_window)
         x0 = wrist(env, state.data)
 
-        def body(carry, inp):
+        def body(carry, e):
             s, ret = carry
-            burst, e = inp
-            a = deterministic_action(actor_params, observe(env, s.data, s.target))
-            a = jnp.clip(a + jnp.where(burst, e, 0.0), -1.0, 1.0)
+            a_pi = deterministic_action(actor_params, observe(env, s.data, s.target))
+            a = noisy_command(a_pi, e)
             s2, tr = step(env, s, a)
-            states = (s.data.qpos, s.data.act) if record_states else ()
+            states = (s.data.qpos, s.data.act, a_pi, a) if record_states else ()
             return (s2, ret + tr.reward), (tr.final_distance, tr.wrist, states)
 
-        (_, ret), (dist, path, states) = jax.lax.scan(body, (state, jnp.zeros(())), (on, eps))
+        (_, ret), (dist, path, states) = jax.lax.scan(body, (state, jnp.zeros(())), noise)
         if record_states:  # a zero-σ burst is no burst
             states = (*states, on & (jnp.asarray(noise_sigma) > 0))
         return dist[-1], ret, jnp.concatenate([x0[None], path]), states
@@ -101,8 +170,9 @@ def evaluate(
     path = jnp.swapaxes(path, 0, 1) if record_path else None
     if not record_states:
         return EvalResult(err, ret, path)
-    qpos, act, on = states
-    return EvalResult(err, ret, path, jnp.swapaxes(qpos, 0, 1), jnp.swapaxes(act, 0, 1), on.T)
+    qpos, act, a_pi, a, on = states
+    sw = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731  (P, T, ...) → (T, P, ...)
+    return EvalResult(err, ret, path, sw(qpos), sw(act), on.T, sw(a_pi), sw(a))
 
 
 def summary(final_error, threshold: float) -> dict:
