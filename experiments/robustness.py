@@ -7,9 +7,9 @@ eval command's ``--pairs`` pairs (the fixed evaluation seed) at every level x of
 under every reading of the paper's N(0, x) in ``--readings`` and every burst placement in
 ``--windows`` (``docs/design.md`` §11): one burst of command noise a pair, added to the
 deterministic policy's action before the clip to [−1, 1]. For one noise seed the pairs, the
-bursts and the unit noise are the same at every x (x only scales it); x = 0 is the noise-free
-evaluation of the eval command, bit for bit. Each ``--noise-seeds`` value is one draw of bursts and noise (2 is the
-eval command's ``--noise``).
+bursts and the unit noise are the same at every x (x only scales it); x = 0 is the eval
+command's noise-free evaluation, bit for bit. Each ``--noise-seeds`` value is one draw of
+bursts and noise (2 is the eval command's ``--noise``).
 
 The JSON holds, per policy, reading, window and noise seed, each x's summary (mean ± std,
 median, success rate) and each pair's burst (start, length in ms), and over all policies of a
@@ -26,6 +26,7 @@ and window.
 from __future__ import annotations
 
 import json
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -174,6 +175,28 @@ def across(policies: list[dict], sigmas) -> list[dict]:
     return rows
 
 
+def dumps(result: dict) -> str:
+    """Indented JSON with each ``bursts`` list on one line."""
+    flat: list[str] = []
+
+    def mark(v):
+        if isinstance(v, list):
+            return [mark(x) for x in v]
+        if not isinstance(v, dict):
+            return v
+        out = {}
+        for k, x in v.items():
+            if k == "bursts":
+                flat.append(json.dumps(x))
+                out[k] = f"@{len(flat) - 1}@"
+            else:
+                out[k] = mark(x)
+        return out
+
+    text = json.dumps(mark(result), indent=2)
+    return re.sub(r'"@(\d+)@"', lambda m: flat[int(m.group(1))], text)
+
+
 def plot_trajectories(raw: dict, starts, targets, env, out: str, k: int, title: str) -> None:
     """Fig. 11: one panel per level, the first ``k`` wrist paths, the burst part in red."""
     import matplotlib
@@ -244,7 +267,7 @@ def main(argv: list[str] | None = None) -> dict:
         result["policies"].append(pol)
     result["across_policies"] = across(result["policies"], args.sigmas)
     result["wall_s"] = round(time.perf_counter() - t0, 1)
-    Path(args.out).write_text(json.dumps(result, indent=2))
+    Path(args.out).write_text(dumps(result))
     print(f"wrote {args.out}")
     if args.plot:
         raw, starts, targets, env, run, reading, window, seed = plotted

@@ -61,7 +61,8 @@ SUMMARY_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "train_f
                 "episode_return", "policy_entropy", "target_entropy", "rho_state",
                 "alpha_state", "skipped_updates", "diverged_resets")
 CURVE_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "critic_loss",
-              "alpha_state", "rho_state", "policy_entropy", "episode_return")
+              "alpha_state", "rho_state", "policy_entropy", "target_entropy", "episode_return",
+              "train_final_error_mm")
 
 
 Repeated = Annotated[tuple[str, ...], tyro.conf.UseAppendAction]

@@ -1,0 +1,481 @@
+"""The paper's Figs. 6, 7, 9, 10 and 11 from saved results, and our numbers beside the paper's.
+
+    python -m experiments.paper_figures            # or: python experiments/paper_figures.py
+    python -m experiments.paper_figures --out-dir /tmp/figs --table /tmp/figs/table.md
+
+Nothing is trained or evaluated: every figure is drawn from result files, named by options
+whose defaults are the committed results in ``experiments/results/``. A curve source is
+``LABEL=PATH`` or ``LABEL=PATH#VARIANT``, PATH one of
+
+- a sweep's OUT.json (``python -m experiments.sweep``): every row of VARIANT (every row without
+  ``#``) is one seed; x is the sweep's environment steps per agent;
+- a run directory or its ``metrics.jsonl`` (``python -m bgcb_jax.train``): one seed;
+- a ``python -m experiments.time_to_accuracy`` output: its held-out-pair error against
+  environment steps, one seed;
+- a baselines file: JSON whose ``rows`` each carry ``method`` (or ``variant``), ``seed`` and
+  ``curves`` with ``env_steps`` and any of ``episode_return`` and ``eval_error_mm``; without
+  ``LABEL=`` each method is its own label.
+
+Sources with the same label pool their seeds: the figure draws their mean with a ± one
+standard deviation band over seeds (each seed interpolated onto the first one's steps, up to
+the shortest), or the one line of a single seed; the legend gives the count. A source whose
+file is missing is skipped with a printed note, and a figure with no source left is skipped
+the same way (exit status 0): the baselines figure waits for ``experiments/baselines.py``'s
+output. Fig. 11's bars read ``python -m experiments.robustness`` outputs, the accuracy table
+``python -m bgcb_jax.eval`` results (``LABEL=PATH``, same-label files pooled over seeds).
+
+Outputs: ``OUT_DIR/paper_fig{6,7,9,10,11}.png`` and the markdown ``--table`` with the inputs
+used, the 20-pair accuracy and the noise table beside the paper's numbers. Fig. 8 (the
+trajectories of the 20 pairs) is ``python -m bgcb_jax.eval``'s ``trajectories.png`` and
+Fig. 11's paths ``python -m experiments.robustness --plot``: both need a policy, not results.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+if not __package__:  # run as a file: the folder is the package ``experiments`` (no path edit)
+    import importlib.util
+
+    _spec = importlib.util.spec_from_file_location(
+        "experiments", Path(__file__).with_name("__init__.py"),
+        submodule_search_locations=[str(Path(__file__).parent)])
+    sys.modules["experiments"] = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(sys.modules["experiments"])
+
+import json  # noqa: E402
+import math  # noqa: E402
+import os  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.ticker import FuncFormatter  # noqa: E402
+
+from experiments.common import cli, parse  # noqa: E402
+from experiments.plot_curves import _steps_fmt, load_run  # noqa: E402
+
+R = "experiments/results/"
+PAPER_20_PAIRS = (2.147, 0.176)  # mean ± std final error in mm, 20 pairs (section 4.2, Fig. 8)
+# Fig. 11 and section 4.4: the levels and the mean ± std final error in mm at each, its pairs.
+PAPER_SIGMAS = (0.0, 0.5, 0.75, 1.0, 1.5, 2.0)
+PAPER_NOISE_MM = ((2.372, 0.123), (2.271, 0.014), (3.148, 0.818), (2.368, 0.144),
+                  (4.706, 2.295), (5.547, 2.347))
+H_ACTIONS = 9  # |A| of the arm: H* = |A| ln 2 − ρ(|A| ln 2 + |A|) (eq 26)
+
+
+@dataclass(frozen=True)
+class PaperFiguresArgs:
+    """Options of ``python -m experiments.paper_figures``."""
+
+    curves: tuple[str, ...] = (
+        "full model, S4-GPU=" + R + "study_gpu_cpushape.json#base",)
+    """Figs. 6 and 7: reward, final error, H(π) with H*, ρ against environment steps."""
+    ablation: tuple[str, ...] = (
+        "full, S2 + S3-CPU=" + R + "study_cpu_components.json#base",
+        "full, S2 + S3-CPU=" + R + "study_cpu_components_seed2.json#base",
+        "no CB (λ_ν = 0), S2 + S3-CPU=" + R + "study_cpu_components.json#noCB",
+        "no CB (λ_ν = 0), S2 + S3-CPU=" + R + "study_cpu_components_seed2.json#noCB",
+        "fixed H* (ρ = 1), S2 + S3-CPU=" + R + "study_cpu_components.json#fixedH",
+        "fixed H* (ρ = 1), S2 + S3-CPU=" + R + "study_cpu_components_seed2.json#fixedH",
+        "full, P5 run=" + R + "p5_run",
+        "no DAER, L2 run=" + R + "cpu_noDAER.metrics.jsonl")
+    """Fig. 10: the ablation variants."""
+    baselines: tuple[str, ...] = (
+        "BG-CB gpu preset, G2 + G3 (H200)=" + R + "tta_gpu_h200_s0.json",
+        "BG-CB gpu preset, G2 + G3 (H200)=" + R + "tta_gpu_h200_s1.json",
+        "BG-CB old cpu preset, T1 (CPU)=" + R + "tta_cpu.json",
+        "SB3 SAC, paper settings (CPU)=" + R + "tta_sb3_cpu_long.json",
+        R + "baselines.json")
+    """Fig. 9: our model against the baselines."""
+    noise: tuple[str, ...] = (R + "robustness_cpu_2026-12-17.json",)
+    """Fig. 11's bars and the noise table: ``python -m experiments.robustness`` outputs."""
+    accuracy: tuple[str, ...] = (
+        "cpu preset, P7/P6/P8=" + R + "cpu_lr_seed0.eval.json",
+        "cpu preset, P7/P6/P8=" + R + "cpu_lr_seed1.eval.json",
+        "cpu preset, P7/P6/P8=" + R + "cpu_lr_seed2.eval.json",
+        "gpu preset, G2/G3=" + R + "g2.eval.json",
+        "gpu preset, G2/G3=" + R + "g3.eval.json")
+    """The accuracy table: ``python -m bgcb_jax.eval`` results.json files."""
+    paths_figure: str = "docs/robustness_trajectories.png"
+    """Fig. 11's wrist paths (``python -m experiments.robustness --plot``), linked when present."""
+    out_dir: str = "docs"
+    """Where the PNGs go."""
+    table: str = "docs/paper_figures.md"
+    """Where the markdown goes."""
+    smooth: int = 1
+    """Running mean over this many chunks before the bands (1: raw)."""
+
+
+def _spec(spec: str) -> tuple[str | None, Path, str | None]:
+    label, sep, rest = spec.rpartition("=")
+    path, _, variant = rest.partition("#")
+    return (label if sep else None), Path(path), (variant or None)
+
+
+def _series(steps, **curves) -> dict:
+    return {"steps": np.asarray(steps, float),
+            **{k: np.asarray(v, float) for k, v in curves.items() if v is not None}}
+
+
+def _from_rows(data: dict, variant: str | None, label: str | None) -> list[tuple[str, dict]]:
+    """Seeds of a sweep OUT.json or a baselines file."""
+    info = data.get("info", {})
+    per_chunk = info.get("iters_per_chunk", 0) * info.get("num_envs", 0)
+    out = []
+    for r in data["rows"]:
+        name = r.get("method") or r.get("variant")
+        if variant is not None and name != variant:
+            continue
+        c = r["curves"]
+        n = len(next(iter(c.values())))
+        steps = c.get("env_steps") or [per_chunk * (i + 1) for i in range(n)]
+        rho = c.get("rho_state", c.get("rho"))
+        h_star = c.get("target_entropy")
+        if h_star is None and rho is not None:
+            h_max = H_ACTIONS * math.log(2.0)
+            h_star = [h_max - p * (h_max + H_ACTIONS) for p in rho]
+        out.append((label or name, {**_series(
+            steps, episode_return=c.get("episode_return"), eval_error_mm=c.get("eval_error_mm"),
+            policy_entropy=c.get("policy_entropy"), target_entropy=h_star, rho=rho),
+            "device": r.get("device") or info.get("hardware", {}).get("jax_device", "?"),
+            "h_star_from_rho": "target_entropy" not in c}))
+    return out
+
+
+def load_source(spec: str) -> list[tuple[str, dict]]:
+    """[(label, series)] of one source; [] with a printed note when its file is missing."""
+    label, path, variant = _spec(spec)
+    if not path.exists():
+        print(f"note: {path} is missing; {label or path.name} left out")
+        return []
+    if path.is_dir() or path.suffix == ".jsonl":
+        r = load_run(str(path))
+        return [(label or r["label"], {**_series(
+            r["steps"], episode_return=r["episode_return"], eval_error_mm=r["eval_error_mm"],
+            policy_entropy=r["policy_entropy"], target_entropy=r["target_entropy"],
+            rho=r["rho"]), "device": "train run (device not in its files)"})]
+    data = json.loads(path.read_text())
+    if "rows" in data:
+        got = _from_rows(data, variant, label)
+        if not got:
+            print(f"note: {path} has no rows of variant {variant!r}; left out")
+        return got
+    if "curve" in data:
+        c = data["curve"]
+        return [(label or path.stem, {**_series([p["env_steps"] for p in c],
+                                                eval_error_mm=[p["error_mm"] for p in c]),
+                                      "device": str(data.get("hardware", "?"))})]
+    print(f"note: {path} is neither a sweep, a run, a time_to_accuracy nor a baselines file; "
+          "left out")
+    return []
+
+
+def pooled(specs) -> dict[str, list[dict]]:
+    groups: dict[str, list[dict]] = {}
+    for spec in specs:
+        for label, s in load_source(spec):
+            groups.setdefault(label, []).append(s)
+    return groups
+
+
+def band(seeds: list[dict], key: str, k: int = 1):
+    """(x, mean, std, n) over the seeds that have ``key``: each seed's finite points
+    interpolated onto the first seed's steps up to the shortest seed's last step."""
+    from experiments.plot_curves import smooth
+
+    have = [s for s in seeds if key in s and np.isfinite(s[key]).any()]
+    if not have:
+        return None
+    end = min(s["steps"][np.isfinite(s[key])][-1] for s in have)
+    x = have[0]["steps"]
+    x = x[x <= end]
+    ys = []
+    for s in have:
+        ok = np.isfinite(s[key])
+        ys.append(np.interp(x, s["steps"][ok], smooth(s[key], k)[ok]))
+    ys = np.asarray(ys)
+    return x, ys.mean(0), ys.std(0), len(have)
+
+
+def _draw(ax, groups, key, k, log=False, ls="-", legend=True) -> bool:
+    drawn = False
+    for i, (label, seeds) in enumerate(groups.items()):
+        b = band(seeds, key, k)
+        if b is None:
+            continue
+        x, m, s, n = b
+        c = f"C{i % 10}"
+        ax.plot(x, m, ls, color=c, lw=1.3,
+                label=f"{label} ({n} seed{'s' if n > 1 else ''})" if legend else None)
+        if n > 1:
+            lo = np.maximum(m - s, m * 0.05) if log else m - s
+            ax.fill_between(x, lo, m + s, color=c, alpha=0.2, lw=0)
+        drawn = True
+    if log:
+        ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both" if log else "major")
+    return drawn
+
+
+def _finish(fig, axes, out: Path, title: str) -> None:
+    axes[-1].set_xlabel("environment steps")
+    axes[-1].xaxis.set_major_formatter(FuncFormatter(_steps_fmt))
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    print(f"wrote {out}")
+
+
+def reward_error_figure(groups, out: Path, title: str, k: int) -> bool:
+    """Two panels, as Figs. 6, 9 and 10: (a) episode return, (b) final error."""
+    if not groups:
+        print(f"note: no input for {out.name}; skipped")
+        return False
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7.5, 7), sharex=True)
+    if not _draw(a, groups, "episode_return", k, legend=False):
+        a.text(0.5, 0.5, "no episode return in these inputs", ha="center",
+               transform=a.transAxes, fontsize=8)
+    _draw(b, groups, "eval_error_mm", k, log=True)
+    b.axhline(3.0, color="k", lw=0.8, ls=":")
+    a.set_ylabel("(a) episode return")
+    b.set_ylabel("(b) final distance error, mm")
+    b.legend(fontsize=7)
+    _finish(fig, (a, b), out, title)
+    return True
+
+
+def entropy_figure(groups, out: Path, k: int) -> bool:
+    """Fig. 7: (a) H(π) solid and H* dashed, (b) ρ."""
+    if not groups:
+        print(f"note: no input for {out.name}; skipped")
+        return False
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
+    _draw(a, groups, "policy_entropy", k)
+    _draw(a, groups, "target_entropy", 1, ls="--", legend=False)
+    _draw(b, groups, "rho", 1, legend=False)
+    a.set_ylabel("(a) entropy, nats")
+    a.text(0.99, 0.97, "solid: H(π)   dashed: target H*", transform=a.transAxes, ha="right",
+           va="top", fontsize=7.5)
+    a.legend(fontsize=7, loc="lower left")
+    b.set_ylabel("(b) dopamine proportion ρ")
+    _finish(fig, (a, b), out, "Fig. 7: adaptive target entropy (mean ± std over seeds)")
+    return True
+
+
+def _hardware(hw: dict) -> str:
+    if hw.get("jax_platform") == "cpu":
+        return f"{hw['cores']}-core CPU ({hw['cpu']}), load average {hw['loadavg_start']} at start"
+    return hw["jax_device"]
+
+
+def noise_rows(paths) -> list[dict]:
+    """Per policy, reading and window: the level's mean error and its spread, pooled over the
+    noise seeds (pairs × draws)."""
+    rows = []
+    for p in paths:
+        p = Path(p)
+        if not p.exists():
+            print(f"note: {p} is missing; left out of Fig. 11 and the noise table")
+            continue
+        data = json.loads(p.read_text())
+        for pol in data["policies"]:
+            groups: dict = {}
+            for prot in pol["protocols"]:
+                groups.setdefault((prot["reading"], prot["window"]), []).append(prot["levels"])
+            for (reading, window), draws in groups.items():
+                levels = {}
+                for x in draws[0]:
+                    means = np.array([d[x]["mean_mm"] for d in draws])
+                    stds = np.array([d[x]["std_mm"] for d in draws])
+                    levels[float(x)] = {
+                        "mean_mm": float(means.mean()),
+                        "std_mm": float(np.sqrt(np.mean(stds ** 2) + means.var())),
+                        "success_rate": float(np.mean([d[x]["success_rate"] for d in draws])),
+                    }
+                rows.append({"file": str(p), "policy": Path(pol["run"]).name,
+                             "preset": pol.get("preset"), "reading": reading, "window": window,
+                             "draws": len(draws), "pairs": data["pairs"],
+                             "device": _hardware(data["hardware"]), "wall_s": data.get("wall_s"),
+                             "date": data["hardware"]["date"], "levels": levels})
+    return rows
+
+
+def noise_figure(rows, out: Path) -> bool:
+    if not rows:
+        print(f"note: no robustness input for {out.name}; skipped")
+        return False
+    windows = list(dict.fromkeys(r["window"] for r in rows))
+    fig, axes = plt.subplots(len(windows), 1, figsize=(9, 3.6 * len(windows)), squeeze=False)
+    x = np.arange(len(PAPER_SIGMAS))
+    for ax, window in zip(axes[:, 0], windows, strict=True):
+        sel = [r for r in rows if r["window"] == window]
+        w = 0.8 / (len(sel) + 1)
+        pm, ps = zip(*PAPER_NOISE_MM, strict=True)
+        ax.bar(x - 0.4 + w / 2, pm, w, yerr=ps, color="0.3", capsize=2, label="paper (Fig. 11)")
+        for i, r in enumerate(sel, 1):
+            m = [r["levels"].get(s, {}).get("mean_mm", np.nan) for s in PAPER_SIGMAS]
+            s = [r["levels"].get(s, {}).get("std_mm", np.nan) for s in PAPER_SIGMAS]
+            ax.bar(x - 0.4 + w / 2 + i * w, m, w, yerr=s, capsize=2, color=f"C{i - 1}",
+                   label=f"{r['policy']} ({r['preset']}), {r['reading']}")
+        ax.set_xticks(x, [f"{s:g}" for s in PAPER_SIGMAS])
+        ax.set_yscale("log")
+        ax.axhline(3.0, color="k", lw=0.8, ls=":")
+        ax.set_ylabel("final error, mm")
+        ax.set_title(f"{window} burst window", fontsize=9)
+        ax.grid(alpha=0.3, axis="y", which="both")
+        ax.legend(fontsize=7, ncol=2)
+    axes[-1, 0].set_xlabel("noise level x of N(0, x)")
+    fig.suptitle("Fig. 11: final error under one burst of command noise (mean ± std over "
+                 "pairs and draws)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    print(f"wrote {out}")
+    return True
+
+
+def accuracy_rows(specs) -> list[dict]:
+    groups: dict[str, list[tuple[Path, dict]]] = {}
+    for spec in specs:
+        label, path, _ = _spec(spec)
+        if not path.exists():
+            print(f"note: {path} is missing; left out of the accuracy table")
+            continue
+        groups.setdefault(label or path.stem, []).append((path, json.loads(path.read_text())))
+    rows = []
+    for label, items in groups.items():
+        row = {"label": label, "files": [p.name for p, _ in items], "seeds": len(items),
+               "device": items[0][1].get("device")}
+        for n in (20, 1000):
+            got = [d[f"pairs_{n}"] for _, d in items if f"pairs_{n}" in d]
+            if got:
+                means = np.array([g["mean_mm"] for g in got])
+                row[n] = {"mean": float(means.mean()), "std": float(means.std()),
+                          "per_seed": [float(m) for m in means],
+                          "success": float(np.mean([g["success_rate"] for g in got]))}
+        rows.append(row)
+    return rows
+
+
+def table(acc, noise, used: dict, figures: list[str], path: Path,
+          sources: dict | None = None, notes: tuple[str, ...] = ()) -> str:
+    sources = sources or {}
+    lines = [
+        "# The paper's figures from our results",
+        "",
+        "Written by `python -m experiments.paper_figures` from saved results (nothing is "
+        "trained or evaluated there); regenerate with the same command.",
+        "",
+        "## Accuracy (paper section 4.2, Fig. 8)",
+        "",
+        "Mean final error of the deterministic policy; over seeds, the mean ± std of the "
+        "seeds' means (the paper: one policy, mean ± std over its 20 pairs).",
+        "",
+        "| policy | seeds | evaluated on | 20 pairs, mm | per seed | ≤ 3 mm | 1000 pairs, mm "
+        "| ≤ 3 mm |",
+        "| --- | ---: | --- | ---: | --- | ---: | ---: | ---: |",
+        f"| paper | 1 | | {PAPER_20_PAIRS[0]:.3f} ± {PAPER_20_PAIRS[1]:.3f} (over pairs) | | "
+        "| | |",
+    ]
+    for r in acc:
+        a, b = r.get(20), r.get(1000)
+        lines.append(
+            f"| {r['label']} | {r['seeds']} | {r['device']} | "
+            + (f"{a['mean']:.3f} ± {a['std']:.3f} | "
+               f"{', '.join(f'{m:.3f}' for m in a['per_seed'])} | {100 * a['success']:.0f} % | "
+               if a else "| | | ")
+            + (f"{b['mean']:.3f} ± {b['std']:.3f} | {100 * b['success']:.1f} % |" if b
+               else " | |"))
+    lines += ["", "## Command noise (paper section 4.4, Fig. 11)", ""]
+    if noise:
+        lines += ["Mean ± std final error in mm over pairs and noise draws; the paper's "
+                  "column is its own pairs. Readings of N(0, x) and windows: "
+                  "`docs/design.md` §11.", ""]
+        lines += ["| policy | reading | window | draws × pairs | "
+                  + " | ".join(f"x = {x:g}" for x in PAPER_SIGMAS) + " |",
+                  "| --- | --- | --- | ---: |" + " ---: |" * len(PAPER_SIGMAS),
+                  "| paper (Fig. 11) | | | | " + " | ".join(
+                      f"{m:.3f} ± {sd:.3f}" for m, sd in PAPER_NOISE_MM) + " |"]
+        for r in noise:
+            cells = [f"{r['levels'][x]['mean_mm']:.3f} ± {r['levels'][x]['std_mm']:.3f}"
+                     if x in r["levels"] else "" for x in PAPER_SIGMAS]
+            lines.append(f"| {r['policy']} ({r['preset']}) | {r['reading']} | {r['window']} | "
+                         f"{r['draws']} × {r['pairs']} | " + " | ".join(cells) + " |")
+        lines += ["", "Evaluated on: " + "; ".join(sorted({
+            f"{r['device']}, {r['date']}, {r['wall_s']} s for the file" for r in noise})) + "."]
+    else:
+        lines.append("No robustness input.")
+    lines += ["", "## Figures and their inputs", ""]
+    for name in figures:
+        lines.append(f"![{Path(name).stem}]({name})")
+        lines.append("")
+    for what, specs in used.items():
+        lines.append(f"- {what}: " + "; ".join(f"`{s}`" for s in specs) if specs
+                     else f"- {what}: none")
+        for label, (n, devices) in sources.get(what, {}).items():
+            lines.append(f"  - {label}: {n} seed{'s' if n > 1 else ''}, "
+                         f"{', '.join(sorted(devices))}")
+    lines += ["", *notes] if notes else []
+    text = "\n".join(lines) + "\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    print(f"wrote {path}")
+    return text
+
+
+def _present(specs) -> list[str]:
+    return [s for s in specs if _spec(s)[1].exists()]
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse(PaperFiguresArgs, argv, "python -m experiments.paper_figures", __doc__)
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    k = args.smooth
+    made = []
+    curves, baselines, ablation = (pooled(args.curves), pooled(args.baselines),
+                                   pooled(args.ablation))
+    if reward_error_figure(curves, out / "paper_fig6.png",
+                           "Fig. 6: learning curves (mean ± std over seeds)", k):
+        made.append(str(out / "paper_fig6.png"))
+    if entropy_figure(curves, out / "paper_fig7.png", k):
+        made.append(str(out / "paper_fig7.png"))
+    if reward_error_figure(baselines, out / "paper_fig9.png",
+                           "Fig. 9: against the baselines (error on each source's own "
+                           "evaluation pairs)", k):
+        made.append(str(out / "paper_fig9.png"))
+    if reward_error_figure(ablation, out / "paper_fig10.png",
+                           "Fig. 10: ablations (mean ± std over seeds)", k):
+        made.append(str(out / "paper_fig10.png"))
+    noise = noise_rows(args.noise)
+    if noise_figure(noise, out / "paper_fig11.png"):
+        made.append(str(out / "paper_fig11.png"))
+    used = {"Figs. 6 and 7": _present(args.curves), "Fig. 9": _present(args.baselines),
+            "Fig. 10": _present(args.ablation), "Fig. 11 and the noise table":
+            [s for s in args.noise if Path(s).exists()],
+            "accuracy table": _present(args.accuracy)}
+    if Path(args.paths_figure).is_file():
+        made.append(args.paths_figure)
+    rel = [os.path.relpath(m, Path(args.table).parent) for m in made]
+    summary = {what: {label: (len(seeds), {str(x["device"]) for x in seeds})
+                      for label, seeds in groups.items()}
+               for what, groups in (("Figs. 6 and 7", curves), ("Fig. 9", baselines),
+                                    ("Fig. 10", ablation))}
+    notes = ["Fig. 9's errors are on each source's own evaluation pairs: the held-out 100 "
+             "pairs of `python -m experiments.time_to_accuracy` for its outputs, the log pairs "
+             "of the run or sweep otherwise."]
+    if any(x.get("h_star_from_rho") for seeds in curves.values() for x in seeds):
+        notes.append("Fig. 7's H* for a sweep that did not log it is eq 26 of its logged ρ.")
+    text = table(accuracy_rows(args.accuracy), noise, used, rel, Path(args.table), summary,
+                 tuple(notes))
+    return {"figures": made, "table": text}
+
+
+if __name__ == "__main__":
+    cli(main)

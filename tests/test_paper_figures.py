@@ -1,0 +1,74 @@
+"""``experiments.paper_figures`` on the committed results: every figure and the table, the
+table's numbers read back from the inputs, a missing input skipped with a note, and the
+script run as a file as well as a module."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from experiments import paper_figures as pf
+
+ROOT = Path(__file__).resolve().parents[1]
+R = "experiments/results/"
+
+
+def test_figures_and_table_from_committed_results(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    table = tmp_path / "t.md"
+    res = pf.main(["--out-dir", str(tmp_path), "--table", str(table),
+                   "--baselines", "SB3=" + R + "tta_sb3_cpu_long.json", R + "missing.json",
+                   "--accuracy", "cpu=" + R + "cpu_lr_seed0.eval.json",
+                   "cpu=" + R + "cpu_lr_seed2.eval.json"])
+    for n in (6, 7, 9, 10, 11):
+        assert (tmp_path / f"paper_fig{n}.png").stat().st_size > 20_000, n
+    assert "note: experiments/results/missing.json is missing" in capsys.readouterr().out
+    text = table.read_text()
+    assert text == res["table"]
+    # the paper's numbers, as section 4.2 and 4.4 print them
+    assert "| paper | 1 | | 2.147 ± 0.176 (over pairs) |" in text
+    assert ("| paper (Fig. 11) | | | | 2.372 ± 0.123 | 2.271 ± 0.014 | 3.148 ± 0.818 | "
+            "2.368 ± 0.144 | 4.706 ± 2.295 | 5.547 ± 2.347 |") in text
+    # ours: the mean ± std over the two seeds' 20-pair means
+    means = [json.loads((ROOT / R / f).read_text())["pairs_20"]["mean_mm"]
+             for f in ("cpu_lr_seed0.eval.json", "cpu_lr_seed2.eval.json")]
+    assert f"| cpu | 2 | cpu | {np.mean(means):.3f} ± {np.std(means):.3f} |" in text
+    # the noise table: P7, std reading, random window, pooled over the noise draws
+    rob = json.loads((ROOT / R / "robustness_cpu_2026-12-17.json").read_text())
+    (p7,) = [p for p in rob["policies"] if p["run"].endswith("p7_run")]
+    draws = [pr["levels"]["2"] for pr in p7["protocols"]
+             if (pr["reading"], pr["window"]) == ("std", "random")]
+    m = np.mean([d["mean_mm"] for d in draws])
+    row = next(line for line in text.splitlines()
+               if line.startswith("| p7_run (cpu) | std | random |"))
+    assert row.split("|")[-2].strip().startswith(f"{m:.3f} ± ")
+    assert re.search(r"`experiments/results/robustness_cpu_2026-12-17\.json`", text)
+
+
+def test_a_figure_without_inputs_is_skipped(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    pf.main(["--out-dir", str(tmp_path), "--table", str(tmp_path / "t.md"),
+             "--baselines", R + "baselines_absent.json", "--noise", R + "absent.json",
+             "--curves", "x=" + R + "study_cpu_bonus.json#bonus10"])
+    out = capsys.readouterr().out
+    assert "no input for paper_fig9.png; skipped" in out
+    assert "no robustness input for paper_fig11.png; skipped" in out
+    assert not (tmp_path / "paper_fig9.png").exists()
+    assert (tmp_path / "paper_fig6.png").exists() and (tmp_path / "paper_fig10.png").exists()
+    assert "No robustness input." in (tmp_path / "t.md").read_text()
+
+
+def test_runs_as_a_file():
+    """``python experiments/paper_figures.py`` from the repository root, without PYTHONPATH:
+    ``bgcb_jax`` comes from the installed package (``pip install -e .``), ``experiments`` from
+    the file's folder (the module form is the test above)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    done = subprocess.run([sys.executable, "experiments/paper_figures.py", "--help"], cwd=ROOT,
+                          env=env,
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "--out-dir" in done.stdout and "--noise" in done.stdout
