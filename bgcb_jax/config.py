@@ -184,6 +184,17 @@ class AgentConfig:
     episode of each environment gets one burst of N(0, σ²) noise on the command, 10–100 steps
     long at a random time, added before the clip to [−1, 1]; the noisy command is what the
     replay stores (0 = off, the paper)."""
+    n_step: int = 1
+    """Departure from the paper: n-step TD targets, ŷ = Σ_{k<n} γ^k r_{t+k} + γ^n(1 − done)
+    V(s_{t+n}), the window cut at episode ends (a time limit bootstraps from the state it
+    reached, as the one-step target does). The transitions are built as they are written to
+    the replay, so DAER ranks and samples whole n-step transitions (design.md §11; 1 = the
+    paper's one-step target)."""
+    obs_norm: bool = False
+    """Departure from the paper: normalise the inputs of the actor, critics and cerebellum by
+    the running mean and variance of every observation the environments have produced (exact
+    counts); the replay keeps raw observations, and the saved policy carries the statistics
+    folded into its first layer (design.md §11; off = raw inputs, the paper)."""
 
 
 @dataclass(frozen=True)
@@ -377,7 +388,12 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(a.burst_sigma >= 0, "agent.burst_sigma", a.burst_sigma, "≥ 0 (0 = off)")
     _require(0 <= a.explore_scale_min <= 1, "agent.explore_scale_min", a.explore_scale_min,
              "0 ≤ explore_scale_min ≤ 1 (1 = off)")
+    _require(isinstance(a.n_step, int) and not isinstance(a.n_step, bool) and a.n_step >= 1,
+             "agent.n_step", a.n_step, "an integer ≥ 1 (1 = one-step targets)")
+    _require(isinstance(a.obs_norm, bool), "agent.obs_norm", a.obs_norm, "True or False")
     _require(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "an integer ≥ 1")
+    _require(a.n_step * cfg.num_envs <= a.buffer_size, "agent.n_step", a.n_step,
+             f"at most agent.buffer_size / num_envs = {a.buffer_size // max(cfg.num_envs, 1)}")
     _require(cfg.updates_per_iter >= 1, "updates_per_iter", cfg.updates_per_iter,
              "an integer ≥ 1")
     _require(cfg.learning_starts >= 0, "learning_starts", cfg.learning_starts, "≥ 0")

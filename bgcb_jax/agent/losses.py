@@ -57,26 +57,29 @@ def deterministic_action(actor_params, obs):
 # ----------------------------------------------------------------------------- critics (eqs 4–6)
 
 
-def td_target(actor_params, target_critic_params, batch, eps_next, alpha, gamma):
+def td_target(actor_params, target_critic_params, batch, eps_next, alpha, discount):
     """ŷ = r + γ(1 − terminal)(min_i Q_θ̄i(s′, a′) − α ln π(a′|s′)), a′ = f_φ(s′, ε′) (eqs 4, 20).
 
-    Under stop_gradient. ``terminal`` is False at a time-limit truncation, so ŷ bootstraps
-    through it (design.md §2).
+    Under stop_gradient. ``discount`` is γ (a scalar) for one-step transitions; for n-step
+    transitions (design.md §11) it is each row's γ^m, with ``batch.reward`` the discounted sum
+    of the m rewards and s′ the state m steps on. ``terminal`` is False at a time-limit
+    truncation, so ŷ bootstraps through it (design.md §2).
     """
     a_next, logp_next = sample_action(actor_params, batch.next_obs, eps_next)
     q_next = jnp.min(nw.twin_q(target_critic_params, batch.next_obs, a_next), axis=0)
     not_done = 1.0 - batch.terminal.astype(q_next.dtype)
-    y = batch.reward + gamma * not_done * (q_next - alpha * logp_next)
+    y = batch.reward + discount * not_done * (q_next - alpha * logp_next)
     return jax.lax.stop_gradient(y)
 
 
-def critic_loss(critic_params, target_critic_params, actor_params, batch, eps_next, alpha, gamma):
+def critic_loss(critic_params, target_critic_params, actor_params, batch, eps_next, alpha,
+                discount):
     """J_Q(θ1, θ2) (eqs 4–5) → (loss, (|δ| [B], Q [2, B])).
 
     loss = mean over the batch and both critics of ½(Q_θi(s, a) − ŷ)²; its gradient is eq 5.
-    |δ| = ½ Σ_i |Q_θi(s, a) − ŷ| per sample (eq 30).
+    |δ| = ½ Σ_i |Q_θi(s, a) − ŷ| per sample (eq 30). ``discount`` is :func:`td_target`'s.
     """
-    y = td_target(actor_params, target_critic_params, batch, eps_next, alpha, gamma)
+    y = td_target(actor_params, target_critic_params, batch, eps_next, alpha, discount)
     q = nw.twin_q(critic_params, batch.obs, batch.action)
     delta = q - y[None]
     return jnp.mean(0.5 * delta**2), (jnp.mean(jnp.abs(delta), axis=0), q)

@@ -35,6 +35,10 @@ class Transition:
     next_obs: jnp.ndarray
     terminal: jnp.ndarray
     """True only for a true terminal state; a time-limit truncation is stored as False."""
+    discount: jnp.ndarray | None = None
+    """The TD target's discount of ``next_obs``, per transition: γ^m of an m-step transition
+    (``agent.n_step`` > 1, design.md §11, ``reward`` then the discounted sum of its m
+    rewards); None for one-step transitions, whose discount is γ."""
 
 
 @struct.dataclass
@@ -48,14 +52,17 @@ class ReplayBuffer:
     terminal: jnp.ndarray
     ptr: jnp.ndarray
     size: jnp.ndarray
+    discount: jnp.ndarray | None = None
+    """Per-row discount γ^m (n-step transitions, design.md §11); None for one-step rows."""
 
     @property
     def capacity(self) -> int:
         return self.obs.shape[0]
 
 
-def init(capacity: int, obs_dim: int, act_dim: int) -> ReplayBuffer:
-    """An empty buffer of ``capacity`` rows (float32 data, bool terminal)."""
+def init(capacity: int, obs_dim: int, act_dim: int, discount: bool = False) -> ReplayBuffer:
+    """An empty buffer of ``capacity`` rows (float32 data, bool terminal); ``discount``: with
+    a per-row discount column (n-step transitions)."""
     f = lambda *shape: jnp.zeros((capacity, *shape), jnp.float32)  # noqa: E731
     return ReplayBuffer(
         obs=f(obs_dim),
@@ -65,11 +72,13 @@ def init(capacity: int, obs_dim: int, act_dim: int) -> ReplayBuffer:
         terminal=jnp.zeros((capacity,), bool),
         ptr=jnp.zeros((), jnp.int32),
         size=jnp.zeros((), jnp.int32),
+        discount=f() if discount else None,
     )
 
 
 def _rows(buf: ReplayBuffer) -> Transition:
-    return Transition(buf.obs, buf.action, buf.reward, buf.next_obs, buf.terminal)
+    return Transition(buf.obs, buf.action, buf.reward, buf.next_obs, buf.terminal,
+                      buf.discount)
 
 
 def gather(buf: ReplayBuffer, idx) -> Transition:
@@ -104,6 +113,7 @@ def insert(buf: ReplayBuffer, tr: Transition, valid) -> ReplayBuffer:
         reward=new.reward,
         next_obs=new.next_obs,
         terminal=new.terminal,
+        discount=new.discount,
         ptr=((buf.ptr + n_valid) % cap).astype(jnp.int32),
         size=jnp.minimum(buf.size + n_valid, cap).astype(jnp.int32),
     )

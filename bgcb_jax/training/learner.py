@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import optax
 from jax.sharding import Mesh
 
-from bgcb_jax.agent import replay
+from bgcb_jax.agent import nstep, obs_norm, replay
 from bgcb_jax.agent import update as agent_lib
 from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.agent.losses import draw_noise, sample_action
@@ -47,9 +47,11 @@ def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
     t0 = (jnp.arange(cfg.num_envs) * env.cfg.episode_steps) // cfg.num_envs
     agent = agent_lib.init_agent(k_agent, cfg.agent, env.obs_dim, env.action_dim)
     burst_start, burst_len = _bursts(env, jax.random.fold_in(k_env, 1), cfg.num_envs)
+    n = cfg.agent.n_step
     return TrainState(
         agent=agent.replace(rho=jnp.asarray(hp.rho_init, jnp.float32)),
-        buffer=replay.init(cfg.agent.buffer_size, env.obs_dim, env.action_dim),
+        buffer=replay.init(cfg.agent.buffer_size, env.obs_dim, env.action_dim,
+                           discount=n > 1),
         env_state=env_state.replace(t=t0.astype(jnp.int32)),
         key=key,
         hparams=hp,
@@ -59,6 +61,7 @@ def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
         episodes=i32(),
         burst_start=burst_start,
         burst_len=burst_len,
+        nstep=nstep.init(n, cfg.num_envs, env.obs_dim, env.action_dim) if n > 1 else None,
     )
 
 
@@ -139,7 +142,8 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     hp = state.hparams
     eps = draw_noise(k_act, obs, env.action_dim)
     eps = eps * explore_scales(cfg.num_envs, hp.explore_scale_min)[:, None]
-    policy_a, _ = sample_action(state.agent.actor_params, obs, eps)
+    stats = state.agent.obs_stats
+    policy_a, _ = sample_action(state.agent.actor_params, obs_norm.normalize(stats, obs), eps)
     t = state.env_state.t
     burst = (t >= state.burst_start) & (t < state.burst_start + state.burst_len)
     noise = jax.random.normal(jax.random.fold_in(k_act, 1), policy_a.shape) * hp.burst_sigma
@@ -148,13 +152,18 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     action = jnp.where(warm, policy_a, random_a)
 
     env_state, tr = step_batch(env, state.env_state, action, hp.bonus, hp.reward_scale)
-    buf = replay.insert(
-        state.buffer,
-        replay.Transition(tr.obs, tr.action, tr.reward, tr.next_obs, tr.terminal),
-        tr.valid,
-    )
-    inserted = state.inserted + jnp.sum(tr.valid).astype(jnp.int32)
+    one_step = replay.Transition(tr.obs, tr.action, tr.reward, tr.next_obs, tr.terminal)
+    queue = state.nstep
+    if queue is None:
+        new, store = one_step, tr.valid
+    else:  # n-step transitions whose window closed at this step (design.md §11)
+        queue, new, store = nstep.push(queue, one_step, tr.valid, tr.done, hp.gamma)
+    buf = replay.insert(state.buffer, new, store)
+    inserted = state.inserted + jnp.sum(store).astype(jnp.int32)
     ready = (inserted >= cfg.learning_starts) & (buf.size >= cfg.agent.batch_size)
+    if stats is not None:  # this step's observations join the statistics before the updates
+        state = state.replace(agent=state.agent.replace(
+            obs_stats=obs_norm.update(stats, tr.obs, tr.valid)))
 
     agent, upd = jax.lax.cond(
         ready,
@@ -186,6 +195,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
         episodes=state.episodes + n_done.astype(jnp.int32),
         burst_start=jnp.where(tr.done, new_start, state.burst_start),
         burst_len=jnp.where(tr.done, new_len, state.burst_len),
+        nstep=queue,
     )
     if mesh is not None:
         new_state = sharding_lib.constrain(

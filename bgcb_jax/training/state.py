@@ -6,6 +6,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from bgcb_jax.agent.hparams import HParams
+from bgcb_jax.agent.nstep import NStepQueue
 from bgcb_jax.agent.replay import ReplayBuffer
 from bgcb_jax.agent.update import AgentState
 from bgcb_jax.env import EnvState
@@ -28,3 +29,4 @@ class TrainState:
     episodes: jnp.ndarray  # int32 episodes finished
     burst_start: jnp.ndarray  # int32 [N] step of this episode's training noise burst
     burst_len: jnp.ndarray  # int32 [N] its length (used when agent.burst_sigma > 0)
+    nstep: NStepQueue | None = None  # open n-step windows (agent.n_step > 1), else None
