@@ -193,8 +193,8 @@ class AgentConfig:
     obs_norm: bool = False
     """Departure from the paper: normalise the inputs of the actor, critics and cerebellum by
     the running mean and variance of every observation the environments have produced (exact
-    counts); the replay keeps raw observations, and the saved policy carries the statistics
-    folded into its first layer (design.md §11; off = raw inputs, the paper)."""
+    counts); the replay keeps raw observations, and the saved policy carries the mean and
+    scale, so evaluation applies them (design.md §11; off = raw inputs, the paper)."""
 
 
 @dataclass(frozen=True)
