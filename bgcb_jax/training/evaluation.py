@@ -7,6 +7,7 @@ so every checkpoint of every run is scored on the same pairs.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -71,6 +72,22 @@ def evaluate(
     clipped to [−1, 1] (robustness protocol). ``record_states`` also returns each step's joint
     positions, activations and burst flag (what ``bgcb_jax.env.render`` draws).
     """
+    return evaluate_policy(env, lambda obs: deterministic_action(actor_params, obs), starts,
+                           targets, record_path, noise_sigma, noise_key, record_states)
+
+
+def evaluate_policy(
+    env: Env,
+    policy: Callable[[jnp.ndarray], jnp.ndarray],
+    starts: jnp.ndarray,
+    targets: jnp.ndarray,
+    record_path: bool = False,
+    noise_sigma: float = 0.0,
+    noise_key: jnp.ndarray | None = None,
+    record_states: bool = False,
+) -> EvalResult:
+    """:func:`evaluate` for any deterministic policy, ``policy(obs) -> action`` on one
+    observation (a baseline's, ``experiments/baselines.py``)."""
     steps = env.cfg.episode_steps
     n = starts.shape[0]
     if noise_key is None:
@@ -85,7 +102,7 @@ def evaluate(
         def body(carry, inp):
             s, ret = carry
             burst, e = inp
-            a = deterministic_action(actor_params, observe(env, s.data, s.target))
+            a = policy(observe(env, s.data, s.target))
             a = jnp.clip(a + jnp.where(burst, e, 0.0), -1.0, 1.0)
             s2, tr = step(env, s, a)
             states = (s.data.qpos, s.data.act) if record_states else ()

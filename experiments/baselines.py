@@ -1,0 +1,283 @@
+"""Brax PPO and SAC on the project's MJX reaching task, at the paper's Tables 3–4 settings.
+
+The task runs through :mod:`bgcb_jax.env.brax_env` (the task's own step, observation and
+reward; fresh start and target every episode). ``--task-variant paper`` is the ``paper``
+preset's task (raw observations, bonus 1000); ``departures`` the ``gpu`` preset's (scaled
+observations, bonus 10; docs/design.md §10). Each seed is one call of Brax's ``train``:
+
+- PPO (Table 3): 2 × 256 policy and value networks, Adam 3e-4, γ 0.99, GAE λ 0.95, 10 epochs
+  over each rollout, clip 0.2, minibatches of 256 transitions (``--ppo.minibatch-size``: Brax's
+  ``batch_size`` counts unrolls, so it is 256 / ``unroll_length`` unrolls).
+- SAC (Table 4): 2 × 256 networks, Adam 3e-4, γ 0.99, τ 0.005, replay of 10⁶, batch 256. Brax
+  fixes the target entropy at −|A|/2 = −4.5 (``brax.training.agents.sac.losses``), not the
+  paper's −9: Brax has no option for it. Its α learning rate is 3e-4, as the paper's.
+
+Every ``--num-evals`` evaluations Brax's evaluator runs the deterministic policy on the
+``--pairs`` held-out pairs of ``experiments.time_to_accuracy`` (seed 777); the mean final error
+of each gives the curve and the wall-clock to 10, 5 and 3 mm (clock started before the first
+compile, evaluation inside it). The final policy is scored on the 20- and 1000-pair protocols
+of ``python -m bgcb_jax.eval`` (:func:`bgcb_jax.training.evaluation.evaluate_policy`).
+
+    python -m experiments.baselines --algo ppo --task-variant departures --out ppo.json
+    python -m experiments.baselines --algo sac --seeds 0 1 --total-env-steps 2_000_000
+    python -m experiments.baselines --algo ppo --total-env-steps 40_000 --ppo.num-envs 32 \
+        --pairs 16 --final-pairs 20 --num-evals 3
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from typing import Literal
+
+import jax
+import numpy as np
+
+from bgcb_jax import config as config_lib
+from bgcb_jax.config import ConfigError, EnvConfig
+from bgcb_jax.env import make_env
+from bgcb_jax.env.brax_env import BraxArmReach, wrap
+from bgcb_jax.training.evaluation import eval_pairs, evaluate_policy, summary
+from experiments.common import at_least_one, cli, hardware, parse, report
+from experiments.time_to_accuracy import HELD_OUT_SEED, THRESHOLDS_MM, Clock
+
+VARIANT_PRESET = {"paper": "paper", "departures": "gpu"}
+"""The preset whose task (``EnvConfig``) each ``--task-variant`` trains on."""
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """Brax PPO's options (Table 3 where it gives them)."""
+
+    num_envs: int = 256
+    """Environments stepped together."""
+    unroll_length: int = 32
+    """Steps each environment runs per unroll (GAE is computed within an unroll)."""
+    num_minibatches: int = 32
+    """Minibatches per epoch; a rollout is minibatch_size × num_minibatches transitions."""
+    minibatch_size: int = 256
+    """Transitions per minibatch (Table 3: 256); a multiple of unroll_length."""
+    epochs: int = 10
+    """Passes over each rollout (Table 3: 10; Brax's num_updates_per_batch)."""
+    clip: float = 0.2
+    """Clip ratio ε (Table 3: 0.2)."""
+    gae_lambda: float = 0.95
+    """GAE λ (Table 3: 0.95)."""
+    entropy_cost: float = 1e-4
+    """Entropy bonus weight (the paper gives none; Brax's default)."""
+    normalize_observations: bool = False
+    """Brax's running observation normalisation (the paper gives none)."""
+
+
+@dataclass(frozen=True)
+class SACSettings:
+    """Brax SAC's options (Table 4 where it gives them)."""
+
+    num_envs: int = 16
+    """Environments stepped together (16: the `gpu` preset's)."""
+    grad_updates_per_step: int = 2
+    """Updates after each batched environment step (2: the `gpu` preset's; the paper's one
+    update per environment step is --sac.num-envs 1 --sac.grad-updates-per-step 1)."""
+    batch_size: int = 256
+    """Minibatch size (Table 4: 256)."""
+    tau: float = 0.005
+    """Target smoothing coefficient (Table 4: 0.005)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity (Table 4: 10⁶)."""
+    learning_starts: int = 10_000
+    """Transitions collected (by the initial policy: Brax's prefill) before the first update."""
+    normalize_observations: bool = False
+    """Brax's running observation normalisation (the paper gives none)."""
+
+
+@dataclass(frozen=True)
+class BaselinesArgs:
+    """Options of ``python -m experiments.baselines``."""
+
+    algo: Literal["ppo", "sac"] = "ppo"
+    """Brax's PPO or SAC."""
+    task_variant: Literal["paper", "departures"] = "paper"
+    """The task: the `paper` preset's (raw observations, bonus 1000) or the `gpu` preset's
+    (env.obs_scaling on, bonus 10)."""
+    total_env_steps: int = 2_000_000
+    """Training budget in environment steps (Brax rounds it up to whole epochs)."""
+    seeds: tuple[int, ...] = (0,)
+    """One run per seed (Brax's ``seed``)."""
+    hidden: int = 256
+    """Units per hidden layer (Tables 3–4: 256)."""
+    layers: int = 2
+    """Hidden layers (Tables 3–4: 2)."""
+    learning_rate: float = 3e-4
+    """Adam learning rate (Tables 3–4: 3e-4)."""
+    gamma: float = 0.99
+    """Discount factor (Tables 3–4: 0.99)."""
+    num_evals: int = 20
+    """Evaluations on the held-out pairs over the run, the first before training."""
+    pairs: int = 100
+    """Held-out pairs each evaluation scores (seed 777, as experiments.time_to_accuracy)."""
+    final_pairs: tuple[int, ...] = (20, 1000)
+    """Protocols the final policy is scored on (pairs from bgcb_jax.eval's seed)."""
+    ppo: PPOSettings = field(default_factory=PPOSettings)
+    sac: SACSettings = field(default_factory=SACSettings)
+    out: str | None = None
+    """Write the result as JSON here."""
+
+
+def _require(ok: bool, name: str, value, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{name}: got {value!r}; allowed: {allowed}")
+
+
+def validate(a: BaselinesArgs) -> BaselinesArgs:
+    """Refuse bad options before anything compiles (ConfigError naming the option)."""
+    at_least_one("seeds", a.seeds)
+    at_least_one("final_pairs", a.final_pairs)
+    _require(a.total_env_steps >= 1, "total_env_steps", a.total_env_steps, "an integer ≥ 1")
+    _require(a.hidden >= 1, "hidden", a.hidden, "an integer ≥ 1")
+    _require(a.layers >= 1, "layers", a.layers, "an integer ≥ 1")
+    _require(a.learning_rate > 0, "learning_rate", a.learning_rate, "a number > 0")
+    _require(0 < a.gamma < 1, "gamma", a.gamma, "0 < gamma < 1")
+    _require(a.num_evals >= 2, "num_evals", a.num_evals, "an integer ≥ 2")
+    _require(a.pairs >= 1, "pairs", a.pairs, "an integer ≥ 1")
+    _require(all(n >= 1 for n in a.final_pairs), "final_pairs", a.final_pairs,
+             "integers ≥ 1")
+    p, s = a.ppo, a.sac
+    if a.algo == "ppo":
+        for name in ("num_envs", "unroll_length", "num_minibatches", "minibatch_size",
+                     "epochs"):
+            v = getattr(p, name)
+            _require(v >= 1, f"ppo.{name}", v, "an integer ≥ 1")
+        _require(p.minibatch_size % p.unroll_length == 0, "ppo.minibatch_size",
+                 p.minibatch_size, f"a multiple of ppo.unroll_length = {p.unroll_length}")
+        unrolls = p.minibatch_size // p.unroll_length * p.num_minibatches
+        _require(unrolls % p.num_envs == 0, "ppo.num_envs", p.num_envs,
+                 f"a divisor of the {unrolls} unrolls of a rollout "
+                 "(minibatch_size / unroll_length × num_minibatches)")
+        _require(0 < p.clip < 1, "ppo.clip", p.clip, "0 < clip < 1")
+        _require(0 <= p.gae_lambda <= 1, "ppo.gae_lambda", p.gae_lambda, "0 ≤ λ ≤ 1")
+        _require(p.entropy_cost >= 0, "ppo.entropy_cost", p.entropy_cost, "≥ 0")
+    else:
+        for name in ("num_envs", "grad_updates_per_step", "batch_size"):
+            v = getattr(s, name)
+            _require(v >= 1, f"sac.{name}", v, "an integer ≥ 1")
+        _require(0 < s.tau <= 1, "sac.tau", s.tau, "0 < tau ≤ 1")
+        _require(s.buffer_size >= s.batch_size, "sac.buffer_size", s.buffer_size,
+                 f"at least sac.batch_size = {s.batch_size}")
+        _require(0 <= s.learning_starts < a.total_env_steps, "sac.learning_starts",
+                 s.learning_starts, f"0 ≤ learning_starts < total_env_steps = "
+                 f"{a.total_env_steps}")
+    return a
+
+
+def task_config(variant: str) -> EnvConfig:
+    """The task of a ``--task-variant``: the env of its preset (:data:`VARIANT_PRESET`)."""
+    return config_lib.preset(VARIANT_PRESET[variant]).env
+
+
+def brax_settings(a: BaselinesArgs) -> dict:
+    """Brax ``train``'s keyword arguments (numbers and switches) for ``a.algo``."""
+    common = {"num_timesteps": a.total_env_steps, "learning_rate": a.learning_rate,
+              "discounting": a.gamma, "num_evals": a.num_evals, "num_eval_envs": a.pairs,
+              "deterministic_eval": True, "reward_scaling": 1.0}
+    if a.algo == "ppo":
+        p = a.ppo
+        return {**common, "num_envs": p.num_envs, "unroll_length": p.unroll_length,
+                "batch_size": p.minibatch_size // p.unroll_length,
+                "num_minibatches": p.num_minibatches, "num_updates_per_batch": p.epochs,
+                "clipping_epsilon": p.clip, "gae_lambda": p.gae_lambda,
+                "entropy_cost": p.entropy_cost,
+                "normalize_observations": p.normalize_observations}
+    s = a.sac
+    return {**common, "num_envs": s.num_envs, "grad_updates_per_step": s.grad_updates_per_step,
+            "batch_size": s.batch_size, "tau": s.tau, "max_replay_size": s.buffer_size,
+            "min_replay_size": s.learning_starts,
+            "normalize_observations": s.normalize_observations}
+
+
+def _network_factory(a: BaselinesArgs):
+    sizes = (a.hidden,) * a.layers
+    if a.algo == "ppo":
+        from brax.training.agents.ppo import networks
+        return functools.partial(networks.make_ppo_networks, policy_hidden_layer_sizes=sizes,
+                                 value_hidden_layer_sizes=sizes)
+    from brax.training.agents.sac import networks
+    return functools.partial(networks.make_sac_networks, hidden_layer_sizes=sizes)
+
+
+def brax_jax_compat() -> None:
+    """Brax 0.14.2 copies its train state to the devices with ``jax.device_put_replicated``,
+    which JAX 0.10 removed; where it is missing, give JAX flax's replacement
+    (``flax.jax_utils.replicate``: the same arguments, the same stacked, per-device result)."""
+    try:
+        jax.device_put_replicated  # noqa: B018
+    except AttributeError:
+        from flax import jax_utils
+
+        jax.device_put_replicated = jax_utils.replicate
+
+
+def _scalars(metrics: dict) -> dict:
+    out = {}
+    for k, v in metrics.items():
+        v = np.asarray(v)
+        if v.shape == () and np.issubdtype(v.dtype, np.number):
+            out[k] = float(f"{float(v):.6g}")
+    return out
+
+
+def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
+    """One Brax training run and the final policy's scores on the held-out protocols."""
+    brax_jax_compat()
+    if a.algo == "ppo":
+        from brax.training.agents.ppo.train import train
+    else:
+        from brax.training.agents.sac.train import train
+    brax_env = BraxArmReach(env)
+    steps = env.cfg.episode_steps
+    held_out = eval_pairs(env, a.pairs, seed=HELD_OUT_SEED)
+    clock = Clock(budget_s=float("inf"))
+
+    def progress(step, metrics):
+        clock.record(int(step), float(metrics["eval/episode_final_distance"]) * 1e3)
+        clock.curve[-1].update(_scalars(metrics))
+
+    make_policy, params, _ = train(
+        environment=wrap(brax_env, steps), eval_env=wrap(brax_env, steps, pairs=held_out),
+        wrap_env=False, episode_length=steps, seed=seed, network_factory=_network_factory(a),
+        progress_fn=progress, **brax_settings(a))
+    wall_s = clock.elapsed()
+    policy = make_policy(params, deterministic=True)
+    act = lambda obs: policy(obs, jax.random.PRNGKey(0))[0]  # noqa: E731
+    score = jax.jit(lambda s, t: evaluate_policy(env, act, s, t).final_error)
+    final = {str(n): summary(score(*eval_pairs(env, n)), env.cfg.threshold)
+             for n in a.final_pairs}
+    finite = bool(all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(params)))
+    res = clock.result(f"brax {a.algo}", a.pairs, hw="see hardware")
+    return {"seed": seed, "wall_clock_s": round(wall_s, 2),
+            "env_steps": clock.curve[-1]["env_steps"] if clock.curve else 0,
+            "final": final, "params_finite": finite, "reached_s": res["reached_s"],
+            "best_heldout_mm": res["best_mm"], "curve": clock.curve}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    a = validate(parse(BaselinesArgs, argv, "python -m experiments.baselines", __doc__))
+    env_cfg = task_config(a.task_variant)
+    env = make_env(env_cfg)
+    runs = []
+    for seed in a.seeds:
+        runs.append(run_seed(a, env, seed))
+        r = runs[-1]
+        f = " | ".join(f"{n} pairs {v['mean_mm']:.2f} mm (median {v['median_mm']:.2f}, "
+                       f"{100 * v['success_rate']:.1f} % ≤ 3 mm)" for n, v in r["final"].items())
+        print(f"seed {seed}: {r['wall_clock_s']:.0f} s, {r['env_steps']:,} env steps | {f}")
+    res = {"algo": a.algo, "task_variant": a.task_variant,
+           "env": config_lib.to_dict(config_lib.TrainConfig(env=env_cfg))["env"],
+           "brax_settings": brax_settings(a), "hidden": [a.hidden] * a.layers,
+           "sac_target_entropy": -0.5 * env.action_dim if a.algo == "sac" else None,
+           "thresholds_mm": list(THRESHOLDS_MM), "heldout_seed": HELD_OUT_SEED,
+           "hardware": hardware(), "runs": runs}
+    return report(res, a.out)
+
+
+if __name__ == "__main__":
+    cli(main)

@@ -1,0 +1,133 @@
+"""The Brax adapter of the task (bgcb_jax.env.brax_env) on the real arm: its step is the task's
+step; episodes end at the task's length with the truncation flag and begin at a fresh start
+and target; Brax's PPO and SAC train on it (tiny budgets); experiments.baselines runs end to
+end (slow)."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from bgcb_jax.config import preset
+from bgcb_jax.env import make_env, task
+from bgcb_jax.env.brax_env import BraxArmReach, wrap
+
+SHORT = 6  # steps per episode of the short-episode arm (same arm, same physics)
+
+
+@pytest.fixture(scope="module")
+def short_env():
+    return make_env(dataclasses.replace(preset("gpu").env, episode_steps=SHORT))
+
+
+def _close(a, b):
+    """Equal pytrees: integers and keys exactly, floats to a few ulp (the two copies of the
+    step in one program may be fused differently by XLA)."""
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(la) == len(lb)
+    for x, y in zip(la, lb, strict=True):
+        x, y = np.asarray(x), np.asarray(y)
+        if np.issubdtype(x.dtype, np.floating):
+            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-7)
+        else:
+            np.testing.assert_array_equal(x, y)
+
+
+def test_adapter_steps_as_the_task_and_episodes_restart_fresh(short_env):
+    """Two environments of wrap() against the task's own step_batch from the same states and
+    actions, over two episodes (the `gpu` preset's task: scaled observations, bonus 10): the
+    same physics states, observations and rewards; done and truncation at the task's episode
+    length and nowhere else; a new target after each episode (Brax's AutoResetWrapper would
+    return to the first); the episode sum of final_distance the task's final error."""
+    brax_env = BraxArmReach(short_env)
+    assert (brax_env.observation_size, brax_env.action_size) == (11, 9)
+    assert brax_env.backend == "mjx"
+    env = wrap(brax_env, SHORT)
+    steps = 2 * SHORT
+    actions = jax.random.uniform(jax.random.PRNGKey(4), (steps, 2, 9), minval=-1, maxval=1)
+
+    @jax.jit
+    def run(key):
+        state = env.reset(jax.random.split(key, 2))
+        ref = task.reset_batch(short_env, key, 2)
+
+        def body(carry, a):
+            s, r = carry
+            s = env.step(s, a)
+            r, tr = task.step_batch(short_env, r, a)
+            seen = (s.pipeline_state, s.obs, s.reward, s.done, s.info["truncation"],
+                    s.info["episode_metrics"]["final_distance"])
+            return (s, r), (seen, (r, task.observe_batch(short_env, r), tr))
+
+        _, out = jax.lax.scan(body, (state, ref), actions)
+        return state, ref, out
+
+    state0, ref0, ((p, obs, reward, done, trunc, final), (ref, ref_obs, tr)) = run(
+        jax.random.PRNGKey(3))
+    _close(state0.pipeline_state, ref0)
+    _close(p, ref)
+    _close(obs, ref_obs)
+    _close(reward, tr.reward)
+    ends = np.zeros((steps, 2))
+    ends[[SHORT - 1, steps - 1]] = 1
+    np.testing.assert_array_equal(done, ends)
+    np.testing.assert_array_equal(trunc, ends)
+    np.testing.assert_array_equal(np.asarray(tr.done), ends.astype(bool))
+    mid = ~ends.astype(bool)
+    _close(np.asarray(obs)[mid], np.asarray(tr.next_obs)[mid])
+    target = np.asarray(p.target)
+    assert np.all(target[SHORT - 1] != target[SHORT - 2])  # a fresh target, not the first
+    assert np.all(target[SHORT - 1] != np.asarray(state0.pipeline_state.target))
+    _close(np.asarray(final)[ends.astype(bool)], np.asarray(tr.final_distance)[ends.astype(bool)])
+    assert np.all(np.asarray(final)[SHORT - 1] > 0)
+    with pytest.raises(ValueError, match="episode_length"):
+        wrap(brax_env, SHORT + 1)
+
+
+@pytest.mark.slow
+def test_brax_ppo_trains_on_the_adapter(short_env):
+    """Brax PPO (two tiny iterations) returns finite parameters and metrics."""
+    from brax.training.agents.ppo import networks
+    from brax.training.agents.ppo.train import train
+
+    from experiments.baselines import brax_jax_compat
+
+    brax_jax_compat()
+    env = wrap(BraxArmReach(short_env), SHORT)
+    seen = []
+    _, params, metrics = train(
+        environment=env, eval_env=env, wrap_env=False, num_timesteps=64, episode_length=SHORT,
+        num_envs=4, unroll_length=4, batch_size=4, num_minibatches=2, num_updates_per_batch=2,
+        num_evals=2, num_eval_envs=4, learning_rate=3e-4, discounting=0.99, seed=0,
+        network_factory=functools.partial(networks.make_ppo_networks,
+                                          policy_hidden_layer_sizes=(8,),
+                                          value_hidden_layer_sizes=(8,)),
+        progress_fn=lambda step, m: seen.append(step))
+    assert seen[-1] >= 64
+    assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(params))
+    assert np.isfinite(metrics["eval/episode_reward"])
+    assert 0 < metrics["eval/episode_final_distance"] < 1  # metres: a real final error
+
+
+@pytest.mark.slow
+def test_baselines_script_runs_ppo_and_sac(tmp_path):
+    """experiments.baselines end to end at tiny budgets on the full-length task: finite final
+    scores on the held-out protocol and the JSON it writes."""
+    from experiments import baselines
+
+    for algo, extra in (("ppo", ["--ppo.num-envs", "8", "--ppo.num-minibatches", "4"]),
+                        ("sac", ["--sac.learning-starts", "256", "--sac.buffer-size", "4096"])):
+        out = tmp_path / f"{algo}.json"
+        res = baselines.main(["--algo", algo, "--total-env-steps", "2048", "--hidden", "16",
+                              "--pairs", "4", "--final-pairs", "5", "--num-evals", "2",
+                              "--out", str(out), *extra])
+        run = res["runs"][0]
+        assert run["params_finite"] and run["env_steps"] >= 2048
+        assert np.isfinite(run["final"]["5"]["mean_mm"])
+        assert json.loads(out.read_text())["algo"] == algo
+        assert len(run["curve"]) == 2 and "eval/episode_final_distance" in run["curve"][0]
