@@ -232,8 +232,6 @@ def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
         from brax.training.agents.ppo.train import train
     else:
         from brax.training.agents.sac.train import train
-    brax_env = BraxArmReach(env)
-    steps = env.cfg.episode_steps
     held_out = eval_pairs(env, a.pairs, seed=HELD_OUT_SEED)
     clock = Clock(budget_s=float("inf"))
 
@@ -242,9 +240,9 @@ def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
         clock.curve[-1].update(_scalars(metrics))
 
     make_policy, params, _ = train(
-        environment=wrap(brax_env, steps), eval_env=wrap(brax_env, steps, pairs=held_out),
-        wrap_env=False, episode_length=steps, seed=seed, network_factory=_network_factory(a),
-        progress_fn=progress, **brax_settings(a))
+        environment=BraxArmReach(env), eval_env=BraxArmReach(env, pairs=held_out),
+        wrap_env_fn=wrap, episode_length=env.cfg.episode_steps, seed=seed,
+        network_factory=_network_factory(a), progress_fn=progress, **brax_settings(a))
     wall_s = clock.elapsed()
     policy = make_policy(params, deterministic=True)
     act = lambda obs: policy(obs, jax.random.PRNGKey(0))[0]  # noqa: E731

@@ -16,6 +16,7 @@ import pytest
 from bgcb_jax.config import preset
 from bgcb_jax.env import make_env, task
 from bgcb_jax.env.brax_env import BraxArmReach, wrap
+from bgcb_jax.training.evaluation import eval_pairs
 
 SHORT = 6  # steps per episode of the short-episode arm (same arm, same physics)
 
@@ -91,17 +92,19 @@ def test_adapter_steps_as_the_task_and_episodes_restart_fresh(short_env):
 
 @pytest.mark.slow
 def test_brax_ppo_trains_on_the_adapter(short_env):
-    """Brax PPO (two tiny iterations) returns finite parameters and metrics."""
+    """Brax PPO (two tiny iterations, wrap as its wrap_env_fn, 4 fixed pairs as its evaluation
+    environment) returns finite parameters and metrics."""
     from brax.training.agents.ppo import networks
     from brax.training.agents.ppo.train import train
 
     from experiments.baselines import brax_jax_compat
 
     brax_jax_compat()
-    env = wrap(BraxArmReach(short_env), SHORT)
+    starts, targets = eval_pairs(short_env, 4)
     seen = []
     _, params, metrics = train(
-        environment=env, eval_env=env, wrap_env=False, num_timesteps=64, episode_length=SHORT,
+        environment=BraxArmReach(short_env), wrap_env_fn=wrap, num_timesteps=64,
+        eval_env=BraxArmReach(short_env, pairs=(starts, targets)), episode_length=SHORT,
         num_envs=4, unroll_length=4, batch_size=4, num_minibatches=2, num_updates_per_batch=2,
         num_evals=2, num_eval_envs=4, learning_rate=3e-4, discounting=0.99, seed=0,
         network_factory=functools.partial(networks.make_ppo_networks,

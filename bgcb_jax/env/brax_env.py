@@ -26,7 +26,8 @@ on every other step, so its episode sum (Brax's ``episode_final_distance``) is t
 ``metrics["success"]`` is 1 on that step when the error is within the threshold δ.
 
 :class:`PairsVmapWrapper` runs a fixed list of (start, target) pairs, one environment each, in
-place of ``VmapWrapper``: Brax's evaluator then scores held-out pairs (``wrap(..., pairs=)``).
+place of ``VmapWrapper``; :func:`wrap` uses it for an adapter made with ``pairs``, so that
+Brax's evaluator (``eval_env`` of Brax's ``train``) scores held-out pairs.
 """
 
 from __future__ import annotations
@@ -44,8 +45,11 @@ from bgcb_jax.env.task import OBS_DIM, Env, EnvState
 class BraxArmReach(BraxEnv):
     """One environment of the task (batch it with :func:`wrap`)."""
 
-    def __init__(self, env: Env):
+    def __init__(self, env: Env, pairs: tuple[jax.Array, jax.Array] | None = None):
+        """``pairs`` = (starts, targets): an evaluation environment of those pairs, one
+        environment each, once batched by :func:`wrap`."""
         self.task = env
+        self.pairs = None if pairs is None else tuple(jnp.asarray(p) for p in pairs)
 
     @property
     def episode_steps(self) -> int:
@@ -109,28 +113,25 @@ class TaskAutoReset(Wrapper):
 
 
 class PairsVmapWrapper(Wrapper):
-    """One environment per given (start, target) pair: ``reset`` takes a batch of as many keys
-    as there are pairs; ``step`` is the vmapped step."""
-
-    def __init__(self, env: BraxArmReach, starts: jax.Array, targets: jax.Array):
-        super().__init__(env)
-        self.starts, self.targets = jnp.asarray(starts), jnp.asarray(targets)
+    """One environment per (start, target) pair of ``env.pairs``: ``reset`` takes a batch of
+    as many keys as there are pairs; ``step`` is the vmapped step."""
 
     def reset(self, rng: jax.Array) -> State:
-        n = self.starts.shape[0]
-        if rng.shape[0] != n:
-            raise ValueError(f"PairsVmapWrapper: {rng.shape[0]} keys for {n} pairs; "
-                             "pass num_eval_envs = the number of pairs")
-        return jax.vmap(self.env.reset_to)(self.starts, self.targets, rng)
+        starts, targets = self.env.pairs
+        if rng.shape[0] != starts.shape[0]:
+            raise ValueError(f"PairsVmapWrapper: {rng.shape[0]} keys for {starts.shape[0]} "
+                             "pairs; pass num_eval_envs = the number of pairs")
+        return jax.vmap(self.env.reset_to)(starts, targets, rng)
 
     def step(self, state: State, action: jax.Array) -> State:
         return jax.vmap(self.env.step)(state, action)
 
 
 def wrap(env: BraxArmReach, episode_length: int, action_repeat: int = 1,
-         randomization_fn=None, pairs: tuple[jax.Array, jax.Array] | None = None) -> Wrapper:
-    """The batched training (or, with ``pairs``, evaluation) environment: a stand-in for
-    ``brax.envs.training.wrap`` with the task's own resets (module docstring).
+         randomization_fn=None) -> Wrapper:
+    """The batched environment, Brax's ``wrap_env_fn``: a stand-in for
+    ``brax.envs.training.wrap`` with the task's own resets (module docstring), over
+    :class:`PairsVmapWrapper` when ``env`` was made with ``pairs``.
 
     ``episode_length`` must be the task's ``episode_steps`` (the task resets itself there) and
     ``action_repeat`` 1; domain randomisation is not supported. Raises ValueError otherwise."""
@@ -141,5 +142,5 @@ def wrap(env: BraxArmReach, episode_length: int, action_repeat: int = 1,
         raise ValueError(f"action_repeat: got {action_repeat}; allowed: 1")
     if randomization_fn is not None:
         raise ValueError("randomization_fn: not supported by the arm task; allowed: None")
-    batched = VmapWrapper(env) if pairs is None else PairsVmapWrapper(env, *pairs)
+    batched = VmapWrapper(env) if env.pairs is None else PairsVmapWrapper(env)
     return TaskAutoReset(EpisodeWrapper(batched, episode_length, action_repeat))
