@@ -117,6 +117,21 @@ def test_brax_ppo_trains_on_the_adapter(short_env):
     assert 0 < metrics["eval/episode_final_distance"] < 1  # metres: a real final error
 
 
+@pytest.mark.parametrize("argv, field", [
+    (["--ppo.unroll-length", "48"], "ppo.minibatch_size"),
+    (["--ppo.num-envs", "7"], "ppo.num_envs"),
+    (["--algo", "sac", "--total-env-steps", "5000"], "sac.learning_starts"),
+    (["--seeds"], "seeds"),
+    (["--num-evals", "1"], "num_evals"),
+])
+def test_baselines_refuses_bad_options_before_compiling(argv, field):
+    from bgcb_jax.config import ConfigError
+    from experiments import baselines
+
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        baselines.main(argv)
+
+
 @pytest.mark.slow
 def test_baselines_script_runs_ppo_and_sac(tmp_path):
     """experiments.baselines end to end at tiny budgets on the full-length task: finite final
