@@ -7,6 +7,7 @@ so every checkpoint of every run is scored on the same pairs.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -139,6 +140,25 @@ def evaluate(
     ``record_states`` also returns each step's joint positions, activations and burst flag
     (what ``bgcb_jax.env.render`` draws), the policy's action and the command applied.
     """
+    return evaluate_policy(env, lambda obs: deterministic_action(actor_params, obs), starts,
+                           targets, record_path, noise_sigma, noise_key, record_states,
+                           noise_reading, noise_window)
+
+
+def evaluate_policy(
+    env: Env,
+    policy: Callable[[jnp.ndarray], jnp.ndarray],
+    starts: jnp.ndarray,
+    targets: jnp.ndarray,
+    record_path: bool = False,
+    noise_sigma: float = 0.0,
+    noise_key: jnp.ndarray | None = None,
+    record_states: bool = False,
+    noise_reading="std",
+    noise_window="random",
+) -> EvalResult:
+    """:func:`evaluate` for any deterministic policy, ``policy(obs) -> action`` on one
+    observation (a baseline's, ``experiments/baselines.py``)."""
     noise_reading = _code(noise_reading, NOISE_READINGS, "reading")
     noise_window = _code(noise_window, BURST_WINDOWS, "window")
     steps = env.cfg.episode_steps
@@ -154,7 +174,7 @@ def evaluate(
 
         def body(carry, e):
             s, ret = carry
-            a_pi = deterministic_action(actor_params, observe(env, s.data, s.target))
+            a_pi = policy(observe(env, s.data, s.target))
             a = noisy_command(a_pi, e)
             s2, tr = step(env, s, a)
             states = (s.data.qpos, s.data.act, a_pi, a) if record_states else ()
