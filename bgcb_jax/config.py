@@ -106,6 +106,19 @@ class EnvConfig:
     """Departure from the paper: multiply the reward by this before it is stored (1 = paper)."""
     solver_iterations: int = 1
     """Constraint-solver iterations; only joint limits constrain the arm, so 1 suffices."""
+    action_repeat: int = 1
+    """Departure from the paper: the policy acts every k 1 ms physics steps and its command is
+    held in between; one environment step is k physics steps and its reward the sum of the k
+    steps' rewards. `episode_steps` still counts physics steps (a multiple of k), and so does
+    `TrainConfig.total_env_steps` (design.md §11). 1 = a decision every 1 ms, the paper."""
+    failure_sampling: float = hparam(0.0)
+    """Departure from the paper: the probability that a training episode's (start, target)
+    pair is drawn from the agent's memory of the last `failure_memory` failed pairs (final
+    error above `threshold`) instead of uniformly, when that memory holds any (design.md §12).
+    Evaluation pairs are not affected. 0 = always uniform, the paper."""
+    failure_memory: int = 64
+    """Capacity of the failed-pair memory that `failure_sampling` draws from (a ring: the
+    newest failures replace the oldest)."""
 
 
 CEREBELLUM_STEPS = ("sgd", "adam")
@@ -199,7 +212,7 @@ class TrainConfig:
     learning_starts: int = 5_000
     """Transitions collected with uniform random actions before the first update."""
     total_env_steps: int = 300_000
-    """Training budget in environment steps (all environments together)."""
+    """Training budget in environment steps (1 ms physics steps, all environments together)."""
     iters_per_chunk: int = 500
     """Learner iterations per jit-compiled chunk; Python logs and checkpoints between chunks."""
     checkpoint_every: int = 20
@@ -212,8 +225,13 @@ class TrainConfig:
     """Name of the preset this config came from (recorded in config.json)."""
 
     @property
+    def env_steps_per_iter(self) -> int:
+        """Physics steps one learner iteration makes: N environments × ``env.action_repeat``."""
+        return self.num_envs * self.env.action_repeat
+
+    @property
     def num_iterations(self) -> int:
-        return max(1, self.total_env_steps // self.num_envs)
+        return max(1, self.total_env_steps // self.env_steps_per_iter)
 
 
 @dataclass(frozen=True)
@@ -381,8 +399,18 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(cfg.updates_per_iter >= 1, "updates_per_iter", cfg.updates_per_iter,
              "an integer ≥ 1")
     _require(cfg.learning_starts >= 0, "learning_starts", cfg.learning_starts, "≥ 0")
-    _require(cfg.total_env_steps >= cfg.num_envs, "total_env_steps", cfg.total_env_steps,
-             f"at least num_envs = {cfg.num_envs}")
+    _require(isinstance(e.action_repeat, int) and e.action_repeat >= 1, "env.action_repeat",
+             e.action_repeat, "an integer ≥ 1 (1 = off)")
+    _require(e.episode_steps % e.action_repeat == 0, "env.action_repeat", e.action_repeat,
+             f"a divisor of env.episode_steps = {e.episode_steps} (each episode is a whole "
+             "number of decisions)")
+    _require(0 <= e.failure_sampling <= 1, "env.failure_sampling", e.failure_sampling,
+             "0 ≤ failure_sampling ≤ 1 (0 = off)")
+    _require(isinstance(e.failure_memory, int) and e.failure_memory >= 1, "env.failure_memory",
+             e.failure_memory, "an integer ≥ 1")
+    _require(cfg.total_env_steps >= cfg.env_steps_per_iter, "total_env_steps",
+             cfg.total_env_steps, f"at least num_envs × env.action_repeat = "
+             f"{cfg.env_steps_per_iter}")
     _require(cfg.iters_per_chunk >= 1, "iters_per_chunk", cfg.iters_per_chunk, "≥ 1")
     _require(cfg.checkpoint_every >= 1, "checkpoint_every", cfg.checkpoint_every, "≥ 1")
     _require(cfg.eval_pairs >= 0, "eval_pairs", cfg.eval_pairs, "≥ 0")

@@ -84,7 +84,8 @@ def main(argv: list[str] | None = None) -> dict:
     a = parse(BenchDevicesArgs, argv, "python -m experiments.bench_devices", __doc__,
               preset="gpu")
     cfg = a.train
-    cfg = dataclasses.replace(cfg, total_env_steps=a.chunks * cfg.iters_per_chunk * cfg.num_envs,
+    cfg = dataclasses.replace(cfg, total_env_steps=a.chunks * cfg.iters_per_chunk
+                              * cfg.env_steps_per_iter,
                               checkpoint_every=a.chunks)
     config_lib.validate(cfg)
     n_all = jax.device_count()

@@ -94,7 +94,7 @@ class BenchTrainArgs:
 def learner_config(base: config_lib.TrainConfig, n: int) -> config_lib.TrainConfig:
     """``base`` with N = n environments and a budget of at least one chunk."""
     cfg = dataclasses.replace(base, num_envs=n, total_env_steps=max(
-        n * base.iters_per_chunk, base.total_env_steps))
+        n * base.env.action_repeat * base.iters_per_chunk, base.total_env_steps))
     return config_lib.validate(cfg)
 
 
@@ -138,7 +138,7 @@ def bench_learner(base: config_lib.TrainConfig, n: int, reps: int, seed: int = 0
     expect = iters * n_g
     if updates != expect:
         print(f"  warning: {updates:g} updates per call, expected {expect}", flush=True)
-    steps = n * iters
+    steps = cfg.env_steps_per_iter * iters
     best, med = min(times), statistics.median(times)
     off = [name for name, on in (("DAER", a.use_daer), ("cerebellum", a.use_cerebellum))
            if not on]

@@ -206,7 +206,7 @@ def markdown(rows: list[dict], info: dict) -> str:
 def summarise(metrics: dict, cfg, variants, seeds, n_seeds, hw, compile_s, run_s) -> tuple:
     """Rows per agent and program info from stacked metrics {key: [agents, chunks]}."""
     n, done = len(seeds), metrics["eval_error_mm"].shape[1]
-    per_agent = done * cfg.iters_per_chunk * cfg.num_envs
+    per_agent = done * cfg.iters_per_chunk * cfg.env_steps_per_iter
     # Updates actually made: every iteration after learning starts runs n_g updates.
     updates = float(np.sum(metrics["learning_fraction"].mean(axis=1) * done
                            * cfg.iters_per_chunk * cfg.updates_per_iter))

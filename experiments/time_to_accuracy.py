@@ -126,7 +126,7 @@ def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
         return state, score(state.agent.policy)
 
     def row(c, state, err):
-        return int(state.iteration) * cfg.num_envs, float(np.mean(np.asarray(err))) * 1e3
+        return int(state.iteration) * cfg.env_steps_per_iter, float(np.mean(np.asarray(err))) * 1e3
 
     state, chunks, _ = runner.chunk_loop(
         step, state, None, to_row=row, t0=clock.t0, should_stop=clock.stop,

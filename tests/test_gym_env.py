@@ -1,46 +1,21 @@
 """The Gymnasium (MuJoCo C) task equals the MJX task: same observations, rewards, time limit."""
 
-import functools
-
-import jax
 import numpy as np
 import pytest
+from tiny import mjx_rollout
 
 gymnasium = pytest.importorskip("gymnasium")
 
-from bgcb_jax import env as E  # noqa: E402
 from bgcb_jax.env.gym import ENV_ID, ArmReachEnv  # noqa: E402
 
 T = 50
-
-
-@functools.cache
-def _roll_fn(env):
-    @jax.jit
-    def roll(state, acts):
-        def body(s, a):
-            s, tr = E.step(env, s, a)
-            return s, (tr.next_obs, tr.reward, tr.done)
-
-        return jax.lax.scan(body, state, acts)
-
-    return roll
-
-
-def _mjx_rollout(env, start, target, actions):
-    """MJX: reset_to the pair, then step the actions under lax.scan (one compile)."""
-    roll = _roll_fn(env)
-    state = E.reset_to(env, np.float32(start), np.float32(target), jax.random.PRNGKey(0))
-    obs0 = E.observe(env, state.data, state.target)
-    _, (obs, rew, done) = roll(state, actions)
-    return np.asarray(obs0), np.asarray(obs), np.asarray(rew), np.asarray(done)
 
 
 @pytest.mark.parametrize("pair", [((0.10, 0.50), (0.25, 0.40)), ((0.20, 0.55), (0.12, 0.38))])
 def test_gym_matches_mjx(env, pair):
     start, target = pair
     actions = np.random.default_rng(1).uniform(-1, 1, (T, env.action_dim)).astype(np.float32)
-    obs0_j, obs_j, rew_j, done_j = _mjx_rollout(env, start, target, actions)
+    obs0_j, obs_j, rew_j, done_j = mjx_rollout(env, start, target, actions)
 
     g = ArmReachEnv(env.cfg)
     obs0, info = g.reset(seed=0, options={"start": start, "target": target})

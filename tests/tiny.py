@@ -1,5 +1,7 @@
 """The tiny learner config shared by the reliability and sharding tests (one compiled chunk
-program serves both through the persistent compilation cache)."""
+program serves both through the persistent compilation cache), and other shared test helpers."""
+
+import functools
 
 from bgcb_jax.config import AgentConfig, TrainConfig
 
@@ -30,3 +32,35 @@ def random_batch(batch: int, obs_dim: int, act_dim: int, seed: int, terminal: bo
         next_obs=jax.random.normal(k[3], (batch, obs_dim)),
         terminal=jnp.full((batch,), terminal),
     )
+
+
+@functools.cache
+def _roll_fn(env):
+    import jax
+
+    from bgcb_jax import env as E
+
+    @jax.jit
+    def roll(state, acts):
+        def body(s, a):
+            s, tr = E.step(env, s, a)
+            return s, (tr.next_obs, tr.reward, tr.done)
+
+        return jax.lax.scan(body, state, acts)
+
+    return roll
+
+
+def mjx_rollout(env, start, target, actions):
+    """MJX: reset_to the pair, then step the actions under lax.scan (one compile per env and
+    actions shape): (s_0, [s_1 … s_T], rewards, done flags) as numpy arrays."""
+    import jax
+    import numpy as np
+
+    from bgcb_jax import env as E
+
+    roll = _roll_fn(env)
+    state = E.reset_to(env, np.float32(start), np.float32(target), jax.random.PRNGKey(0))
+    obs0 = E.observe(env, state.data, state.target)
+    _, (obs, rew, done) = roll(state, actions)
+    return np.asarray(obs0), np.asarray(obs), np.asarray(rew), np.asarray(done)

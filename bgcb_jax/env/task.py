@@ -14,6 +14,9 @@ Decisions where the paper is silent:
   both resolved to numbers (computed from the arm's reach where they are None).
 - A reset costs no physics call: q from inverse kinematics, q̇ = 0, activation and control 0;
   the next step's forward pass recomputes everything else from those.
+- With ``cfg.action_repeat`` = k > 1 one step is k physics steps under the same command and
+  rewards the sum of their rewards (design.md §11); ``t`` and ``episode_steps`` stay in 1 ms
+  physics steps.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ class EnvState:
 
     data: object  # mjx.Data
     target: jnp.ndarray  # (2,) x*
+    start: jnp.ndarray  # (2,) the episode's start point (the wrist at t = 0)
     t: jnp.ndarray  # int32 step within the episode
     ep_return: jnp.ndarray  # float32 return so far
     key: jnp.ndarray  # PRNG key for this environment's resets
@@ -167,6 +171,7 @@ def reset_to(env: Env, start: jnp.ndarray, target: jnp.ndarray, key: jnp.ndarray
     return EnvState(
         data=_initial_data(env, start),
         target=jnp.asarray(target, jnp.float32),
+        start=jnp.asarray(start, jnp.float32),
         t=jnp.zeros((), jnp.int32),
         ep_return=jnp.zeros((), jnp.float32),
         key=key,
@@ -178,9 +183,25 @@ def _finite(data) -> jnp.ndarray:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
+def _held(env: Env, data, target, u, bonus):
+    """``cfg.action_repeat`` physics steps with the command u held: (data after the last,
+    the sum of their rewards, every one finite)."""
+
+    def one(carry, _):
+        d, r_sum, ok = carry
+        d = mjx.step(env.arm.mjx_model, d)
+        return (d, r_sum + reward(env, d, target, u, bonus), ok & _finite(d)), None
+
+    init = (data.replace(ctrl=u), jnp.zeros((), jnp.float32), jnp.ones((), bool))
+    (new_data, r, ok), _ = jax.lax.scan(one, init, None, env.cfg.action_repeat)
+    return new_data, r, ok
+
+
 def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
          reward_scale=None) -> tuple[EnvState, Transition]:
-    """Apply a ∈ [−1, 1]^|A| as u = (a + 1)/2 for one 1 ms physics step.
+    """Apply a ∈ [−1, 1]^|A| as u = (a + 1)/2 for one 1 ms physics step, or, with
+    ``cfg.action_repeat`` = k > 1, for k physics steps with u held; the reward is then the sum
+    of the k steps' rewards and ``t`` advances by k (design.md §11).
 
     ``bonus`` and ``reward_scale`` override the config's (per-agent values in a sweep); the
     episode return accumulates the unscaled reward.
@@ -191,10 +212,14 @@ def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
     """
     obs = observe(env, state.data, state.target)
     u = jnp.clip((action + 1.0) * 0.5, 0.0, 1.0)
-    new_data = mjx.step(env.arm.mjx_model, state.data.replace(ctrl=u))
-    valid = _finite(new_data)
-    next_obs = observe(env, new_data, state.target)
-    r = reward(env, new_data, state.target, u, bonus)
+    if env.cfg.action_repeat == 1:
+        new_data = mjx.step(env.arm.mjx_model, state.data.replace(ctrl=u))
+        valid = _finite(new_data)
+        next_obs = observe(env, new_data, state.target)
+        r = reward(env, new_data, state.target, u, bonus)
+    else:
+        new_data, r, valid = _held(env, state.data, state.target, u, bonus)
+        next_obs = observe(env, new_data, state.target)
     valid = (valid & jnp.all(jnp.isfinite(obs)) & jnp.all(jnp.isfinite(next_obs))
              & jnp.isfinite(r) & jnp.all(jnp.isfinite(action)))
     obs = jnp.where(valid, obs, 0.0)
@@ -203,13 +228,13 @@ def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
     r = jnp.where(valid, r, 0.0)
     x_next = jnp.where(valid, wrist(env, new_data), 0.0)
     dist = jnp.where(valid, jnp.linalg.norm(state.target - x_next), 0.0)
-    t = state.t + 1
+    t = state.t + env.cfg.action_repeat
     ep_return = state.ep_return + r
     done = (t >= env.cfg.episode_steps) | ~valid
 
     fresh = reset(env, state.key)
-    continued = EnvState(data=new_data, target=state.target, t=t, ep_return=ep_return,
-                         key=fresh.key)
+    continued = EnvState(data=new_data, target=state.target, start=state.start, t=t,
+                         ep_return=ep_return, key=fresh.key)
     new_state = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, continued)
     tr = Transition(
         obs=obs,

@@ -252,7 +252,7 @@ def _abstract_items(abstract, shardings=None) -> dict:
 
 def _meta(step: int, iteration, cfg: TrainConfig, extra: dict | None) -> dict:
     it = int(jax.device_get(iteration))
-    return {"step": int(step), "iteration": it, "env_steps": it * cfg.num_envs,
+    return {"step": int(step), "iteration": it, "env_steps": it * cfg.env_steps_per_iter,
             "version": package_version(), "config": config_lib.to_dict(cfg), **(extra or {})}
 
 

@@ -2,11 +2,14 @@
 
 Only the actor runs, a = tanh(χ_φ(s)). The error is the wrist-to-target distance at the end of
 the 500 ms episode. Pairs come from a fixed evaluation seed, independent of the training seed,
-so every checkpoint of every run is scored on the same pairs.
+so every checkpoint of every run is scored on the same pairs. With ``env.action_repeat`` = k
+(read, like every task field, from the run's config) the policy acts every k ms and its command,
+noise burst included, is held in between, as in training.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -72,9 +75,14 @@ def evaluate(
     positions, activations and burst flag (what ``bgcb_jax.env.render`` draws).
     """
     steps = env.cfg.episode_steps
+    k = env.cfg.action_repeat
     n = starts.shape[0]
     if noise_key is None:
         noise_key = jax.random.PRNGKey(0)
+    # Stepped 1 ms at a time so every millisecond is recorded; with k > 1 the command is chosen
+    # at t = 0, k, 2k, … and held, which is what one k-step environment step does (tested).
+    env_ms = env if k == 1 else dataclasses.replace(
+        env, cfg=dataclasses.replace(env.cfg, action_repeat=1))
 
     def one(start, target, key):
         state = reset_to(env, start, target, jax.random.PRNGKey(0))
@@ -82,16 +90,34 @@ def evaluate(
         eps = jax.random.normal(k_eps, (steps, env.action_dim)) * noise_sigma
         x0 = wrist(env, state.data)
 
+        def command(s, burst, e):
+            a = deterministic_action(actor_params, observe(env, s.data, s.target))
+            return jnp.clip(a + jnp.where(burst, e, 0.0), -1.0, 1.0)
+
         def body(carry, inp):
             s, ret = carry
             burst, e = inp
-            a = deterministic_action(actor_params, observe(env, s.data, s.target))
-            a = jnp.clip(a + jnp.where(burst, e, 0.0), -1.0, 1.0)
+            a = command(s, burst, e)
             s2, tr = step(env, s, a)
             states = (s.data.qpos, s.data.act) if record_states else ()
             return (s2, ret + tr.reward), (tr.final_distance, tr.wrist, states)
 
-        (_, ret), (dist, path, states) = jax.lax.scan(body, (state, jnp.zeros(())), (on, eps))
+        def body_held(carry, inp):
+            s, ret, held = carry
+            burst, e, t = inp
+            a = jnp.where(t % k == 0, command(s, burst, e), held)
+            s2, tr = step(env_ms, s, a)
+            states = (s.data.qpos, s.data.act) if record_states else ()
+            return (s2, ret + tr.reward, a), (tr.final_distance, tr.wrist, states)
+
+        if k == 1:
+            (_, ret), (dist, path, states) = jax.lax.scan(body, (state, jnp.zeros(())),
+                                                          (on, eps))
+        else:  # the burst flag of a millisecond: whether its held command carries noise
+            on = on[(jnp.arange(steps) // k) * k]
+            init = (state, jnp.zeros(()), jnp.zeros(env.action_dim))
+            (_, ret, _), (dist, path, states) = jax.lax.scan(
+                body_held, init, (on, eps, jnp.arange(steps)))
         if record_states:  # a zero-σ burst is no burst
             states = (*states, on & (jnp.asarray(noise_sigma) > 0))
         return dist[-1], ret, jnp.concatenate([x0[None], path]), states

@@ -441,7 +441,7 @@ def execute(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: boo
         done_chunks = 0
     mngr = _Saver(run_dir, cfg, primary)  # after the resume, which may set steps aside
     total = num_chunks(cfg)
-    steps_per_chunk = cfg.iters_per_chunk * cfg.num_envs
+    steps_per_chunk = cfg.iters_per_chunk * cfg.env_steps_per_iter
     if primary:
         print(f"bgcb_jax: preset {cfg.preset}, N = {cfg.num_envs}, n_g = "
               f"{cfg.updates_per_iter}, {total} chunks of {steps_per_chunk:,} env steps, replay "
