@@ -4,6 +4,7 @@ states, and as the time-to-accuracy script drives it."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from tiny import TINY
 
 from bgcb_jax.training import checkpoint, runner
@@ -60,6 +61,8 @@ def test_time_to_accuracy_stop_rule():
     assert clock.stop(0, None, None, 2.0) and clock.result("x", 2, "hw")["best_mm"] == 2.5
 
 
+# ≈ 40 s: time_to_accuracy end to end; its stop rule is tested above without training
+@pytest.mark.slow
 def test_time_to_accuracy_runs_at_least_one_chunk_and_saves_it(tmp_path):
     """A spent budget still runs one chunk: one point on the curve, its state saved as a run
     directory at step 1."""

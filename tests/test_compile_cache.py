@@ -69,6 +69,8 @@ def test_setup_takes_its_flags_out_of_argv():
     assert not on
 
 
+# ≈ 40 s: a whole train run; the flags and variable are tested without one
+@pytest.mark.slow
 def test_a_tiny_train_run_fills_the_cache(tmp_path):
     cache = tmp_path / "xdg" / "bgcb_jax" / "jax"  # the default place, under XDG_CACHE_HOME
     r = subprocess.run([sys.executable, "-m", "bgcb_jax.train", *TINY_ARGS, "--run-dir",

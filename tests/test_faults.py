@@ -104,6 +104,8 @@ def _fill(fs: Path, leave: int) -> Path:
     return filler
 
 
+# ≈ 50 s on a real full filesystem; exit 3 itself is tested by the injected write error
+@pytest.mark.slow
 def test_disk_full_save_exits_3_and_keeps_older_checkpoints(small_fs):
     run = _two_chunks(small_fs / "run")
     before, _ = _leaves(run, 2)

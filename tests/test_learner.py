@@ -89,6 +89,8 @@ def test_vmap_over_seeds_and_hparams(env, trained):
     assert metrics["critic_loss"].shape == (2, 2)
 
 
+# ≈ 30 s; test_wiring's sweep checks that a traced field reaches its own agent
+@pytest.mark.slow
 def test_hparams_rho_init_and_reward_scale_reach_the_state(env):
     hp = HParams.from_config(TINY.agent, TINY.env).replace(rho_init=jnp.float32(1.0),
                                                            reward_scale=jnp.float32(0.5))

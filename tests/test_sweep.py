@@ -74,6 +74,8 @@ def test_plot_sweep_overlays_committed_sweeps_against_updates(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
 
 
+# ≈ 70 s: a sweep, its saved policies and their evaluation; the sweep table itself is tested above
+@pytest.mark.slow
 def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     """A two-agent sweep on the real arm with --save-policies: each saved run directory holds
     that agent's config (its variant applied) and policy, and evaluating it on the sweep's
