@@ -179,6 +179,13 @@ def _truncate_largest(step_dir: Path, item: str = "state") -> Path:
     return big
 
 
+def _truncate_all(step_dir: Path, item: str) -> None:
+    """Cut every data file of one item of a step, so that no read of it can miss the damage
+    (which file holds what is the storage layer's choice)."""
+    for f in (step_dir / item).glob("ocdbt.process_*/d/*"):
+        os.truncate(f, min(1000, f.stat().st_size // 2))
+
+
 def test_corrupt_newest_checkpoint_falls_back_bit_for_bit(tmp_path):
     bad = _two_chunks(tmp_path / "bad")
     good = tmp_path / "good"
@@ -222,7 +229,7 @@ def test_no_checkpoint_restores_exits_2_listing_steps(tmp_path):
     assert checkpoint.all_steps(run) == [1, 2]  # nothing moved when nothing restores
 
     # evaluation (it reads the policy item): a corrupted step folder exits 2 naming it
-    _truncate_largest(run / "checkpoints" / "2", "policy")
+    _truncate_all(run / "checkpoints" / "2", "policy")
     r = _cli("--checkpoint", str(run / "checkpoints" / "2"), "--pairs", "2",
              "--out", str(tmp_path / "ev"), module="bgcb_jax.eval")
     assert r.returncode == 2 and "step 2" in r.stderr and "Traceback" not in r.stderr
@@ -245,9 +252,7 @@ def test_eval_restore_verifies_and_falls_back(tmp_path):
     from bgcb_jax.eval import abstract_policy
 
     run = _two_chunks(tmp_path / "run")
-    # every data file of step 2's policy, so no read of it can miss the damage
-    for f in (run / "checkpoints" / "2" / "policy").glob("ocdbt.process_*/d/*"):
-        os.truncate(f, min(1000, f.stat().st_size // 2))
+    _truncate_all(run / "checkpoints" / "2", "policy")
     r = subprocess.run([sys.executable, "-c", _LOAD_POLICY, str(run)], capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-3000:]
