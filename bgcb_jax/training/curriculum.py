@@ -70,4 +70,8 @@ def resample(env: Env, env_state: EnvState, mem: FailureMemory, reset: jnp.ndarr
         moved = reset_to(env, start, target, s.key)
         return jax.tree.map(lambda a, b: jnp.where(use_i, a, b), moved, s)
 
-    return jax.vmap(one)(use, mem.start[idx], mem.target[idx], env_state)
+    # Most iterations move no environment (always at p = 0): skip the N resets then. Under a
+    # vmap over agents the cond becomes a select and both sides run, as before.
+    return jax.lax.cond(jnp.any(use),
+                        lambda: jax.vmap(one)(use, mem.start[idx], mem.target[idx], env_state),
+                        lambda: env_state)
