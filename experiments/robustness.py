@@ -30,7 +30,6 @@ import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import jax
 import numpy as np
@@ -42,6 +41,8 @@ from bgcb_jax.training.evaluation import (
     BURST_WINDOWS,
     EVAL_SEED,
     NOISE_READINGS,
+    BurstWindow,
+    NoiseReading,
     eval_pairs,
     evaluate,
     summary,
@@ -53,10 +54,6 @@ PAPER_SIGMAS = (0.0, 0.5, 0.75, 1.0, 1.5, 2.0)
 PAPER_MEAN_MM = (2.372, 2.271, 3.148, 2.368, 4.706, 5.547)
 PAPER_STD_MM = (0.123, 0.014, 0.818, 0.144, 2.295, 2.347)
 
-Reading = Literal["std", "variance", "uniform"]
-Window = Literal["random", "fixed"]
-
-
 @dataclass(frozen=True)
 class RobustnessArgs:
     """Options of ``python -m experiments.robustness``."""
@@ -65,9 +62,9 @@ class RobustnessArgs:
     """Run directories, ``--save-policies`` agent directories or checkpoint step folders."""
     sigmas: tuple[float, ...] = PAPER_SIGMAS
     """Noise levels x (the paper's N(0, x)); 0 is the noise-free evaluation."""
-    readings: tuple[Reading, ...] = ("std", "variance")
+    readings: tuple[NoiseReading, ...] = ("std", "variance")
     """How x is read: std N(0, x²), variance N(0, x), uniform U(−x, x)."""
-    windows: tuple[Window, ...] = ("random",)
+    windows: tuple[BurstWindow, ...] = ("random",)
     """Where the burst lies: random (10–100 ms at a random time) or fixed (10 to 100 ms)."""
     pairs: int = 20
     """Evaluation pairs (those of ``python -m bgcb_jax.eval --pairs N``)."""

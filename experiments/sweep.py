@@ -39,7 +39,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated
 
 import jax
 import jax.numpy as jnp
@@ -52,7 +52,13 @@ from bgcb_jax.agent.hparams import FIELDS as HP_FIELDS
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
 from bgcb_jax.training import checkpoint
-from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
+from bgcb_jax.training.evaluation import (
+    BurstWindow,
+    NoiseReading,
+    eval_pairs,
+    evaluate,
+    summary,
+)
 from bgcb_jax.training.learner import init_state, make_chunk, num_chunks
 from bgcb_jax.training.runner import chunk_loop
 from experiments.common import Train, cli, hardware, parse
@@ -95,9 +101,9 @@ class SweepArgs:
     --noise-pairs pairs."""
     noise_pairs: int = 200
     """Pairs of the --final-noise evaluations."""
-    noise_reading: Literal["std", "variance", "uniform"] = "std"
+    noise_reading: NoiseReading = "std"
     """How --final-noise reads σ, as the eval command's --noise-reading (design.md §11)."""
-    noise_window: Literal["random", "fixed"] = "random"
+    noise_window: BurstWindow = "random"
     """Where the --final-noise burst lies, as the eval command's --noise-window."""
     save_policies: str | None = None
     """At the end, write each agent's policy as SAVE_POLICIES/agentNNN, a run directory that

@@ -162,8 +162,9 @@ def test_the_options_are_checked_before_anything_compiles(capsys, tmp_path):
     hints = typing.get_type_hints(sweep.SweepArgs)
     assert typing.get_args(hints["noise_reading"]) == ev.NOISE_READINGS
     assert typing.get_args(hints["noise_window"]) == ev.BURST_WINDOWS
-    assert typing.get_args(robustness.Reading) == ev.NOISE_READINGS
-    assert typing.get_args(robustness.Window) == ev.BURST_WINDOWS
+    hints = typing.get_type_hints(robustness.RobustnessArgs)
+    assert typing.get_args(typing.get_args(hints["readings"])[0]) == ev.NOISE_READINGS
+    assert typing.get_args(typing.get_args(hints["windows"])[0]) == ev.BURST_WINDOWS
 
 
 @pytest.mark.slow

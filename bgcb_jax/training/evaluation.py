@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Literal, NamedTuple, get_args
 
 import jax
 import jax.numpy as jnp
@@ -44,10 +44,12 @@ def eval_pairs(env: Env, n: int, seed: int = EVAL_SEED) -> tuple[jnp.ndarray, jn
     return pts[:n], pts[n:]
 
 
-NOISE_READINGS = ("std", "variance", "uniform")
+NoiseReading = Literal["std", "variance", "uniform"]
+NOISE_READINGS: tuple[str, ...] = get_args(NoiseReading)
 """How the robustness protocol reads x in the paper's labels N(0, x) (design.md §11): ``std``
 N(0, x²), ``variance`` N(0, x), ``uniform`` U(−x, x)."""
-BURST_WINDOWS = ("random", "fixed")
+BurstWindow = Literal["random", "fixed"]
+BURST_WINDOWS: tuple[str, ...] = get_args(BurstWindow)
 """Where the burst lies (design.md §11): ``random`` 10–100 steps long at a random time,
 ``fixed`` from step 10 to step 100 of every episode."""
 FIXED_WINDOW = (10, 100)  # steps (1 ms each): the fixed window's first step and its end
@@ -180,15 +182,7 @@ def evaluate_policy(
                                   noise_window)
         x0 = wrist(env, state.data)
 
-        def body(carry, e):
-            s, ret = carry
-            a_pi = policy(observe(env, s.data, s.target))
-            a = noisy_command(a_pi, e)
-            s2, tr = step(env, s, a)
-            states = (s.data.qpos, s.data.act, a_pi, a) if record_states else ()
-            return (s2, ret + tr.reward), (tr.final_distance, tr.wrist, states)
-
-        def body_held(carry, inp):
+        def body(carry, inp):  # the policy acts at t = 0, k, 2k, …; its command is held
             s, ret, held_pi, held = carry
             e, t = inp
             choose = t % k == 0
@@ -198,13 +192,11 @@ def evaluate_policy(
             states = (s.data.qpos, s.data.act, a_pi, a) if record_states else ()
             return (s2, ret + tr.reward, a_pi, a), (tr.final_distance, tr.wrist, states)
 
-        if k == 1:
-            (_, ret), (dist, path, states) = jax.lax.scan(body, (state, jnp.zeros(())), noise)
-        else:  # the burst flag of a millisecond: whether its held command carries noise
-            on = on[(jnp.arange(steps) // k) * k]
-            zero = jnp.zeros(env.action_dim)
-            (_, ret, _, _), (dist, path, states) = jax.lax.scan(
-                body_held, (state, jnp.zeros(()), zero, zero), (noise, jnp.arange(steps)))
+        # the burst flag of a millisecond: whether its held command carries noise
+        on = on[(jnp.arange(steps) // k) * k]
+        zero = jnp.zeros(env.action_dim)
+        (_, ret, _, _), (dist, path, states) = jax.lax.scan(
+            body, (state, jnp.zeros(()), zero, zero), (noise, jnp.arange(steps)))
         if record_states:  # a zero-σ burst is no burst
             states = (*states, on & (jnp.asarray(noise_sigma) > 0))
         return dist[-1], ret, jnp.concatenate([x0[None], path]), states
