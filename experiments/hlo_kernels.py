@@ -80,12 +80,12 @@ def kernel_counts(text: str) -> dict:
             return 0
         return sum(own(name).values()) + sum(launches(c, seen | {name}) for c in children(name))
 
-    reached, todo = set(), [entry]
-    while todo:
-        c = todo.pop()
+    reached, pending = set(), [entry]
+    while pending:
+        c = pending.pop()
         if c not in reached:
             reached.add(c)
-            todo += children(c)
+            pending += children(c)
     by_op = Counter()
     loops = []
     for c in reached:

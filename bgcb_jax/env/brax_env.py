@@ -39,7 +39,7 @@ from brax.envs.base import State, Wrapper
 from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
 
 from bgcb_jax.env import task
-from bgcb_jax.env.task import OBS_DIM, Env, EnvState
+from bgcb_jax.env.task import Env, EnvState
 
 
 class BraxArmReach(BraxEnv):
@@ -57,7 +57,7 @@ class BraxArmReach(BraxEnv):
 
     @property
     def observation_size(self) -> int:
-        return OBS_DIM
+        return self.task.obs_dim
 
     @property
     def action_size(self) -> int:
