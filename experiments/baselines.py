@@ -1,9 +1,11 @@
-"""Brax PPO and SAC on the project's MJX reaching task, at the paper's Tables 3–4 settings.
+"""Brax PPO and SAC, and DDPG on Brax's blocks, on the project's MJX reaching task, at the
+paper's Tables 2–4 settings.
 
 The task runs through :mod:`bgcb_jax.env.brax_env` (the task's own step, observation and
 reward; fresh start and target every episode). ``--task-variant paper`` is the ``paper``
 preset's task (raw observations, bonus 1000); ``departures`` the ``gpu`` preset's (scaled
-observations, bonus 10; docs/design.md §10). Each seed is one call of Brax's ``train``:
+observations, bonus 10; docs/design.md §10). Each seed is one call of Brax's ``train``
+(:func:`experiments.ddpg.train` for DDPG, called the same way):
 
 - PPO (Table 3): 2 × 256 policy and value networks, Adam 3e-4, γ 0.99, GAE λ 0.95, 10 epochs
   over each rollout, clip 0.2, minibatches of 256 transitions (``--ppo.minibatch-size``: Brax's
@@ -11,6 +13,9 @@ observations, bonus 10; docs/design.md §10). Each seed is one call of Brax's ``
 - SAC (Table 4): 2 × 256 networks, Adam 3e-4, γ 0.99, τ 0.005, replay of 10⁶, batch 256. Brax
   fixes the target entropy at −|A|/2 = −4.5 (``brax.training.agents.sac.losses``), not the
   paper's −9: Brax has no option for it. Its α learning rate is 3e-4, as the paper's.
+- DDPG (Table 2): 2 × 256 networks (ReLU), Adam 3e-4 for actor and critic, γ 0.99, τ 0.005,
+  exploration noise N(0, 0.1²) on the action clipped to [−1, 1], replay of 10⁶, batch 256
+  (``experiments.ddpg``: Brax has none).
 
 Every ``--num-evals`` evaluations Brax's evaluator runs the deterministic policy on the
 ``--pairs`` held-out pairs of ``experiments.time_to_accuracy`` (seed 777); the mean final error
@@ -20,6 +25,7 @@ of ``python -m bgcb_jax.eval`` (:func:`bgcb_jax.training.evaluation.evaluate_pol
 
     python -m experiments.baselines --algo ppo --task-variant departures --out ppo.json
     python -m experiments.baselines --algo sac --seeds 0 1 --total-env-steps 2_000_000
+    python -m experiments.baselines --algo ddpg --task-variant departures --out ddpg.json
     python -m experiments.baselines --algo ppo --total-env-steps 40_000 --ppo.num-envs 32 \
         --pairs 16 --final-pairs 20 --num-evals 3
 """
@@ -91,11 +97,34 @@ class SACSettings:
 
 
 @dataclass(frozen=True)
+class DDPGSettings:
+    """DDPG's options (Table 2 where it gives them; experiments.ddpg)."""
+
+    num_envs: int = 16
+    """Environments stepped together (16: the `gpu` preset's, as --sac.num-envs)."""
+    grad_updates_per_step: int = 2
+    """Updates after each batched environment step (2: as --sac.grad-updates-per-step)."""
+    batch_size: int = 256
+    """Minibatch size (Table 2: 256)."""
+    tau: float = 0.005
+    """Polyak coefficient of the target actor and critic (Table 2: 0.005)."""
+    exploration_noise: float = 0.1
+    """σ of the Gaussian noise on the action, clipped to [−1, 1] (Table 2: 0.1)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity (Table 2: 10⁶)."""
+    learning_starts: int = 10_000
+    """Transitions collected (by the initial actor with its noise, as Brax SAC's prefill)
+    before the first update."""
+    normalize_observations: bool = False
+    """Brax's running observation normalisation (the paper gives none)."""
+
+
+@dataclass(frozen=True)
 class BaselinesArgs:
     """Options of ``python -m experiments.baselines``."""
 
-    algo: Literal["ppo", "sac"] = "ppo"
-    """Brax's PPO or SAC."""
+    algo: Literal["ppo", "sac", "ddpg"] = "ppo"
+    """Brax's PPO or SAC, or DDPG (experiments.ddpg, on Brax's building blocks)."""
     task_variant: Literal["paper", "departures"] = "paper"
     """The task: the `paper` preset's (raw observations, bonus 1000) or the `gpu` preset's
     (env.obs_scaling on, bonus 10)."""
@@ -104,13 +133,13 @@ class BaselinesArgs:
     seeds: tuple[int, ...] = (0,)
     """One run per seed (Brax's ``seed``)."""
     hidden: int = 256
-    """Units per hidden layer (Tables 3–4: 256)."""
+    """Units per hidden layer (Tables 2–4: 256)."""
     layers: int = 2
-    """Hidden layers (Tables 3–4: 2)."""
+    """Hidden layers (Tables 2–4: 2)."""
     learning_rate: float = 3e-4
-    """Adam learning rate (Tables 3–4: 3e-4)."""
+    """Adam learning rate (Tables 2–4: 3e-4)."""
     gamma: float = 0.99
-    """Discount factor (Tables 3–4: 0.99)."""
+    """Discount factor (Tables 2–4: 0.99)."""
     num_evals: int = 20
     """Evaluations on the held-out pairs over the run, the first before training."""
     pairs: int = 100
@@ -119,6 +148,7 @@ class BaselinesArgs:
     """Protocols the final policy is scored on (pairs from bgcb_jax.eval's seed)."""
     ppo: PPOSettings = field(default_factory=PPOSettings)
     sac: SACSettings = field(default_factory=SACSettings)
+    ddpg: DDPGSettings = field(default_factory=DDPGSettings)
     out: str | None = None
     """Write the result as JSON here."""
 
@@ -141,7 +171,7 @@ def validate(a: BaselinesArgs) -> BaselinesArgs:
     _require(a.pairs >= 1, "pairs", a.pairs, "an integer ≥ 1")
     _require(all(n >= 1 for n in a.final_pairs), "final_pairs", a.final_pairs,
              "integers ≥ 1")
-    p, s = a.ppo, a.sac
+    p = a.ppo
     if a.algo == "ppo":
         for name in ("num_envs", "unroll_length", "num_minibatches", "minibatch_size",
                      "epochs"):
@@ -156,16 +186,20 @@ def validate(a: BaselinesArgs) -> BaselinesArgs:
         _require(0 < p.clip < 1, "ppo.clip", p.clip, "0 < clip < 1")
         _require(0 <= p.gae_lambda <= 1, "ppo.gae_lambda", p.gae_lambda, "0 ≤ λ ≤ 1")
         _require(p.entropy_cost >= 0, "ppo.entropy_cost", p.entropy_cost, "≥ 0")
-    else:
+    else:  # sac and ddpg: the same replay and update options
+        s, n = getattr(a, a.algo), a.algo
         for name in ("num_envs", "grad_updates_per_step", "batch_size"):
             v = getattr(s, name)
-            _require(v >= 1, f"sac.{name}", v, "an integer ≥ 1")
-        _require(0 < s.tau <= 1, "sac.tau", s.tau, "0 < tau ≤ 1")
-        _require(s.buffer_size >= s.batch_size, "sac.buffer_size", s.buffer_size,
-                 f"at least sac.batch_size = {s.batch_size}")
-        _require(0 <= s.learning_starts < a.total_env_steps, "sac.learning_starts",
+            _require(v >= 1, f"{n}.{name}", v, "an integer ≥ 1")
+        _require(0 < s.tau <= 1, f"{n}.tau", s.tau, "0 < tau ≤ 1")
+        _require(s.buffer_size >= s.batch_size, f"{n}.buffer_size", s.buffer_size,
+                 f"at least {n}.batch_size = {s.batch_size}")
+        _require(0 <= s.learning_starts < a.total_env_steps, f"{n}.learning_starts",
                  s.learning_starts, f"0 ≤ learning_starts < total_env_steps = "
                  f"{a.total_env_steps}")
+        if a.algo == "ddpg":
+            _require(s.exploration_noise >= 0, "ddpg.exploration_noise", s.exploration_noise,
+                     "a number ≥ 0")
     return a
 
 
@@ -175,7 +209,8 @@ def task_config(variant: str) -> EnvConfig:
 
 
 def brax_settings(a: BaselinesArgs) -> dict:
-    """Brax ``train``'s keyword arguments (numbers and switches) for ``a.algo``."""
+    """``train``'s keyword arguments (numbers and switches) for ``a.algo`` (Brax's, or
+    :func:`experiments.ddpg.train`'s)."""
     common = {"num_timesteps": a.total_env_steps, "learning_rate": a.learning_rate,
               "discounting": a.gamma, "num_evals": a.num_evals, "num_eval_envs": a.pairs,
               "deterministic_eval": True, "reward_scaling": 1.0}
@@ -187,11 +222,12 @@ def brax_settings(a: BaselinesArgs) -> dict:
                 "clipping_epsilon": p.clip, "gae_lambda": p.gae_lambda,
                 "entropy_cost": p.entropy_cost,
                 "normalize_observations": p.normalize_observations}
-    s = a.sac
+    s = getattr(a, a.algo)
+    extra = {"exploration_noise": s.exploration_noise} if a.algo == "ddpg" else {}
     return {**common, "num_envs": s.num_envs, "grad_updates_per_step": s.grad_updates_per_step,
             "batch_size": s.batch_size, "tau": s.tau, "max_replay_size": s.buffer_size,
             "min_replay_size": s.learning_starts,
-            "normalize_observations": s.normalize_observations}
+            "normalize_observations": s.normalize_observations, **extra}
 
 
 def _network_factory(a: BaselinesArgs):
@@ -200,6 +236,9 @@ def _network_factory(a: BaselinesArgs):
         from brax.training.agents.ppo import networks
         return functools.partial(networks.make_ppo_networks, policy_hidden_layer_sizes=sizes,
                                  value_hidden_layer_sizes=sizes)
+    if a.algo == "ddpg":
+        from experiments import ddpg
+        return functools.partial(ddpg.make_ddpg_networks, hidden_layer_sizes=sizes)
     from brax.training.agents.sac import networks
     return functools.partial(networks.make_sac_networks, hidden_layer_sizes=sizes)
 
@@ -226,12 +265,14 @@ def _scalars(metrics: dict) -> dict:
 
 
 def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
-    """One Brax training run and the final policy's scores on the held-out protocols."""
+    """One training run and the final policy's scores on the held-out protocols."""
     brax_jax_compat()
     if a.algo == "ppo":
         from brax.training.agents.ppo.train import train
-    else:
+    elif a.algo == "sac":
         from brax.training.agents.sac.train import train
+    else:
+        from experiments.ddpg import train
     held_out = eval_pairs(env, a.pairs, seed=HELD_OUT_SEED)
     clock = Clock(budget_s=float("inf"))
 
@@ -250,7 +291,8 @@ def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
     final = {str(n): summary(score(*eval_pairs(env, n)), env.cfg.threshold)
              for n in a.final_pairs}
     finite = bool(all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(params)))
-    res = clock.result(f"brax {a.algo}", a.pairs, hw="see hardware")
+    res = clock.result(a.algo if a.algo == "ddpg" else f"brax {a.algo}", a.pairs,
+                       hw="see hardware")
     return {"seed": seed, "wall_clock_s": round(wall_s, 2),
             "env_steps": clock.curve[-1]["env_steps"] if clock.curve else 0,
             "final": final, "params_finite": finite, "reached_s": res["reached_s"],

@@ -1,7 +1,7 @@
 """The Brax adapter of the task (bgcb_jax.env.brax_env) on the real arm: its step is the task's
 step; episodes end at the task's length with the truncation flag and begin at a fresh start
 and target; Brax's PPO and SAC train on it (tiny budgets); experiments.baselines runs end to
-end (slow)."""
+end with PPO, SAC and DDPG (slow)."""
 
 from __future__ import annotations
 
@@ -133,13 +133,15 @@ def test_baselines_refuses_bad_options_before_compiling(argv, field):
 
 
 @pytest.mark.slow
-def test_baselines_script_runs_ppo_and_sac(tmp_path):
+def test_baselines_script_runs_ppo_sac_and_ddpg(tmp_path):
     """experiments.baselines end to end at tiny budgets on the full-length task: finite final
     scores on the held-out protocol and the JSON it writes."""
     from experiments import baselines
 
     for algo, extra in (("ppo", ["--ppo.num-envs", "8", "--ppo.num-minibatches", "4"]),
-                        ("sac", ["--sac.learning-starts", "256", "--sac.buffer-size", "4096"])):
+                        ("sac", ["--sac.learning-starts", "256", "--sac.buffer-size", "4096"]),
+                        ("ddpg", ["--ddpg.learning-starts", "256", "--ddpg.buffer-size",
+                                  "4096"])):
         out = tmp_path / f"{algo}.json"
         res = baselines.main(["--algo", algo, "--total-env-steps", "2048", "--hidden", "16",
                               "--pairs", "4", "--final-pairs", "5", "--num-evals", "2",
