@@ -76,47 +76,40 @@ class PPOSettings:
 
 
 @dataclass(frozen=True)
-class SACSettings:
-    """Brax SAC's options (Table 4 where it gives them)."""
+class ReplaySettings:
+    """The replay and update options that SAC and DDPG share (Tables 2 and 4 where they give
+    them; the two tables agree on each)."""
 
     num_envs: int = 16
     """Environments stepped together (16: the `gpu` preset's)."""
     grad_updates_per_step: int = 2
     """Updates after each batched environment step (2: the `gpu` preset's; the paper's one
-    update per environment step is --sac.num-envs 1 --sac.grad-updates-per-step 1)."""
+    update per environment step is num-envs 1 with grad-updates-per-step 1)."""
     batch_size: int = 256
-    """Minibatch size (Table 4: 256)."""
+    """Minibatch size (Tables 2 and 4: 256)."""
     tau: float = 0.005
-    """Target smoothing coefficient (Table 4: 0.005)."""
+    """Target smoothing (Polyak) coefficient (Tables 2 and 4: 0.005)."""
     buffer_size: int = 1_000_000
-    """Replay capacity (Table 4: 10⁶)."""
+    """Replay capacity (Tables 2 and 4: 10⁶)."""
     learning_starts: int = 10_000
-    """Transitions collected (by the initial policy: Brax's prefill) before the first update."""
+    """Transitions collected by the initial policy (Brax's prefill; DDPG's with its exploration
+    noise) before the first update."""
     normalize_observations: bool = False
     """Brax's running observation normalisation (the paper gives none)."""
 
 
 @dataclass(frozen=True)
-class DDPGSettings:
-    """DDPG's options (Table 2 where it gives them; experiments.ddpg)."""
+class SACSettings(ReplaySettings):
+    """Brax SAC's options (Table 4 where it gives them)."""
 
-    num_envs: int = 16
-    """Environments stepped together (16: the `gpu` preset's, as --sac.num-envs)."""
-    grad_updates_per_step: int = 2
-    """Updates after each batched environment step (2: as --sac.grad-updates-per-step)."""
-    batch_size: int = 256
-    """Minibatch size (Table 2: 256)."""
-    tau: float = 0.005
-    """Polyak coefficient of the target actor and critic (Table 2: 0.005)."""
+
+@dataclass(frozen=True)
+class DDPGSettings(ReplaySettings):
+    """DDPG's options (Table 2 where it gives them; experiments.ddpg); the targets of both the
+    actor and the critic follow by ``tau``."""
+
     exploration_noise: float = 0.1
     """σ of the Gaussian noise on the action, clipped to [−1, 1] (Table 2: 0.1)."""
-    buffer_size: int = 1_000_000
-    """Replay capacity (Table 2: 10⁶)."""
-    learning_starts: int = 10_000
-    """Transitions collected (by the initial actor with its noise, as Brax SAC's prefill)
-    before the first update."""
-    normalize_observations: bool = False
-    """Brax's running observation normalisation (the paper gives none)."""
 
 
 @dataclass(frozen=True)
