@@ -9,8 +9,10 @@ step the environments once, then run n_g updates), so the environment step's sha
 Every row also carries the launches the compiled chunk makes per iteration and per update,
 counted from its optimised HLO (:mod:`experiments.hlo_kernels`). The ``base`` case with
 n_g = 2 is the ``gpu`` preset's own learner: the baseline every other row is read against,
-measured in the same run.
+measured in the same run. The ``nstep3`` cases train on 3-step transitions (``--agent.n-step
+3``, design.md §12): what that precision lever costs per iteration and per update.
 
+    python -m experiments.bench_update --cases base base8 nstep3 nstep3_8   # also on a CPU
     python -m experiments.bench_update --out bench_update.json
     python -m experiments.bench_update --cases base base8 cmdbuf8 --reps 5
 """
@@ -39,6 +41,8 @@ CASES: dict[str, tuple[str, tuple[str, ...]]] = {
     "cmdbuf": (CMDBUF_LOOPS, ("--updates-per-iter", "2")),
     "cmdbuf8": (CMDBUF_LOOPS, ("--updates-per-iter", "8")),
     "deterministic": ("--xla_gpu_deterministic_ops=true", ("--updates-per-iter", "2")),
+    "nstep3": ("", ("--updates-per-iter", "2", "--agent.n-step", "3")),
+    "nstep3_8": ("", ("--updates-per-iter", "8", "--agent.n-step", "3")),
 }
 
 
@@ -88,7 +92,7 @@ def slopes(rows: list[dict]) -> dict:
     """ms per update from pairs of cases that differ only in n_g (2 → 8)."""
     by = {r["case"]: r for r in rows if "error" not in r}
     out = {}
-    for lo, hi in (("base", "base8"), ("cmdbuf", "cmdbuf8")):
+    for lo, hi in (("base", "base8"), ("cmdbuf", "cmdbuf8"), ("nstep3", "nstep3_8")):
         if lo in by and hi in by:
             a, b = by[lo], by[hi]
             per_update = (b["ms_per_iter"] - a["ms_per_iter"]) / (b["n_g"] - a["n_g"])
