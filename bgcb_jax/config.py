@@ -244,6 +244,10 @@ class TrainConfig:
     """Learner iterations per jit-compiled chunk; Python logs and checkpoints between chunks."""
     checkpoint_every: int = 20
     """Write a checkpoint every this many chunks (and always at the end)."""
+    keep_checkpoints: int = 5
+    """How many of the newest checkpoints the run directory keeps (older ones are deleted
+    when a new one is written): enough to score the last few and see the chunk-to-chunk swing
+    (``python -m bgcb_jax.eval --checkpoint RUN/checkpoints/STEP``)."""
     eval_pairs: int = 32
     """(start, target) pairs evaluated deterministically after each chunk for the log."""
     seed: int = 0
@@ -451,6 +455,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
              f"{cfg.env_steps_per_iter}")
     _require(cfg.iters_per_chunk >= 1, "iters_per_chunk", cfg.iters_per_chunk, "≥ 1")
     _require(cfg.checkpoint_every >= 1, "checkpoint_every", cfg.checkpoint_every, "≥ 1")
+    _require(cfg.keep_checkpoints >= 1, "keep_checkpoints", cfg.keep_checkpoints, "≥ 1")
     _require(cfg.eval_pairs >= 0, "eval_pairs", cfg.eval_pairs, "≥ 0")
     _require(e.episode_steps >= 1, "env.episode_steps", e.episode_steps, "≥ 1")
     _require(e.radius is None or (isinstance(e.radius, (int, float)) and e.radius > 0),

@@ -71,6 +71,11 @@ def _two_chunks(run_dir: Path) -> Path:
     return run_dir
 
 
+def test_run_keeps_the_newest_keep_checkpoints(tmp_path):
+    _run(dataclasses.replace(TINY, keep_checkpoints=2), tmp_path / "run")
+    assert checkpoint.all_steps(tmp_path / "run") == [3, 4]
+
+
 # --------------------------------------------------------------------------- disk full
 
 

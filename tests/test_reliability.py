@@ -32,6 +32,7 @@ def _cli(*args, timeout=120):
         (["--agent.lr-actor", "-1e-4"], "agent.lr_actor"),
         (["--agent.lr-critic", "0"], "agent.lr_critic"),
         (["--num-envs", "0"], "num_envs"),
+        (["--keep-checkpoints", "0"], "keep_checkpoints"),
         (["--agent.batch-size", "4096", "--agent.buffer-size", "1000"], "agent.batch_size"),
         (["--preset", "laptop"], "preset"),
         (["--env.model-path", "/nonexistent/arm.xml"], "env.model_path"),

@@ -294,7 +294,7 @@ class _Saver:
     than the last checkpoint took; after a failed save closes orbax quietly."""
 
     def __init__(self, run_dir: Path, cfg: TrainConfig, primary: bool):
-        self.mngr = checkpoint.manager(run_dir)
+        self.mngr = checkpoint.manager(run_dir, max_to_keep=cfg.keep_checkpoints)
         self.cfg, self.primary = cfg, primary
         self.warned = self.failed = False
 
