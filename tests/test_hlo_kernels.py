@@ -67,3 +67,26 @@ def test_bench_update_refuses_unknown_cases_before_running_any():
 
     with pytest.raises(ConfigError, match="cases: got \\['fast'\\]"):
         main(["--cases", "fast"])
+
+
+@pytest.mark.parametrize("n_step", [1, 3])
+def test_bench_prefill_fills_every_column_the_buffer_has(n_step):
+    import dataclasses
+
+    import numpy as np
+    from tiny import TINY
+
+    from bgcb_jax.env import make_env
+    from bgcb_jax.training.learner import init_state
+    from experiments.bench_train import prefill
+
+    cfg = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, n_step=n_step))
+    env = make_env(cfg.env)
+    state = prefill(init_state(cfg, env, jax.random.PRNGKey(0)), 32, env.obs_dim,
+                    env.action_dim)
+    buf = state.buffer
+    assert int(buf.size) == 32 and int(state.inserted) == 32
+    if n_step == 1:
+        assert buf.discount is None
+    else:
+        np.testing.assert_allclose(np.asarray(buf.discount[:32]), 0.99**3, rtol=1e-6)
