@@ -320,7 +320,10 @@ def _paper() -> TrainConfig:
 # success bonus of 10 instead of 1000 per step (the critic loss stays ≈ 10^4 times smaller and
 # the far-off failures that dominate the mean error become rarer: study S1); and learning rates
 # 1e-3 for actor and critics instead of 3e-4 (N16-lr and P6: the millimetre regime in ≈ 80 k
-# instead of ≈ 140 k updates on seed 0, fewer far-off pairs on seed 1).
+# instead of ≈ 140 k updates on seed 0, fewer far-off pairs on seed 1). The `cpu` preset also
+# trains on 3-step returns (P9–P11: on seeds 0, 1 and 2 a lower mean error, no far-off tail
+# and a higher share within 3 mm than with one-step targets, at no measurable cost per
+# iteration); the `gpu` preset keeps one-step targets until a GPU run measures the change there.
 _FAST_ENV = EnvConfig(obs_scaling=True, bonus=10.0)
 
 
@@ -329,12 +332,14 @@ def _cpu() -> TrainConfig:
         num_envs=16,
         updates_per_iter=2,
         learning_starts=5_000,
-        total_env_steps=2_400_000,  # ≈ 28 min on a 2-core laptop (≈ 1,450 env steps/s)
+        # ≈ 28 min on a 2-core AMD EPYC (≈ 1,450 env steps/s), ≈ 60 min on a 2-core 2.0 GHz
+        # Xeon (≈ 650 env steps/s)
+        total_env_steps=2_400_000,
         iters_per_chunk=1_000,
         eval_pairs=32,
         env=_FAST_ENV,
         agent=AgentConfig(hidden=64, critic_layernorm=True, kappa=10, lr_critic=1e-3,
-                          lr_actor=1e-3),
+                          lr_actor=1e-3, n_step=3),
         preset="cpu",
     )
 
@@ -343,9 +348,12 @@ def _gpu() -> TrainConfig:
     # The cpu preset's small agent with a larger budget: one GPU runs it at ≈ 1,400 updates/s
     # (11 k env steps/s on an H100) against ≈ 130–180 on 2 CPU cores. Wider and larger-N agents
     # (N = 2048, 3 × 256, batch 1024: ≈ 1,100 updates/s) plateaued at 40–90 mm where this one
-    # reached millimetres (docs/results.md §3, S3-GPU and S4-GPU). 4 M steps ≈ 6 min.
-    return dataclasses.replace(_cpu(), total_env_steps=4_000_000, iters_per_chunk=2_000,
-                               checkpoint_every=5, preset="gpu")
+    # reached millimetres (docs/results.md §3, S3-GPU and S4-GPU). 4 M steps ≈ 6 min. One-step
+    # targets, as measured on GPUs (the cpu preset's 3-step returns are not yet).
+    cpu = _cpu()
+    return dataclasses.replace(cpu, total_env_steps=4_000_000, iters_per_chunk=2_000,
+                               checkpoint_every=5, preset="gpu",
+                               agent=dataclasses.replace(cpu.agent, n_step=1))
 
 
 PRESETS = {"paper": _paper, "cpu": _cpu, "gpu": _gpu}
