@@ -3,7 +3,8 @@
 ``experiments/results/g1_run`` (G1, the ``gpu`` preset's agent at learning rates 3e-4, on an
 H100), ``p5_run`` (P5, the ``cpu`` preset at learning rates 3e-4 on the 2-core development CPU),
 ``p7_run`` (P7, the ``cpu`` preset with its learning rates of 1e-3, the same CPU), ``p9_run``
-(P9, P7's command with 3-step returns, ``--agent.n-step 3``, the same CPU) and
+(P9, P7's command with 3-step returns, ``--agent.n-step 3``, the same CPU), ``p12_run`` (P12,
+the ``cpu`` preset with 3-step returns, seed 3, 30 minutes on a 2.0 GHz Xeon) and
 ``g2_run``/``g3_run`` (G2/G3, ``time_to_accuracy --preset gpu`` on an H200, seeds 0 and 1,
 stopped below 3 mm) hold each run's last checkpoint (policy and meta; the train state is left
 out) with its config and logs; the ``*.eval.json`` files named below hold what ``python -m
@@ -32,6 +33,7 @@ PUBLISHED = {
     "P5": ("p5_run", "p5.eval.json", (148, 2_368_000)),
     "P7": ("p7_run", "cpu_lr_seed0.eval.json", (150, 2_400_000)),
     "P9": ("p9_run", "p9.eval.json", (150, 2_400_000)),
+    "P12": ("p12_run", "cpu_nstep3_2026-12-18/seed3.eval.json", (71, 1_136_000)),
 }
 RUN = RESULTS / PUBLISHED["G1"][0]
 
