@@ -202,3 +202,13 @@ def test_kill_9_during_save_then_resume(tmp_path):
     assert checkpoint.latest_step(run) == 10  # 200 steps / (2 envs · 10 iterations)
     rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["chunk"] for r in rows] == list(range(1, 11))
+
+
+def test_a_checkpoint_from_before_a_new_config_field_is_still_compatible():
+    saved = json.loads(json.dumps(config_lib.to_dict(TINY)))
+    del saved["keep_checkpoints"]  # a run written before the field existed
+    meta = {"version": checkpoint.package_version(), "config": saved}
+    checkpoint.check_compatible(meta, TINY, "resume")
+    for changed in ({**saved, "num_envs": 3}, {**saved, "no_such_field": 1}):
+        with pytest.raises(ConfigError, match="config differs"):
+            checkpoint.check_compatible({**meta, "config": changed}, TINY, "resume")

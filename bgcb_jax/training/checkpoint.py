@@ -427,8 +427,18 @@ def check_compatible(meta: dict, cfg: TrainConfig, where: str) -> None:
             f"{where}: checkpoint written by bgcb_jax {meta.get('version')!r}, this is "
             f"{package_version()!r}; allowed: the same version"
         )
-    if meta.get("config") != json.loads(json.dumps(config_lib.to_dict(cfg))):
+    if _normalised(meta.get("config")) != json.loads(json.dumps(config_lib.to_dict(cfg))):
         raise ConfigError(f"{where}: checkpoint's config differs from {where}'s config.json")
+
+
+def _normalised(saved):
+    """A checkpoint's recorded config with the fields added to the package since it was
+    written at their defaults (each new field's default is the behaviour before it), as JSON
+    reads it back; as recorded when it is not a config this package reads."""
+    try:
+        return json.loads(json.dumps(config_lib.to_dict(config_lib.from_dict(saved))))
+    except (TypeError, AttributeError, ValueError):
+        return saved
 
 
 def restore_state(run_dir: str | Path, abstract_state, step: int | None = None,
