@@ -102,10 +102,13 @@ def learner_config(base: config_lib.TrainConfig, n: int) -> config_lib.TrainConf
 def prefill(state, rows: int, obs_dim: int, act_dim: int, seed: int = 1):
     """The state with ``rows`` random transitions in its replay buffer (finite, plausible
     scales), so the first timed iteration already has a full minibatch and DAER candidates.
-    With a per-row discount column (n-step transitions) each row gets γ³, a full 3-step
-    window at γ = 0.99."""
+    With a per-row discount column (n-step transitions) each row gets γⁿ, a full window of
+    the state's n steps at its γ."""
     k = jax.random.split(jax.random.PRNGKey(seed), 4)
-    discount = None if state.buffer.discount is None else jnp.full((rows,), 0.99**3)
+    discount = None
+    if state.buffer.discount is not None:
+        n = state.nstep.open.shape[1] + 1  # the queue holds the n − 1 open windows
+        discount = jnp.full((rows,), state.hparams.gamma**n, jnp.float32)
     tr = replay.Transition(
         obs=jax.random.normal(k[0], (rows, obs_dim)),
         action=jax.random.uniform(k[1], (rows, act_dim), minval=-1.0, maxval=1.0),
