@@ -21,8 +21,9 @@ standard deviation band over seeds (each seed interpolated onto the first one's 
 the shortest), or the one line of a single seed; the legend gives the count. A source whose
 file is missing is skipped with a printed note, and a figure with no source left is skipped
 the same way (exit status 0): the baselines figure waits for ``experiments/baselines.py``'s
-output. Fig. 11's bars read ``python -m experiments.robustness`` outputs, the accuracy table
-``python -m bgcb_jax.eval`` results (``LABEL=PATH``, same-label files pooled over seeds).
+output. Fig. 11's bars read ``python -m experiments.robustness`` outputs and ``python -m
+bgcb_jax.eval --noise`` results, the accuracy table ``python -m bgcb_jax.eval`` results; an
+evaluation is given as ``LABEL=PATH``, and files of the same label are pooled over seeds.
 
 Outputs: ``OUT_DIR/paper_fig{6,7,9,10,11}.png`` and the markdown ``--table`` with the inputs
 used, the 20-pair accuracy and the noise table beside the paper's numbers. Fig. 8 (the
@@ -92,12 +93,21 @@ class PaperFiguresArgs:
         "SB3 SAC, paper settings (CPU)=" + R + "tta_sb3_cpu_long.json",
         R + "baselines.json")
     """Fig. 9: our model against the baselines."""
-    noise: tuple[str, ...] = (R + "robustness_cpu_2026-12-17.json",)
-    """Fig. 11's bars and the noise table: ``python -m experiments.robustness`` outputs."""
+    noise: tuple[str, ...] = (
+        R + "robustness_cpu_2026-12-17.json",
+        *("cpu preset, P9-P13=" + R + "cpu_nstep3_2026-12-18/" + f for f in (
+            "p9_noise200.eval.json", "p10_noise200.eval.json", "seed2.eval.json",
+            "seed3.eval.json", "seed4.eval.json")))
+    """Fig. 11's bars and the noise table: ``python -m experiments.robustness`` outputs, and
+    ``LABEL=PATH`` to ``python -m bgcb_jax.eval --noise`` results (one a seed)."""
     accuracy: tuple[str, ...] = (
-        "cpu preset, P7/P6/P8=" + R + "cpu_lr_seed0.eval.json",
-        "cpu preset, P7/P6/P8=" + R + "cpu_lr_seed1.eval.json",
-        "cpu preset, P7/P6/P8=" + R + "cpu_lr_seed2.eval.json",
+        *("cpu preset, P9-P13=" + R + f for f in (
+            "p9.eval.json", "cpu_nstep3_2026-12-18/seed1.eval.json",
+            "cpu_nstep3_2026-12-18/seed2.eval.json", "cpu_nstep3_2026-12-18/seed3.eval.json",
+            "cpu_nstep3_2026-12-18/seed4.eval.json")),
+        "cpu preset one-step, P7/P6/P8=" + R + "cpu_lr_seed0.eval.json",
+        "cpu preset one-step, P7/P6/P8=" + R + "cpu_lr_seed1.eval.json",
+        "cpu preset one-step, P7/P6/P8=" + R + "cpu_lr_seed2.eval.json",
         "gpu preset, G2/G3=" + R + "g2.eval.json",
         "gpu preset, G2/G3=" + R + "g3.eval.json")
     """The accuracy table: ``python -m bgcb_jax.eval`` results.json files."""
@@ -274,16 +284,23 @@ def _hardware(hw: dict) -> str:
     return hw["jax_device"]
 
 
-def noise_rows(paths) -> list[dict]:
-    """Per policy, reading and window: the level's mean error and its spread, pooled over the
-    noise seeds (pairs × draws)."""
-    rows = []
-    for p in paths:
-        p = Path(p)
+def noise_rows(specs) -> list[dict]:
+    """The rows of Fig. 11 and the noise table, from two kinds of input:
+
+    - a ``python -m experiments.robustness`` output: a row per policy, reading and window, each
+      level's mean error and its spread pooled over the noise seeds (pairs × draws);
+    - ``LABEL=PATH`` to a ``python -m bgcb_jax.eval --noise`` results.json, one file a seed:
+      files of one label pool into one row (:func:`_seed_noise_row`)."""
+    rows, evals = [], {}
+    for spec in specs:
+        label, p, _ = _spec(spec)
         if not p.exists():
             print(f"note: {p} is missing; left out of Fig. 11 and the noise table")
             continue
         data = json.loads(p.read_text())
+        if "noise_protocol" in data:
+            evals.setdefault(label or p.stem, []).append((p, data))
+            continue
         for pol in data["policies"]:
             groups: dict = {}
             for prot in pol["protocols"]:
@@ -301,9 +318,37 @@ def noise_rows(paths) -> list[dict]:
                 rows.append({"file": str(p), "policy": Path(pol["run"]).name,
                              "preset": pol.get("preset"), "reading": reading, "window": window,
                              "draws": len(draws), "pairs": data["pairs"],
-                             "device": _hardware(data["hardware"]), "wall_s": data.get("wall_s"),
-                             "date": data["hardware"]["date"], "levels": levels})
-    return rows
+                             "spread": "pairs and draws", "levels": levels,
+                             "source": f"{_hardware(data['hardware'])}, "
+                                       f"{data['hardware']['date']}, "
+                                       f"{data.get('wall_s')} s for the file"})
+    return rows + [_seed_noise_row(label, items) for label, items in evals.items()]
+
+
+def _seed_noise_row(label: str, items: list[tuple[Path, dict]]) -> dict:
+    """One row over seeds from ``bgcb_jax.eval`` results of one protocol: at each level the mean
+    over seeds of each seed's mean error, ± the standard deviation of those means, and the mean
+    share within 3 mm; level 0 is the clean score of the same pairs. Files evaluated under
+    different protocols (reading, window, pairs) do not pool: ValueError names them."""
+    protocols = {(d["noise_protocol"]["reading"], d["noise_protocol"]["window"],
+                  d["noise_protocol"]["pairs"]) for _, d in items}
+    if len(protocols) > 1:
+        raise ValueError(f"noise: the files of {label!r} were evaluated under different "
+                         f"protocols {sorted(protocols)}: {[str(p) for p, _ in items]}")
+    ((reading, window, pairs),) = protocols
+    levels = {}
+    for x in PAPER_SIGMAS:
+        key = f"pairs_{pairs}" if x == 0 else f"noise_{x:g}"
+        if all(key in d for _, d in items):
+            means = np.array([d[key]["mean_mm"] for _, d in items])
+            levels[x] = {"mean_mm": float(means.mean()), "std_mm": float(means.std()),
+                         "success_rate": float(np.mean([d[key]["success_rate"]
+                                                        for _, d in items]))}
+    return {"file": ", ".join(str(p) for p, _ in items), "policy": label,
+            "preset": f"{len(items)} seed{'s' if len(items) > 1 else ''}", "reading": reading,
+            "window": window, "draws": 1, "pairs": pairs, "spread": "seeds", "levels": levels,
+            "source": f"{items[0][1].get('device')} (`python -m bgcb_jax.eval` results of "
+                      f"{label})"}
 
 
 def noise_figure(rows, out: Path) -> bool:
@@ -322,7 +367,7 @@ def noise_figure(rows, out: Path) -> bool:
             m = [r["levels"].get(s, {}).get("mean_mm", np.nan) for s in PAPER_SIGMAS]
             s = [r["levels"].get(s, {}).get("std_mm", np.nan) for s in PAPER_SIGMAS]
             ax.bar(x - 0.4 + w / 2 + i * w, m, w, yerr=s, capsize=2, color=f"C{i - 1}",
-                   label=f"{r['policy']} ({r['preset']}), {r['reading']}")
+                   label=f"{r['policy']} ({r['preset']}), {r['reading']}; ± over {r['spread']}")
         ax.set_xticks(x, [f"{s:g}" for s in PAPER_SIGMAS])
         ax.set_yscale("log")
         ax.axhline(3.0, color="k", lw=0.8, ls=":")
@@ -331,8 +376,8 @@ def noise_figure(rows, out: Path) -> bool:
         ax.grid(alpha=0.3, axis="y", which="both")
         ax.legend(fontsize=7, ncol=2)
     axes[-1, 0].set_xlabel("noise level x of N(0, x)")
-    fig.suptitle("Fig. 11: final error under one burst of command noise (mean ± std over "
-                 "pairs and draws)", fontsize=10)
+    fig.suptitle("Fig. 11: final error under one burst of command noise (mean ± std; the "
+                 "legend says over what)", fontsize=10)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
@@ -394,7 +439,8 @@ def table(acc, noise, used: dict, figures: list[str], path: Path,
                else " | |"))
     lines += ["", "## Command noise (paper section 4.4, Fig. 11)", ""]
     if noise:
-        lines += ["Mean ± std final error in mm over pairs and noise draws; the paper's "
+        lines += ["Mean ± std final error in mm: over pairs and noise draws for a policy, over "
+                  "seeds (of each seed's mean) for a row of several seeds; the paper's "
                   "column is its own pairs. Readings of N(0, x) and windows: "
                   "`docs/design.md` §11.", ""]
         lines += ["| policy | reading | window | draws × pairs | "
@@ -407,8 +453,7 @@ def table(acc, noise, used: dict, figures: list[str], path: Path,
                      if x in r["levels"] else "" for x in PAPER_SIGMAS]
             lines.append(f"| {r['policy']} ({r['preset']}) | {r['reading']} | {r['window']} | "
                          f"{r['draws']} × {r['pairs']} | " + " | ".join(cells) + " |")
-        lines += ["", "Evaluated on: " + "; ".join(sorted({
-            f"{r['device']}, {r['date']}, {r['wall_s']} s for the file" for r in noise})) + "."]
+        lines += ["", "Evaluated on: " + "; ".join(sorted({r["source"] for r in noise})) + "."]
     else:
         lines.append("No robustness input.")
     lines += ["", "## Figures and their inputs", ""]
@@ -458,7 +503,7 @@ def main(argv: list[str] | None = None) -> dict:
         made.append(str(out / "paper_fig11.png"))
     used = {"Figs. 6 and 7": _present(args.curves), "Fig. 9": _present(args.baselines),
             "Fig. 10": _present(args.ablation), "Fig. 11 and the noise table":
-            [s for s in args.noise if Path(s).exists()],
+            _present(args.noise),
             "accuracy table": _present(args.accuracy)}
     if Path(args.paths_figure).is_file():
         made.append(args.paths_figure)

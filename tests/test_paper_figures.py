@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from experiments import paper_figures as pf
 
@@ -72,3 +73,27 @@ def test_runs_as_a_file():
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "--out-dir" in done.stdout and "--noise" in done.stdout
+
+
+def test_fig11_pools_evaluations_of_one_label_over_seeds(tmp_path, monkeypatch):
+    """``LABEL=PATH`` evaluations of one protocol become one row: at each level the mean of the
+    seeds' means ± their spread, level 0 the clean score of the same pairs; a file evaluated
+    under another protocol is refused, not pooled."""
+    monkeypatch.chdir(ROOT)
+    files = [R + "cpu_nstep3_2026-12-18/" + f for f in ("seed2.eval.json", "seed4.eval.json")]
+    res = pf.main(["--out-dir", str(tmp_path), "--table", str(tmp_path / "t.md"),
+                   "--noise", *("two=" + f for f in files)])
+    assert (tmp_path / "paper_fig11.png").stat().st_size > 20_000
+    data = [json.loads((ROOT / f).read_text()) for f in files]
+    row = next(line for line in res["table"].splitlines()
+               if line.startswith("| two (2 seeds) | std | random | 1 × 200 |"))
+    cells = [c.strip() for c in row.split("|")[5:-1]]
+    for x, cell in zip(pf.PAPER_SIGMAS, cells, strict=True):
+        key = "pairs_200" if x == 0 else f"noise_{x:g}"
+        means = [d[key]["mean_mm"] for d in data]
+        assert cell == f"{np.mean(means):.3f} ± {np.std(means):.3f}", (x, cell)
+    other = json.loads((ROOT / files[0]).read_text())
+    other["noise_protocol"]["window"] = "fixed"
+    (tmp_path / "fixed.json").write_text(json.dumps(other))
+    with pytest.raises(ValueError, match="different protocols.*fixed"):
+        pf.noise_rows(["two=" + files[1], "two=" + str(tmp_path / "fixed.json")])
