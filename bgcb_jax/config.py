@@ -332,8 +332,8 @@ def _cpu() -> TrainConfig:
         num_envs=16,
         updates_per_iter=2,
         learning_starts=5_000,
-        # ≈ 30 min on the 2-core Xeon of 2026-12-14 (≈ 1,340 env steps/s), ≈ 60 min on a
-        # 2-core 2.0 GHz Xeon (≈ 640 env steps/s)
+        # ≈ 30 min on the 2-core Xeon of 2026-12-14 (≈ 1,340 env steps/s), 76 min on a
+        # 2-core 2.0 GHz Xeon (P13, 2026-12-18: 4561 s, ≈ 530 env steps/s)
         total_env_steps=2_400_000,
         iters_per_chunk=1_000,
         eval_pairs=32,
