@@ -107,8 +107,7 @@ def prefill(state, rows: int, obs_dim: int, act_dim: int, seed: int = 1):
     k = jax.random.split(jax.random.PRNGKey(seed), 4)
     discount = None
     if state.buffer.discount is not None:
-        n = state.nstep.open.shape[1] + 1  # the queue holds the n − 1 open windows
-        discount = jnp.full((rows,), state.hparams.gamma**n, jnp.float32)
+        discount = jnp.full((rows,), state.hparams.gamma**state.nstep.n, jnp.float32)
     tr = replay.Transition(
         obs=jax.random.normal(k[0], (rows, obs_dim)),
         action=jax.random.uniform(k[1], (rows, act_dim), minval=-1.0, maxval=1.0),

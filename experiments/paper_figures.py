@@ -340,15 +340,22 @@ def _seed_noise_row(label: str, items: list[tuple[Path, dict]]) -> dict:
     for x in PAPER_SIGMAS:
         key = f"pairs_{pairs}" if x == 0 else f"noise_{x:g}"
         if all(key in d for _, d in items):
-            means = np.array([d[key]["mean_mm"] for _, d in items])
-            levels[x] = {"mean_mm": float(means.mean()), "std_mm": float(means.std()),
-                         "success_rate": float(np.mean([d[key]["success_rate"]
-                                                        for _, d in items]))}
+            levels[x] = _over_seeds([d[key] for _, d in items])
     return {"file": ", ".join(str(p) for p, _ in items), "policy": label,
             "preset": f"{len(items)} seed{'s' if len(items) > 1 else ''}", "reading": reading,
             "window": window, "draws": 1, "pairs": pairs, "spread": "seeds", "levels": levels,
             "source": f"{items[0][1].get('device')} (`python -m bgcb_jax.eval` results of "
                       f"{label})"}
+
+
+def _over_seeds(results: list[dict]) -> dict:
+    """One protocol's results for the seeds of a label (``mean_mm`` and ``success_rate`` each):
+    the mean over seeds of each seed's mean error, the standard deviation of those means, the
+    means themselves and the mean share within 3 mm."""
+    means = np.array([r["mean_mm"] for r in results])
+    return {"mean_mm": float(means.mean()), "std_mm": float(means.std()),
+            "per_seed": [float(m) for m in means],
+            "success_rate": float(np.mean([r["success_rate"] for r in results]))}
 
 
 def noise_figure(rows, out: Path) -> bool:
@@ -400,10 +407,7 @@ def accuracy_rows(specs) -> list[dict]:
         for n in (20, 1000):
             got = [d[f"pairs_{n}"] for _, d in items if f"pairs_{n}" in d]
             if got:
-                means = np.array([g["mean_mm"] for g in got])
-                row[n] = {"mean": float(means.mean()), "std": float(means.std()),
-                          "per_seed": [float(m) for m in means],
-                          "success": float(np.mean([g["success_rate"] for g in got]))}
+                row[n] = _over_seeds(got)
         rows.append(row)
     return rows
 
@@ -432,10 +436,12 @@ def table(acc, noise, used: dict, figures: list[str], path: Path,
         a, b = r.get(20), r.get(1000)
         lines.append(
             f"| {r['label']} | {r['seeds']} | {r['device']} | "
-            + (f"{a['mean']:.3f} ± {a['std']:.3f} | "
-               f"{', '.join(f'{m:.3f}' for m in a['per_seed'])} | {100 * a['success']:.0f} % | "
+            + (f"{a['mean_mm']:.3f} ± {a['std_mm']:.3f} | "
+               f"{', '.join(f'{m:.3f}' for m in a['per_seed'])} | "
+               f"{100 * a['success_rate']:.0f} % | "
                if a else "| | | ")
-            + (f"{b['mean']:.3f} ± {b['std']:.3f} | {100 * b['success']:.1f} % |" if b
+            + (f"{b['mean_mm']:.3f} ± {b['std_mm']:.3f} | {100 * b['success_rate']:.1f} % |"
+               if b
                else " | |"))
     lines += ["", "## Command noise (paper section 4.4, Fig. 11)", ""]
     if noise:

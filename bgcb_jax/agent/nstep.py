@@ -41,6 +41,11 @@ class NStepQueue:
     next_obs: jnp.ndarray  # [N, obs_dim] s′ of the environment's last valid step
     terminal: jnp.ndarray  # [N] bool: its terminal flag
 
+    @property
+    def n(self) -> int:
+        """Steps per transition: the queue holds n − 1 open windows (static, from the shape)."""
+        return self.open.shape[1] + 1
+
 
 def init(n: int, num_envs: int, obs_dim: int, act_dim: int) -> NStepQueue:
     """No open window; ``n`` ≥ 1 steps per transition."""
@@ -58,7 +63,7 @@ def push(q: NStepQueue, tr: Transition, valid, done, gamma) -> tuple[NStepQueue,
     """One step of every environment (``tr`` one-step transitions, leading axis N; ``valid``,
     ``done`` [N] bool as the task returns them) → (queue, transitions [N·n] with
     ``discount``, which of them to store [N·n])."""
-    n_env, n = q.open.shape[0], q.open.shape[1] + 1
+    n_env, n = q.open.shape[0], q.n
     valid, done = jnp.asarray(valid, bool), jnp.asarray(done, bool)
     r = tr.reward.astype(jnp.float32)
     # slot 0: the window this step opens; slot j ≥ 1: the queue's slot j − 1

@@ -427,8 +427,13 @@ def check_compatible(meta: dict, cfg: TrainConfig, where: str) -> None:
             f"{where}: checkpoint written by bgcb_jax {meta.get('version')!r}, this is "
             f"{package_version()!r}; allowed: the same version"
         )
-    if _normalised(meta.get("config")) != json.loads(json.dumps(config_lib.to_dict(cfg))):
+    if _normalised(meta.get("config")) != _as_recorded(cfg):
         raise ConfigError(f"{where}: checkpoint's config differs from {where}'s config.json")
+
+
+def _as_recorded(cfg: config_lib.TrainConfig):
+    """The config as a checkpoint's meta records it, read back from JSON."""
+    return json.loads(json.dumps(config_lib.to_dict(cfg)))
 
 
 def _normalised(saved):
@@ -436,7 +441,7 @@ def _normalised(saved):
     written at their defaults (each new field's default is the behaviour before it), as JSON
     reads it back; as recorded when it is not a config this package reads."""
     try:
-        return json.loads(json.dumps(config_lib.to_dict(config_lib.from_dict(saved))))
+        return _as_recorded(config_lib.from_dict(saved))
     except (TypeError, AttributeError, ValueError):
         return saved
 
