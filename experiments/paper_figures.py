@@ -127,6 +127,17 @@ def _spec(spec: str) -> tuple[str | None, Path, str | None]:
     return (label if sep else None), Path(path), (variant or None)
 
 
+def _read(specs, left_out_of: str):
+    """(label, path, JSON) of each ``[LABEL=]PATH`` whose file exists; a missing one is left
+    out with a printed note naming what it is left out of."""
+    for spec in specs:
+        label, path, _ = _spec(spec)
+        if not path.exists():
+            print(f"note: {path} is missing; left out of {left_out_of}")
+            continue
+        yield label, path, json.loads(path.read_text())
+
+
 def _series(steps, **curves) -> dict:
     return {"steps": np.asarray(steps, float),
             **{k: np.asarray(v, float) for k, v in curves.items() if v is not None}}
@@ -292,12 +303,7 @@ def noise_rows(specs) -> list[dict]:
     - ``LABEL=PATH`` to a ``python -m bgcb_jax.eval --noise`` results.json, one file a seed:
       files of one label pool into one row (:func:`_seed_noise_row`)."""
     rows, evals = [], {}
-    for spec in specs:
-        label, p, _ = _spec(spec)
-        if not p.exists():
-            print(f"note: {p} is missing; left out of Fig. 11 and the noise table")
-            continue
-        data = json.loads(p.read_text())
+    for label, p, data in _read(specs, "Fig. 11 and the noise table"):
         if "noise_protocol" in data:
             evals.setdefault(label or p.stem, []).append((p, data))
             continue
@@ -394,12 +400,8 @@ def noise_figure(rows, out: Path) -> bool:
 
 def accuracy_rows(specs) -> list[dict]:
     groups: dict[str, list[tuple[Path, dict]]] = {}
-    for spec in specs:
-        label, path, _ = _spec(spec)
-        if not path.exists():
-            print(f"note: {path} is missing; left out of the accuracy table")
-            continue
-        groups.setdefault(label or path.stem, []).append((path, json.loads(path.read_text())))
+    for label, path, data in _read(specs, "the accuracy table"):
+        groups.setdefault(label or path.stem, []).append((path, data))
     rows = []
     for label, items in groups.items():
         row = {"label": label, "files": [p.name for p, _ in items], "seeds": len(items),
