@@ -1,5 +1,5 @@
 """What the experiment scripts share: their command line, the hardware they name, the MuJoCo C
-reference rollout and Stable-Baselines3 SAC at the paper's settings.
+reference rollout and Stable-Baselines3 SAC at the paper's settings or a preset's.
 
 Every script is a module of this package, run from the repository root as
 ``python -m experiments.NAME`` (``--help`` lists its options with their docstrings). Its
@@ -150,21 +150,60 @@ def prepare_c(env, n: int, steps: int, nthread: int, chunk: int, seed: int = 0):
     return run
 
 
-def sb3_sac(learning_starts: int, seed: int = 0, threads: int = 1):
-    """Stable-Baselines3 SAC at the paper's settings (2 × 256, lr 3e-4, batch 256, γ 0.99,
-    τ 0.005, one update per step, automatic α with target −9, buffer 10⁶) on the Gymnasium
-    task ``bgcb_jax/ArmReach-v0`` (MuJoCo C, one environment), torch on the CPU with
-    ``threads`` threads. Raises ImportError without the ``baselines`` extra."""
+# What a TrainConfig sets that SB3's SAC has no place for: the model's own parts (cerebellum,
+# DAER, the dopamine schedule and its κ) and LayerNorm in the critics (SB3's ContinuousCritic
+# builds a plain MLP). sb3_settings names them for the record instead of dropping them silently.
+SB3_NOT_CARRIED = ("agent.critic_layernorm", "agent.use_cerebellum", "agent.use_daer",
+                   "agent.kappa", "agent.adaptive_entropy (the dopamine target-entropy schedule)")
+
+
+def sb3_settings(cfg: TrainConfig) -> dict:
+    """The settings of a TrainConfig that SB3 SAC can take, as SB3's names.
+
+    ``num_envs`` environments stepped together, ``updates_per_iter`` gradient steps after each
+    batched step (``train_freq`` 1), one learning rate for actor, critics and α (``lr_actor``;
+    a different ``lr_critic`` is refused), ``hidden`` × 2 layers for actor and critics,
+    ``n_step`` returns, and the task's EnvConfig (observation scaling, bonus, ...). At the
+    ``paper`` preset these are SB3 at the paper's Tables 2–4: 1 env, 1 update per step,
+    lr 3e-4, 2 × 256, batch 256, buffer 10⁶, τ 0.005, γ 0.99, target entropy −9, learning
+    starts 10⁴, one-step targets. Raises :class:`ConfigError` for what SB3 cannot express."""
+    a = cfg.agent
+    if a.lr_critic != a.lr_actor:
+        raise ConfigError(f"agent.lr_critic: {a.lr_critic} differs from agent.lr_actor = "
+                          f"{a.lr_actor}; allowed with SB3: the same rate (SB3 SAC has one)")
+    if a.critic_atoms:
+        raise ConfigError(f"agent.critic_atoms: {a.critic_atoms}; allowed with SB3: 0 "
+                          "(SB3 SAC has scalar critics)")
+    not_carried = [f for f in SB3_NOT_CARRIED if f != "agent.critic_layernorm"
+                   or a.critic_layernorm]
+    return {"env": cfg.env, "n_envs": cfg.num_envs,
+            "sac": {"learning_rate": a.lr_actor, "buffer_size": a.buffer_size,
+                    "learning_starts": cfg.learning_starts, "batch_size": a.batch_size,
+                    "tau": a.tau, "gamma": a.gamma, "train_freq": 1,
+                    "gradient_steps": cfg.updates_per_iter, "ent_coef": "auto",
+                    "target_entropy": a.target_entropy, "n_steps": a.n_step,
+                    "policy_kwargs": {"net_arch": [a.hidden, a.hidden]}},
+            "not_carried": not_carried}
+
+
+def sb3_sac(cfg: TrainConfig | None = None, seed: int = 0, threads: int = 1,
+            learning_starts: int | None = None):
+    """Stable-Baselines3 SAC with :func:`sb3_settings` of ``cfg`` (default: the ``paper``
+    preset, i.e. SB3 at the paper's settings) on the Gymnasium task ``bgcb_jax/ArmReach-v0``
+    (MuJoCo C; ``cfg.num_envs`` of them in a DummyVecEnv), torch on the CPU with ``threads``
+    threads; ``learning_starts`` overrides the config's. Raises ImportError without the
+    ``baselines`` extra."""
     import gymnasium
     import torch
     from stable_baselines3 import SAC
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
-    import bgcb_jax.env.gym  # noqa: F401  (registers bgcb_jax/ArmReach-v0)
+    from bgcb_jax.env.gym import ENV_ID
 
+    s = sb3_settings(cfg if cfg is not None else config_lib.preset("paper"))
+    if learning_starts is not None:
+        s["sac"]["learning_starts"] = learning_starts
     torch.set_num_threads(threads)
-    env = gymnasium.make("bgcb_jax/ArmReach-v0")
-    return SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=1_000_000,
-               learning_starts=learning_starts, batch_size=256, tau=0.005, gamma=0.99,
-               train_freq=1, gradient_steps=1, ent_coef="auto", target_entropy=-9.0,
-               policy_kwargs={"net_arch": [256, 256]}, device="cpu", seed=seed, verbose=0)
-
+    env = (gymnasium.make(ENV_ID, cfg=s["env"]) if s["n_envs"] == 1 else
+           DummyVecEnv([lambda: gymnasium.make(ENV_ID, cfg=s["env"])] * s["n_envs"]))
+    return SAC("MlpPolicy", env, device="cpu", seed=seed, verbose=0, **s["sac"])

@@ -12,11 +12,16 @@ on any machine): every checkpoint's policy on the same held-out pairs, at the wa
 included). A threshold's time is then that of the first checkpoint below it, an upper bound
 on the crossing (checkpoints are kept every ``checkpoint_every`` chunks, the last 3 only).
 
-``--system sb3`` times Stable-Baselines3 SAC at the paper's settings instead
-(:func:`experiments.common.sb3_sac`, as in ``bench_train``: 2 × 256, lr 3e-4, batch 256, one
-update per step, automatic α with target −9) on the Gymnasium version of the task, evaluated
-every ``--sb3-eval-every`` steps on the same held-out pairs with MuJoCo C (needs the
-``baselines`` extra).
+``--system sb3`` times Stable-Baselines3 SAC instead (:func:`experiments.common.sb3_sac`), at
+the paper's settings by default (as in ``bench_train``: 2 × 256, lr 3e-4, batch 256, one update
+per step, automatic α with target −9) or, with ``--sb3-preset cpu``, with the ``cpu`` preset's
+departures that SB3 can take (:func:`experiments.common.sb3_settings`: observation scaling,
+bonus 10, lr 1e-3, 2 × 64, 16 environments with 2 updates per batched step, 3-step returns;
+not the critics' LayerNorm), on the Gymnasium version of the task and its EnvConfig, evaluated
+every ``--sb3-eval-every`` steps on the same held-out pairs with MuJoCo C, all pairs stepped
+together (:func:`score_sb3`); each curve point also records the evaluations' seconds so far
+(``eval_s``), which are inside the clock, and the diverged episodes (needs the ``baselines``
+extra).
 
 Both systems run through :func:`bgcb_jax.training.runner.chunk_loop`, the stop rule being the
 budget or the last threshold. Every option of ``python -m bgcb_jax.train`` sets the config
@@ -26,6 +31,8 @@ bound the run, the budget does.
     python -m experiments.time_to_accuracy --preset gpu --budget-s 600 --run-dir runs/gpu
     python -m experiments.time_to_accuracy --preset cpu --budget-s 1800 --out tta_cpu.json
     python -m experiments.time_to_accuracy --system sb3 --budget-s 1800 --out tta_sb3.json
+    python -m experiments.time_to_accuracy --system sb3 --sb3-preset cpu --budget-s 3000 \
+        --sb3-eval-every 160000 --out tta_sb3_cpu_departures.json
     python -m experiments.time_to_accuracy --score-run runs/gpu --out tta_gpu.json
 """
 
@@ -46,7 +53,7 @@ from bgcb_jax.env import make_env
 from bgcb_jax.training import checkpoint, runner
 from bgcb_jax.training.evaluation import eval_pairs, evaluate
 from bgcb_jax.training.learner import init_state, make_chunk
-from experiments.common import Train, cli, cpu_name, hardware, parse, sb3_sac
+from experiments.common import Train, cli, cpu_name, hardware, parse, sb3_sac, sb3_settings
 
 HELD_OUT_SEED = 777  # neither the training seed nor evaluation.EVAL_SEED
 THRESHOLDS_MM = (10.0, 5.0, 3.0)
@@ -67,7 +74,11 @@ class TimeToAccuracyArgs:
     run_dir: str | None = None
     """Save the final train state as a run directory here (a new or empty one)."""
     system: Literal["bgcb", "sb3"] = "bgcb"
-    """What is timed: this trainer, or SB3 SAC at the paper's settings."""
+    """What is timed: this trainer, or SB3 SAC."""
+    sb3_preset: Literal["paper", "cpu", "gpu"] = "paper"
+    """With ``--system sb3``: the preset whose settings SB3 SAC takes (``paper``: the paper's
+    Tables 2–4; ``cpu``/``gpu``: that preset's departures SB3 can express, see
+    :func:`experiments.common.sb3_settings`)."""
     sb3_eval_every: int = 10_000
     """With ``--system sb3``: environment steps between evaluations."""
     score_run: str | None = None
@@ -161,38 +172,58 @@ def score_run(run_dir: str, pairs: int) -> dict:
                         hw="as the run's (see its log)")
 
 
-def run_sb3(budget_s: float, pairs: int, eval_every: int, seed: int = 0) -> dict:
-    """SB3 SAC (paper settings) on the Gymnasium task, scored like :func:`run`."""
+def score_sb3(model, envs: list, starts: np.ndarray, targets: np.ndarray
+              ) -> tuple[np.ndarray, int]:
+    """An SB3 model's deterministic policy from each (start, target) pair, one Gymnasium env
+    per pair, all stepped together with one batched ``predict`` per step (the same episodes
+    as one pair after another). Returns the final distances (m) and how many diverged."""
+    obs = np.stack([e.reset(options={"start": s, "target": g})[0]
+                    for e, s, g in zip(envs, starts, targets, strict=True)])
+    final, done = [None] * len(envs), np.zeros(len(envs), bool)
+    while not done.all():
+        actions, _ = model.predict(obs, deterministic=True)
+        for i in np.flatnonzero(~done):
+            obs[i], _, term, trunc, info = envs[i].step(actions[i])
+            if term or trunc:
+                done[i], final[i] = True, info
+    return np.array([f["distance"] for f in final]), sum(bool(f["diverged"]) for f in final)
+
+
+def run_sb3(preset: str, budget_s: float, pairs: int, eval_every: int, seed: int = 0) -> dict:
+    """SB3 SAC with the settings of ``preset`` on the Gymnasium task, scored like :func:`run`."""
     import gymnasium
     import torch
 
+    from bgcb_jax.env.gym import ENV_ID
+
+    cfg = config_lib.preset(preset)
     clock = Clock(budget_s)
-    env = make_env(config_lib.EnvConfig())
+    env = make_env(cfg.env)
     starts, targets = (np.asarray(a) for a in eval_pairs(env, pairs, seed=HELD_OUT_SEED))
-    model = sb3_sac(learning_starts=10_000, seed=seed, threads=1)
-    eval_env = gymnasium.make("bgcb_jax/ArmReach-v0")
+    model = sb3_sac(cfg, seed=seed, threads=1)
+    eval_envs = [gymnasium.make(ENV_ID, cfg=cfg.env) for _ in range(pairs)]
+    spent = {"eval_s": 0.0, "diverged": 0}
 
     def score() -> float:
-        errs = []
-        for start, target in zip(starts, targets, strict=True):
-            obs, _ = eval_env.reset(options={"start": start, "target": target})
-            done = False
-            while not done:
-                action, _ = model.predict(obs, deterministic=True)
-                obs, _, term, trunc, info = eval_env.step(action)
-                done = term or trunc
-            errs.append(info["distance"])
-        return float(np.mean(errs)) * 1e3
+        t = time.perf_counter()
+        errors, diverged = score_sb3(model, eval_envs, starts, targets)
+        spent["diverged"] += diverged
+        spent["eval_s"] += time.perf_counter() - t
+        return float(np.mean(errors)) * 1e3
 
     def learn(steps: int) -> tuple[int, float]:
         model.learn(total_timesteps=eval_every, reset_num_timesteps=False, progress_bar=False)
         return steps + eval_every, score()
 
+    def record(c, steps, r, elapsed):
+        clock.record(*r, elapsed=elapsed)
+        clock.curve[-1].update(eval_s=round(spent["eval_s"], 2), diverged=spent["diverged"])
+
     runner.chunk_loop(learn, 0, None, to_row=lambda c, steps, err: (steps, err), t0=clock.t0,
-                      on_chunk=lambda c, steps, r, elapsed: clock.record(*r, elapsed=elapsed),
-                      should_stop=clock.stop)
+                      on_chunk=record, should_stop=clock.stop)
     hw = f"torch {torch.__version__} on 1 CPU thread, host {cpu_name()}"
-    return clock.result("SB3 SAC (paper settings)", pairs, hw)
+    res = clock.result(f"SB3 SAC ({preset} settings)", pairs, hw)
+    return {**res, "sb3_not_carried": sb3_settings(cfg)["not_carried"]}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -206,7 +237,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.score_run:
         res = score_run(args.score_run, args.pairs)
     elif args.system == "sb3":
-        res = run_sb3(args.budget_s, args.pairs, args.sb3_eval_every)
+        res = run_sb3(args.sb3_preset, args.budget_s, args.pairs, args.sb3_eval_every)
     else:
         res = run(args.train, args.budget_s, args.pairs, args.run_dir)
     print("\n| preset | hardware | budget s | best mm | "
