@@ -91,7 +91,8 @@ class PaperFiguresArgs:
         "BG-CB gpu preset, G2 + G3 (H200)=" + R + "tta_gpu_h200_s1.json",
         "BG-CB old cpu preset, T1 (CPU)=" + R + "tta_cpu.json",
         "SB3 SAC, paper settings (CPU)=" + R + "tta_sb3_cpu_long.json",
-        "BG-CB cpu preset, T2 (Xeon)=" + R + "tta_cpu_xeon_2026-12-18.json",
+        "BG-CB cpu preset, T2 + T3 (Xeon)=" + R + "tta_cpu_xeon_2026-12-18.json",
+        "BG-CB cpu preset, T2 + T3 (Xeon)=" + R + "tta_cpu_xeon_2026-12-18_s1.json",
         "SB3 SAC, cpu settings (Xeon)=" + R + "tta_sb3_cpu_settings_2026-12-18.json",
         R + "baselines.json")
     """Fig. 9: our model against the baselines."""
