@@ -78,7 +78,7 @@ class TimeToAccuracyArgs:
     sb3_preset: Literal["paper", "cpu", "gpu"] = "paper"
     """With ``--system sb3``: the preset whose settings SB3 SAC takes (``paper``: the paper's
     Tables 2–4; ``cpu``/``gpu``: that preset's departures SB3 can express, see
-    :func:`experiments.common.sb3_settings`)."""
+    :func:`experiments.common.sb3_settings`). ``--seed`` seeds SB3 too."""
     sb3_eval_every: int = 10_000
     """With ``--system sb3``: environment steps between evaluations."""
     score_run: str | None = None
@@ -223,7 +223,7 @@ def run_sb3(preset: str, budget_s: float, pairs: int, eval_every: int, seed: int
                       on_chunk=record, should_stop=clock.stop)
     hw = f"torch {torch.__version__} on 1 CPU thread, host {cpu_name()}"
     res = clock.result(f"SB3 SAC ({preset} settings)", pairs, hw)
-    return {**res, "sb3_not_carried": sb3_settings(cfg)["not_carried"]}
+    return {**res, "seed": seed, "sb3_not_carried": sb3_settings(cfg)["not_carried"]}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -237,7 +237,8 @@ def main(argv: list[str] | None = None) -> dict:
     if args.score_run:
         res = score_run(args.score_run, args.pairs)
     elif args.system == "sb3":
-        res = run_sb3(args.sb3_preset, args.budget_s, args.pairs, args.sb3_eval_every)
+        res = run_sb3(args.sb3_preset, args.budget_s, args.pairs, args.sb3_eval_every,
+                      seed=args.train.seed)
     else:
         res = run(args.train, args.budget_s, args.pairs, args.run_dir)
     print("\n| preset | hardware | budget s | best mm | "

@@ -78,3 +78,20 @@ def test_the_batched_sb3_evaluation_equals_one_pair_after_another():
     alone = [score_sb3(model, [one], starts[i:i + 1], targets[i:i + 1])[0][0] for i in range(3)]
     np.testing.assert_allclose(batched, alone, rtol=1e-6)
     assert diverged == 0 and np.all(batched > 0)
+
+
+def test_time_to_accuracy_passes_the_seed_and_preset_to_sb3(monkeypatch):
+    from experiments import time_to_accuracy as tta
+
+    seen = {}
+
+    def fake_run_sb3(preset, budget_s, pairs, eval_every, seed=0):
+        seen.update(preset=preset, seed=seed, eval_every=eval_every)
+        return {"preset": "SB3", "hardware": "-", "budget_s": budget_s, "pairs": pairs,
+                "reached_s": {f"{t:g}mm": None for t in tta.THRESHOLDS_MM}, "curve": [],
+                "best_mm": None}
+
+    monkeypatch.setattr(tta, "run_sb3", fake_run_sb3)
+    tta.main(["--system", "sb3", "--sb3-preset", "cpu", "--seed", "3",
+              "--sb3-eval-every", "5000"])
+    assert seen == {"preset": "cpu", "seed": 3, "eval_every": 5000}
