@@ -155,6 +155,9 @@ def prepare_c(env, n: int, steps: int, nthread: int, chunk: int, seed: int = 0):
 # builds a plain MLP). sb3_settings names them for the record instead of dropping them silently.
 SB3_NOT_CARRIED = ("agent.critic_layernorm", "agent.use_cerebellum", "agent.use_daer",
                    "agent.kappa", "agent.adaptive_entropy (the dopamine target-entropy schedule)")
+# The trainer's levers SB3 has no counterpart for: refused unless at their defaults.
+_SB3_LEVERS = ("max_grad_norm", "lr_decay_final", "actor_ema", "explore_scale_min",
+               "burst_sigma", "obs_norm", "init_log_alpha")
 
 
 def sb3_settings(cfg: TrainConfig) -> dict:
@@ -174,8 +177,16 @@ def sb3_settings(cfg: TrainConfig) -> dict:
     if a.critic_atoms:
         raise ConfigError(f"agent.critic_atoms: {a.critic_atoms}; allowed with SB3: 0 "
                           "(SB3 SAC has scalar critics)")
+    default = type(a)()
+    for name in _SB3_LEVERS:
+        if getattr(a, name) != getattr(default, name):
+            raise ConfigError(f"agent.{name}: {getattr(a, name)}; allowed with SB3: "
+                              f"{getattr(default, name)} (SB3 SAC has no such lever)")
     not_carried = [f for f in SB3_NOT_CARRIED if f != "agent.critic_layernorm"
                    or a.critic_layernorm]
+    if a.lr_alpha != a.lr_actor:
+        not_carried.append(f"agent.lr_alpha = {a.lr_alpha} (SB3 adapts α at the one "
+                           f"learning rate, {a.lr_actor})")
     return {"env": cfg.env, "n_envs": cfg.num_envs,
             "sac": {"learning_rate": a.lr_actor, "buffer_size": a.buffer_size,
                     "learning_starts": cfg.learning_starts, "batch_size": a.batch_size,

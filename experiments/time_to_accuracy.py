@@ -20,8 +20,8 @@ bonus 10, lr 1e-3, 2 × 64, 16 environments with 2 updates per batched step, 3-s
 not the critics' LayerNorm), on the Gymnasium version of the task and its EnvConfig, evaluated
 every ``--sb3-eval-every`` steps on the same held-out pairs with MuJoCo C, all pairs stepped
 together (:func:`score_sb3`); each curve point also records the evaluations' seconds so far
-(``eval_s``), which are inside the clock, and the diverged episodes (needs the ``baselines``
-extra).
+(``eval_s``), which are inside the clock, and the diverged episodes so far, each scored as an
+infinite error (needs the ``baselines`` extra).
 
 Both systems run through :func:`bgcb_jax.training.runner.chunk_loop`, the stop rule being the
 budget or the last threshold. Every option of ``python -m bgcb_jax.train`` sets the config
@@ -176,7 +176,8 @@ def score_sb3(model, envs: list, starts: np.ndarray, targets: np.ndarray
               ) -> tuple[np.ndarray, int]:
     """An SB3 model's deterministic policy from each (start, target) pair, one Gymnasium env
     per pair, all stepped together with one batched ``predict`` per step (the same episodes
-    as one pair after another). Returns the final distances (m) and how many diverged."""
+    as one pair after another). Returns the final distances (m), infinite for a diverged
+    episode (a failure, whatever distance the env reports), and how many diverged."""
     obs = np.stack([e.reset(options={"start": s, "target": g})[0]
                     for e, s, g in zip(envs, starts, targets, strict=True)])
     final, done = [None] * len(envs), np.zeros(len(envs), bool)
@@ -186,7 +187,9 @@ def score_sb3(model, envs: list, starts: np.ndarray, targets: np.ndarray
             obs[i], _, term, trunc, info = envs[i].step(actions[i])
             if term or trunc:
                 done[i], final[i] = True, info
-    return np.array([f["distance"] for f in final]), sum(bool(f["diverged"]) for f in final)
+    diverged = np.array([bool(f["diverged"]) for f in final])
+    distances = np.array([f["distance"] for f in final], float)
+    return np.where(diverged, np.inf, distances), int(diverged.sum())
 
 
 def run_sb3(preset: str, budget_s: float, pairs: int, eval_every: int, seed: int = 0) -> dict:
@@ -213,7 +216,7 @@ def run_sb3(preset: str, budget_s: float, pairs: int, eval_every: int, seed: int
 
     def learn(steps: int) -> tuple[int, float]:
         model.learn(total_timesteps=eval_every, reset_num_timesteps=False, progress_bar=False)
-        return steps + eval_every, score()
+        return model.num_timesteps, score()
 
     def record(c, steps, r, elapsed):
         clock.record(*r, elapsed=elapsed)

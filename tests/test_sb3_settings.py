@@ -34,11 +34,14 @@ def test_the_cpu_preset_gives_sb3_its_departures_and_names_what_it_drops():
     assert sac["policy_kwargs"] == {"net_arch": [64, 64]}
     assert "agent.critic_layernorm" in s["not_carried"]
     assert "agent.use_cerebellum" in s["not_carried"]
+    assert any(f.startswith("agent.lr_alpha = 0.0003") for f in s["not_carried"])
 
 
 @pytest.mark.parametrize("change, field", [
     ({"lr_critic": 3e-4}, "agent.lr_critic"),
     ({"critic_atoms": 51}, "agent.critic_atoms"),
+    ({"actor_ema": 0.999}, "agent.actor_ema"),
+    ({"obs_norm": True}, "agent.obs_norm"),
 ])
 def test_what_sb3_cannot_express_is_refused_by_name(change, field):
     cfg = config_lib.preset("cpu")
@@ -76,7 +79,7 @@ def test_the_batched_sb3_evaluation_equals_one_pair_after_another():
                                   starts, targets)
     one = gymnasium.make(ENV_ID, cfg=cfg.env)
     alone = [score_sb3(model, [one], starts[i:i + 1], targets[i:i + 1])[0][0] for i in range(3)]
-    np.testing.assert_allclose(batched, alone, rtol=1e-6)
+    np.testing.assert_allclose(batched, alone, rtol=1e-4)  # batched and one-row matmuls
     assert diverged == 0 and np.all(batched > 0)
 
 
