@@ -94,6 +94,7 @@ class PaperFiguresArgs:
         "BG-CB cpu preset, T2 + T3 (Xeon)=" + R + "tta_cpu_xeon_2026-12-18.json",
         "BG-CB cpu preset, T2 + T3 (Xeon)=" + R + "tta_cpu_xeon_2026-12-18_s1.json",
         "SB3 SAC, cpu settings (Xeon)=" + R + "tta_sb3_cpu_settings_2026-12-18.json",
+        "SB3 SAC, cpu settings (Xeon)=" + R + "tta_sb3_cpu_settings_2026-12-18_s1.json",
         R + "baselines.json")
     """Fig. 9: our model against the baselines."""
     noise: tuple[str, ...] = (
