@@ -31,8 +31,8 @@ bound the run, the budget does.
     python -m experiments.time_to_accuracy --preset gpu --budget-s 600 --run-dir runs/gpu
     python -m experiments.time_to_accuracy --preset cpu --budget-s 1800 --out tta_cpu.json
     python -m experiments.time_to_accuracy --system sb3 --budget-s 1800 --out tta_sb3.json
-    python -m experiments.time_to_accuracy --system sb3 --sb3-preset cpu --budget-s 3000 \
-        --sb3-eval-every 160000 --out tta_sb3_cpu_departures.json
+    python -m experiments.time_to_accuracy --system sb3 --sb3-preset cpu --budget-s 2400 \
+        --sb3-eval-every 100000 --out tta_sb3_cpu_settings.json
     python -m experiments.time_to_accuracy --score-run runs/gpu --out tta_gpu.json
 """
 
