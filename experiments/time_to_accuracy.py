@@ -177,7 +177,7 @@ def score_sb3(model, envs: list, starts: np.ndarray, targets: np.ndarray
     """An SB3 model's deterministic policy from each (start, target) pair, one Gymnasium env
     per pair, all stepped together with one batched ``predict`` per step (the same episodes
     as one pair after another). Returns the final distances (m), infinite for a diverged
-    episode (a failure, whatever distance the env reports), and how many diverged."""
+    episode (the env's report: a failure), and how many diverged."""
     obs = np.stack([e.reset(options={"start": s, "target": g})[0]
                     for e, s, g in zip(envs, starts, targets, strict=True)])
     final, done = [None] * len(envs), np.zeros(len(envs), bool)
@@ -187,9 +187,8 @@ def score_sb3(model, envs: list, starts: np.ndarray, targets: np.ndarray
             obs[i], _, term, trunc, info = envs[i].step(actions[i])
             if term or trunc:
                 done[i], final[i] = True, info
-    diverged = np.array([bool(f["diverged"]) for f in final])
-    distances = np.array([f["distance"] for f in final], float)
-    return np.where(diverged, np.inf, distances), int(diverged.sum())
+    return (np.array([f["distance"] for f in final], float),
+            sum(bool(f["diverged"]) for f in final))
 
 
 def run_sb3(preset: str, budget_s: float, pairs: int, eval_every: int, seed: int = 0) -> dict:

@@ -57,6 +57,17 @@ def test_registered_and_truncates_at_time_limit():
         assert np.isfinite(r) and np.all(np.isfinite(obs)) and not info["diverged"]
 
 
+def test_a_diverged_step_ends_the_episode_as_a_failure():
+    """A non-finite command diverges the step: the episode ends, and its distance is infinite
+    (a failure), never the 0 m of a perfect hit."""
+    g = ArmReachEnv()
+    g.reset(seed=0)
+    obs, r, term, trunc, info = g.step(np.full(9, np.nan, np.float32))
+    assert info["diverged"] and trunc and not term and r == 0.0
+    assert info["distance"] == np.inf and not info["is_success"]
+    assert np.all(obs == 0)
+
+
 def test_reset_is_seeded():
     g = ArmReachEnv()
     o1, _ = g.reset(seed=7)

@@ -17,7 +17,8 @@ Same asset, observation, reward, reset and time limit as the batched MJX task in
   ``options={"start": (x, y), "target": (x, y)}`` fixes either or both.
 - Episodes end by time limit only: ``truncated=True`` at ``cfg.episode_steps``,
   ``terminated`` is always False. A non-finite physics state also ends the episode with
-  ``truncated=True``, a zero observation and reward, and ``info["diverged"] = True``.
+  ``truncated=True``, a zero observation and reward, ``info["diverged"] = True`` and
+  ``info["distance"] = inf`` (a failure: no distance is known, and 0 would read as a hit).
 
 Importing this module registers ``bgcb_jax/ArmReach-v0``; the core package never imports
 gymnasium (install the ``gym`` extra)::
@@ -124,7 +125,7 @@ class ArmReachEnv(gymnasium.Env):
                   and np.isfinite(r) and np.all(np.isfinite(a)))
         if not finite:
             obs = np.zeros(OBS_DIM, np.float32)
-            info = {"distance": 0.0, "is_success": False, "wrist": np.zeros(2),
+            info = {"distance": float("inf"), "is_success": False, "wrist": np.zeros(2),
                     "target": self.target.copy(), "diverged": True}
             return obs, 0.0, False, True, info
         truncated = self.t >= self.cfg.episode_steps
