@@ -151,10 +151,11 @@ def prepare_c(env, n: int, steps: int, nthread: int, chunk: int, seed: int = 0):
 
 
 # What a TrainConfig sets that SB3's SAC has no place for: the model's own parts (cerebellum,
-# DAER, the dopamine schedule and its κ) and LayerNorm in the critics (SB3's ContinuousCritic
-# builds a plain MLP). sb3_settings names them for the record instead of dropping them silently.
-SB3_NOT_CARRIED = ("agent.critic_layernorm", "agent.use_cerebellum", "agent.use_daer",
-                   "agent.kappa", "agent.adaptive_entropy (the dopamine target-entropy schedule)")
+# DAER, the dopamine schedule and its κ), and LayerNorm in the critics where it is on (SB3's
+# ContinuousCritic builds a plain MLP). sb3_settings names them for the record instead of
+# dropping them silently.
+SB3_NOT_CARRIED = ("agent.use_cerebellum", "agent.use_daer", "agent.kappa",
+                   "agent.adaptive_entropy (the dopamine target-entropy schedule)")
 # The trainer's levers SB3 has no counterpart for: refused unless at their defaults.
 _SB3_LEVERS = ("max_grad_norm", "lr_decay_final", "actor_ema", "explore_scale_min",
                "burst_sigma", "obs_norm", "init_log_alpha")
@@ -182,8 +183,7 @@ def sb3_settings(cfg: TrainConfig) -> dict:
         if getattr(a, name) != getattr(default, name):
             raise ConfigError(f"agent.{name}: {getattr(a, name)}; allowed with SB3: "
                               f"{getattr(default, name)} (SB3 SAC has no such lever)")
-    not_carried = [f for f in SB3_NOT_CARRIED if f != "agent.critic_layernorm"
-                   or a.critic_layernorm]
+    not_carried = (["agent.critic_layernorm"] if a.critic_layernorm else []) + list(SB3_NOT_CARRIED)
     if a.lr_alpha != a.lr_actor:
         not_carried.append(f"agent.lr_alpha = {a.lr_alpha} (SB3 adapts α at the one "
                            f"learning rate, {a.lr_actor})")

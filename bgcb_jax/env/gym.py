@@ -125,8 +125,8 @@ class ArmReachEnv(gymnasium.Env):
                   and np.isfinite(r) and np.all(np.isfinite(a)))
         if not finite:
             obs = np.zeros(OBS_DIM, np.float32)
-            info = {"distance": float("inf"), "is_success": False, "wrist": np.zeros(2),
-                    "target": self.target.copy(), "diverged": True}
+            # The info of any step, with no distance known (a failure) and no wrist.
+            info = self._info(float("inf"), diverged=True) | {"wrist": np.zeros(2)}
             return obs, 0.0, False, True, info
         truncated = self.t >= self.cfg.episode_steps
         return obs, float(r), False, truncated, self._info(dist)
