@@ -15,6 +15,11 @@ measured in the same run. The ``nstep3`` cases train on 3-step transitions (``--
     python -m experiments.bench_update --cases base base8 nstep3 nstep3_8   # also on a CPU
     python -m experiments.bench_update --out bench_update.json
     python -m experiments.bench_update --cases base base8 cmdbuf8 --reps 5
+    python -m experiments.bench_update --cases base base8 --baseline-ref 0fee37d
+
+``--baseline-ref REV`` measures the same cases on the code of a git revision (exported with
+``git archive`` into a temporary folder) in the same run, each case of the revision right
+before the same case of this tree, so a host whose speed drifts affects both alike.
 """
 
 from __future__ import annotations
@@ -64,13 +69,36 @@ class BenchUpdateArgs:
     """Give up on a case after this many seconds."""
     out: str | None = None
     """Write the rows, the per-update slopes and the hardware to this JSON file."""
+    baseline_ref: str | None = None
+    """Also run every case on this git revision's code, alternating with this tree's."""
 
 
-def run_case(name: str, args: BenchUpdateArgs) -> dict:
-    """One case's bench_train row, with its flags; ``{"case", "error"}`` when it failed."""
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def export_revision(ref: str, dest: Path) -> str:
+    """The package and the experiments of git revision ``ref`` into ``dest``; its full hash."""
+    try:
+        sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", f"{ref}^{{commit}}"],
+                             capture_output=True, text=True, check=True).stdout.strip()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", sha, "bgcb_jax", "assets",
+                                  "experiments/__init__.py", "experiments/bench_train.py",
+                                  "experiments/common.py", "experiments/hlo_kernels.py"],
+                                 capture_output=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as e:
+        raise ConfigError(f"baseline_ref: got {ref!r}; allowed: a git revision of {ROOT} "
+                          f"({getattr(e, 'stderr', b'') or e})") from None
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    return sha
+
+
+def run_case(name: str, args: BenchUpdateArgs, root: Path = ROOT) -> dict:
+    """One case's bench_train row, with its flags, run on the code at ``root``;
+    ``{"case", "error"}`` when it failed."""
     flags, opts = CASES[name]
     env = dict(os.environ)
     env["XLA_FLAGS"] = " ".join(f for f in (env.get("XLA_FLAGS", ""), flags) if f)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(root), env.get("PYTHONPATH")) if p)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "row.json"
         cmd = [sys.executable, "-m", "experiments.bench_train", "--preset", args.preset,
@@ -78,7 +106,7 @@ def run_case(name: str, args: BenchUpdateArgs) -> dict:
                "--reps", str(args.reps), "--no-c", "--no-sb3", "--out", str(out), *opts]
         try:
             p = subprocess.run(cmd, env=env, capture_output=True, text=True,
-                               timeout=args.timeout_s)
+                               timeout=args.timeout_s, cwd=root)
         except subprocess.TimeoutExpired:
             return {"case": name, "xla_flags": flags, "error": f"timeout {args.timeout_s} s"}
         if p.returncode != 0 or not out.exists():
@@ -89,30 +117,35 @@ def run_case(name: str, args: BenchUpdateArgs) -> dict:
 
 
 def slopes(rows: list[dict]) -> dict:
-    """ms per update from pairs of cases that differ only in n_g (2 → 8)."""
-    by = {r["case"]: r for r in rows if "error" not in r}
+    """ms per update from pairs of cases that differ only in n_g (2 → 8), per code measured
+    (this tree's keyed by the case, a baseline revision's by ``case@rev``)."""
+    by = {(r["case"], r.get("code")): r for r in rows if "error" not in r}
     out = {}
-    for lo, hi in (("base", "base8"), ("cmdbuf", "cmdbuf8"), ("nstep3", "nstep3_8")):
-        if lo in by and hi in by:
-            a, b = by[lo], by[hi]
-            per_update = (b["ms_per_iter"] - a["ms_per_iter"]) / (b["n_g"] - a["n_g"])
-            out[hi] = {"ms_per_update": per_update, "updates_per_s_from_slope": 1e3 / per_update,
-                       "env_and_loop_ms_per_iter": a["ms_per_iter"] - a["n_g"] * per_update}
+    for code in dict.fromkeys(r.get("code") for r in rows):
+        for lo, hi in (("base", "base8"), ("cmdbuf", "cmdbuf8"), ("nstep3", "nstep3_8")):
+            if (lo, code) in by and (hi, code) in by:
+                a, b = by[lo, code], by[hi, code]
+                per_update = (b["ms_per_iter"] - a["ms_per_iter"]) / (b["n_g"] - a["n_g"])
+                name = hi if code in (None, "tree") else f"{hi}@{code[:7]}"
+                out[name] = {"ms_per_update": per_update,
+                             "updates_per_s_from_slope": 1e3 / per_update,
+                             "env_and_loop_ms_per_iter": a["ms_per_iter"] - a["n_g"] * per_update}
     return out
 
 
 def table(rows: list[dict], slope: dict, hw: dict) -> str:
     lines = [f"Hardware: {hw['jax_device']} ({hw['jax_platform']}), {hw['cpu']}, {hw['cores']} "
              f"cores; JAX {hw['jax']}; {hw['date']}", "",
-             "| case | XLA flags | n_g | updates/s | ms / iteration | launches / iteration "
-             "| launches / update | compile s |", "| --- | --- | ---: | ---: | ---: | ---: | ---: "
-             "| ---: |"]
+             "| case | code | XLA flags | n_g | updates/s | ms / iteration | launches / iteration "
+             "| launches / update | compile s |", "| --- | --- | --- | ---: | ---: | ---: | ---: "
+             "| ---: | ---: |"]
     for r in rows:
         if "error" in r:
-            lines.append(f"| {r['case']} | `{r['xla_flags']}` | failed: "
-                         f"{r['error'].splitlines()[-1][:120]} | | | | | |")
+            lines.append(f"| {r['case']} | {r.get('code', 'tree')[:7]} | `{r['xla_flags']}` | "
+                         f"failed: {r['error'].splitlines()[-1][:120]} | | | | | |")
             continue
-        lines.append(f"| {r['case']} | `{r['xla_flags'] or 'default'}` | {r['n_g']} | "
+        lines.append(f"| {r['case']} | {r.get('code', 'tree')[:7]} | "
+                     f"`{r['xla_flags'] or 'default'}` | {r['n_g']} | "
                      f"{r['updates_per_s']:,.0f} | {r['ms_per_iter']:.3f} | "
                      f"{r['launches_per_iter']} | {r['launches_per_update'] or ''} | "
                      f"{r['compile_s']:.1f} |")
@@ -129,15 +162,21 @@ def main(argv: list[str] | None = None) -> dict:
     if bad or not args.cases:
         raise ConfigError(f"cases: got {list(args.cases)}; allowed: one or more of "
                           f"{list(CASES)}")
-    hw = hardware()
-    rows = []
-    for name in args.cases:
-        r = run_case(name, args)
-        rows.append(r)
-        msg = r.get("error", "").splitlines()[-1:] if "error" in r else None
-        print(f"{name:16s} " + (f"failed: {msg}" if msg is not None else
-              f"{r['updates_per_s']:9,.0f} updates/s  {r['ms_per_iter']:.3f} ms/iter  "
-              f"{r['launches_per_update'] or r['launches_per_iter']} launches"), flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        codes = [("tree", ROOT)]
+        if args.baseline_ref is not None:
+            codes.insert(0, (export_revision(args.baseline_ref, Path(tmp)), Path(tmp)))
+        hw = hardware()
+        rows = []
+        for name in args.cases:
+            for code, root in codes:
+                r = {**run_case(name, args, root), "code": code}
+                rows.append(r)
+                msg = r.get("error", "").splitlines()[-1:] if "error" in r else None
+                print(f"{name:16s} {code[:7]:8s} " + (f"failed: {msg}" if msg is not None else
+                      f"{r['updates_per_s']:9,.0f} updates/s  {r['ms_per_iter']:.3f} ms/iter  "
+                      f"{r['launches_per_update'] or r['launches_per_iter']} launches"),
+                      flush=True)
     slope = slopes(rows)
     print()
     print(table(rows, slope, hw))

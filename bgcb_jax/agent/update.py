@@ -172,8 +172,9 @@ def discount(batch, hp: HParams):
 
 
 def _all_finite(*trees) -> jnp.ndarray:
-    leaves = [jnp.all(jnp.isfinite(x)) for t in trees for x in jax.tree.leaves(t)]
-    return jnp.stack(leaves).all()
+    """Whether every element of every leaf is finite, in one pass over their concatenation."""
+    leaves = [jnp.ravel(x).astype(jnp.float32) for t in trees for x in jax.tree.leaves(t)]
+    return jnp.all(jnp.isfinite(jnp.concatenate(leaves)))
 
 
 def update(
