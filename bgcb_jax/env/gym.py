@@ -36,7 +36,7 @@ from gymnasium import spaces
 
 from bgcb_jax.config import EnvConfig
 from bgcb_jax.env.arm import forward_kinematics, inverse_kinematics, load_arm, wrist_velocity
-from bgcb_jax.env.task import OBS_DIM, observation, reward_terms
+from bgcb_jax.env.task import obs_dim, observation, reward_terms
 
 ENV_ID = "bgcb_jax/ArmReach-v0"
 
@@ -59,7 +59,8 @@ class ArmReachEnv(gymnasium.Env):
         self._dadr = list(arm.dof_adr)
         self.render_mode = None
         self.action_space = spaces.Box(-1.0, 1.0, (arm.nu,), np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.obs_dim = obs_dim(self.cfg, self.model.na)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float32)
         self.target = np.asarray(self.cfg.center, np.float64)
         self.t = 0
 
@@ -79,7 +80,8 @@ class ArmReachEnv(gymnasium.Env):
         q, qd = self._q()
         x = forward_kinematics(self.geometry, q, np)
         energy = np.array([np.sum(self.data.ctrl**2)])
-        return observation(self.cfg, q, qd, x, self.target, energy, np)
+        return observation(self.cfg, q, qd, x, self.target, energy, np,
+                           act=self.data.act.copy(), t=self.t)
 
     def _reward(self, u: np.ndarray) -> tuple[float, float]:
         q, qd = self._q()
@@ -124,12 +126,14 @@ class ArmReachEnv(gymnasium.Env):
                   and np.all(np.isfinite(self.data.act)) and np.all(np.isfinite(obs))
                   and np.isfinite(r) and np.all(np.isfinite(a)))
         if not finite:
-            obs = np.zeros(OBS_DIM, np.float32)
+            obs = np.zeros(self.obs_dim, np.float32)
             # The info of any step, with no distance known (a failure) and no wrist.
             info = self._info(float("inf"), diverged=True) | {"wrist": np.zeros(2)}
             return obs, 0.0, False, True, info
-        truncated = self.t >= self.cfg.episode_steps
-        return obs, float(r), False, truncated, self._info(dist)
+        deadline = self.t >= self.cfg.episode_steps
+        # with env.deadline_terminal the deadline is the task's end, not a truncation
+        terminated = deadline and self.cfg.deadline_terminal
+        return obs, float(r), terminated, deadline and not terminated, self._info(dist)
 
 
 if ENV_ID not in gymnasium.registry:

@@ -38,6 +38,14 @@ from bgcb_jax.env.arm import (
 )
 
 OBS_DIM = 11
+"""Size of the paper's s_t; :func:`obs_dim` adds what the observation switches append."""
+
+
+def obs_dim(cfg: EnvConfig, num_act: int) -> int:
+    """Size of s_t under ``cfg``: the paper's 11 numbers, then the arm's ``num_act``
+    activation states (MuJoCo's ``na``, one per muscle; ``obs_activations``) and the time
+    left (``obs_time``)."""
+    return OBS_DIM + (num_act if cfg.obs_activations else 0) + (1 if cfg.obs_time else 0)
 
 
 @struct.dataclass
@@ -60,7 +68,7 @@ class Transition:
     action: jnp.ndarray
     reward: jnp.ndarray
     next_obs: jnp.ndarray
-    terminal: jnp.ndarray  # always False here: episodes end by time limit (truncation)
+    terminal: jnp.ndarray  # True only at the deadline with ``deadline_terminal``, else False
     valid: jnp.ndarray  # False when the physics diverged; never stored or learned from
     done: jnp.ndarray  # episode ended at this step (time limit or divergence)
     final_distance: jnp.ndarray  # ‖x* − x‖ at this step (the final error when done)
@@ -77,7 +85,7 @@ class Env:
 
     @property
     def obs_dim(self) -> int:
-        return OBS_DIM
+        return obs_dim(self.cfg, self.arm.mj_model.na)
 
     @property
     def action_dim(self) -> int:
@@ -110,42 +118,60 @@ def _qdot(env: Env, data):
     return data.qvel[jnp.asarray(env.arm.dof_adr)]
 
 
-def observation(cfg: EnvConfig, q, qd, x, target, energy, xp=jnp):
+def observation(cfg: EnvConfig, q, qd, x, target, energy, xp=jnp, act=None, t=None):
     """s_t from its pieces: q, q̇, x*, x, x* − x, ‖u_{t−1}‖² (11 numbers), optionally scaled
-    (config switch). ``xp`` is the array module (``numpy`` for the Gymnasium env)."""
+    (config switch), then the activations ``act`` (``obs_activations``) and the time left
+    1 − t/T (``obs_time``, t the step within the episode). ``xp`` is the array module
+    (``numpy`` for the Gymnasium env)."""
     if cfg.obs_scaling:
         c = xp.asarray(cfg.center, target.dtype)
         r = cfg.radius
         parts = [q, qd / 10.0, (target - c) / r, (x - c) / r, (target - x) * 30.0, energy / 9.0]
     else:
         parts = [q, qd, target, x, target - x, energy]
+    if cfg.obs_activations:
+        parts.append(act)
+    if cfg.obs_time:
+        parts.append(xp.reshape(1.0 - xp.asarray(t, q.dtype) / cfg.episode_steps, (1,)))
     return xp.concatenate(parts).astype(xp.float32)
 
 
-def reward_terms(cfg: EnvConfig, dist, speed, u, bonus=None, xp=jnp):
+def reward_terms(cfg: EnvConfig, dist, speed, u, bonus=None, xp=jnp, graded_bonus=None):
     """Eqs 33–34 from the distance, the wrist speed and the command:
-    −w_d‖x* − x‖ − w_v‖v‖ − w_e‖u‖² − ζ, ζ = −bonus inside δ, else 0 (unscaled).
+    −w_d‖x* − x‖ − w_v‖v‖ − w_e‖u‖² − ζ, ζ = −bonus inside δ, else 0 (unscaled); inside δ
+    also ``graded_bonus``·(1 − ‖x* − x‖/δ) when that is not 0 (``env.graded_bonus``).
 
-    ``bonus`` (a float or traced scalar) overrides ``cfg.bonus``, so a vmapped sweep can give
-    each agent its own. ``xp`` is the array module (``numpy`` for the Gymnasium env)."""
+    ``bonus`` and ``graded_bonus`` (floats or traced scalars) override the config's, so a
+    vmapped sweep can give each agent its own. ``xp`` is the array module (``numpy`` for the
+    Gymnasium env)."""
     bonus = cfg.bonus if bonus is None else bonus
-    hit = xp.where(dist <= cfg.threshold, bonus, 0.0)
-    return -cfg.w_distance * dist - cfg.w_velocity * speed - cfg.w_energy * xp.sum(u**2) + hit
+    graded = cfg.graded_bonus if graded_bonus is None else graded_bonus
+    inside = dist <= cfg.threshold
+    hit = xp.where(inside, bonus, 0.0)
+    r = -cfg.w_distance * dist - cfg.w_velocity * speed - cfg.w_energy * xp.sum(u**2) + hit
+    if isinstance(graded, (int, float)) and graded == 0:
+        return r  # the paper's reward, not one op more
+    return r + xp.where(inside, graded * (1.0 - dist / cfg.threshold), 0.0)
 
 
-def observe(env: Env, data, target: jnp.ndarray) -> jnp.ndarray:
-    """s_t of one environment (:func:`observation` of its MJX data)."""
+def observe(env: Env, data, target: jnp.ndarray, t=None) -> jnp.ndarray:
+    """s_t of one environment (:func:`observation` of its MJX data) at step ``t`` of its
+    episode (needed with ``obs_time`` only)."""
+    if env.cfg.obs_time and t is None:
+        raise ValueError("observe: env.obs_time needs the step t within the episode")
     q, qd = _q(env, data), _qdot(env, data)
     x = forward_kinematics(env.arm.geometry, q)
-    return observation(env.cfg, q, qd, x, target, jnp.sum(data.ctrl**2)[None])
+    return observation(env.cfg, q, qd, x, target, jnp.sum(data.ctrl**2)[None], act=data.act,
+                       t=t)
 
 
-def reward(env: Env, data, target: jnp.ndarray, u: jnp.ndarray, bonus=None) -> jnp.ndarray:
+def reward(env: Env, data, target: jnp.ndarray, u: jnp.ndarray, bonus=None,
+           graded_bonus=None) -> jnp.ndarray:
     """r(s_t, a_t) on the MJX data the step reached (:func:`reward_terms`)."""
     q, qd = _q(env, data), _qdot(env, data)
     dist = jnp.linalg.norm(target - forward_kinematics(env.arm.geometry, q))
     speed = jnp.linalg.norm(wrist_velocity(env.arm.geometry, q, qd))
-    return reward_terms(env.cfg, dist, speed, u, bonus)
+    return reward_terms(env.cfg, dist, speed, u, bonus, graded_bonus=graded_bonus)
 
 
 def _initial_data(env: Env, start: jnp.ndarray):
@@ -183,14 +209,15 @@ def _finite(data) -> jnp.ndarray:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
-def _held(env: Env, data, target, u, bonus):
+def _held(env: Env, data, target, u, bonus, graded_bonus):
     """``cfg.action_repeat`` physics steps with the command u held: (data after the last,
     the sum of their rewards, every one finite)."""
 
     def one(carry, _):
         d, r_sum, ok = carry
         d = mjx.step(env.arm.mjx_model, d)
-        return (d, r_sum + reward(env, d, target, u, bonus), ok & _finite(d)), None
+        r = reward(env, d, target, u, bonus, graded_bonus)
+        return (d, r_sum + r, ok & _finite(d)), None
 
     init = (data.replace(ctrl=u), jnp.zeros((), jnp.float32), jnp.ones((), bool))
     (new_data, r, ok), _ = jax.lax.scan(one, init, None, env.cfg.action_repeat)
@@ -198,28 +225,29 @@ def _held(env: Env, data, target, u, bonus):
 
 
 def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
-         reward_scale=None) -> tuple[EnvState, Transition]:
+         reward_scale=None, graded_bonus=None) -> tuple[EnvState, Transition]:
     """Apply a ∈ [−1, 1]^|A| as u = (a + 1)/2 for one 1 ms physics step, or, with
     ``cfg.action_repeat`` = k > 1, for k physics steps with u held; the reward is then the sum
     of the k steps' rewards and ``t`` advances by k (design.md §13).
 
-    ``bonus`` and ``reward_scale`` override the config's (per-agent values in a sweep); the
-    episode return accumulates the unscaled reward.
+    ``bonus``, ``reward_scale`` and ``graded_bonus`` override the config's (per-agent values
+    in a sweep); the episode return accumulates the unscaled reward. With
+    ``deadline_terminal`` the step that reaches the deadline is a terminal transition.
 
     Auto-resets at the time limit and whenever the new physics state is not finite; a
     diverged step is marked ``valid = False`` and its numbers are zeroed so nothing
     non-finite leaves this function.
     """
-    obs = observe(env, state.data, state.target)
+    obs = observe(env, state.data, state.target, state.t)
     u = jnp.clip((action + 1.0) * 0.5, 0.0, 1.0)
+    t = state.t + env.cfg.action_repeat
     if env.cfg.action_repeat == 1:
         new_data = mjx.step(env.arm.mjx_model, state.data.replace(ctrl=u))
         valid = _finite(new_data)
-        next_obs = observe(env, new_data, state.target)
-        r = reward(env, new_data, state.target, u, bonus)
+        r = reward(env, new_data, state.target, u, bonus, graded_bonus)
     else:
-        new_data, r, valid = _held(env, state.data, state.target, u, bonus)
-        next_obs = observe(env, new_data, state.target)
+        new_data, r, valid = _held(env, state.data, state.target, u, bonus, graded_bonus)
+    next_obs = observe(env, new_data, state.target, t)
     valid = (valid & jnp.all(jnp.isfinite(obs)) & jnp.all(jnp.isfinite(next_obs))
              & jnp.isfinite(r) & jnp.all(jnp.isfinite(action)))
     obs = jnp.where(valid, obs, 0.0)
@@ -228,9 +256,9 @@ def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
     r = jnp.where(valid, r, 0.0)
     x_next = jnp.where(valid, wrist(env, new_data), 0.0)
     dist = jnp.where(valid, jnp.linalg.norm(state.target - x_next), 0.0)
-    t = state.t + env.cfg.action_repeat
     ep_return = state.ep_return + r
-    done = (t >= env.cfg.episode_steps) | ~valid
+    deadline = t >= env.cfg.episode_steps
+    done = deadline | ~valid
 
     fresh = reset(env, state.key)
     continued = EnvState(data=new_data, target=state.target, start=state.start, t=t,
@@ -241,7 +269,7 @@ def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
         action=action,
         reward=r * (env.cfg.reward_scale if reward_scale is None else reward_scale),
         next_obs=next_obs,
-        terminal=jnp.zeros((), bool),
+        terminal=(deadline & valid) if env.cfg.deadline_terminal else jnp.zeros((), bool),
         valid=valid,
         done=done,
         final_distance=dist,
@@ -256,9 +284,10 @@ def reset_batch(env: Env, key: jnp.ndarray, n: int) -> EnvState:
 
 
 def step_batch(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
-               reward_scale=None) -> tuple[EnvState, Transition]:
-    return jax.vmap(lambda s, a: step(env, s, a, bonus, reward_scale))(state, action)
+               reward_scale=None, graded_bonus=None) -> tuple[EnvState, Transition]:
+    return jax.vmap(lambda s, a: step(env, s, a, bonus, reward_scale, graded_bonus))(
+        state, action)
 
 
 def observe_batch(env: Env, state: EnvState) -> jnp.ndarray:
-    return jax.vmap(lambda d, t: observe(env, d, t))(state.data, state.target)
+    return jax.vmap(lambda d, x, t: observe(env, d, x, t))(state.data, state.target, state.t)

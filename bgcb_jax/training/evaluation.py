@@ -186,7 +186,7 @@ def evaluate_policy(
             s, ret, held_pi, held = carry
             e, t = inp
             choose = t % k == 0
-            a_pi = jnp.where(choose, policy(observe(env, s.data, s.target)), held_pi)
+            a_pi = jnp.where(choose, policy(observe(env, s.data, s.target, s.t)), held_pi)
             a = jnp.where(choose, noisy_command(a_pi, e), held)
             s2, tr = step(env_ms, s, a)
             states = (s.data.qpos, s.data.act, a_pi, a) if record_states else ()
