@@ -9,6 +9,16 @@ median distance to the target along the episode; then the failure rates by the s
 the target's angular sector around the circle's centre.
 
     python -m experiments.failure_modes experiments/results/p5_run --out p5_failures.json
+
+``--flips OUT`` reads instead what ``python -m experiments.sweep --final-pairs N --pair-detail
+--out OUT`` wrote (OUT.json and OUT.pairs.npz: every agent's per-pair results after each of
+its last chunks) and reports the pairs that flip between success and failure from one chunk
+to the next: how many, how far apart and in which direction their start and target lie, when
+the wrist arrives within the threshold and how fast it still moves at the end, against the
+pairs that always succeed or always fail; and whether the same pairs flip for every seed
+(their overlap against the overlap of independent draws of the same sizes).
+
+    python -m experiments.failure_modes --flips sweep_results
 """
 
 from __future__ import annotations
@@ -30,8 +40,10 @@ TIMES = (0, 50, 100, 200, 300, 400, 500)
 class FailureModesArgs:
     """Options of ``python -m experiments.failure_modes``."""
 
-    run: tyro.conf.Positional[str]
+    run: tyro.conf.Positional[str | None] = None
     """A run directory (its newest checkpoint) or RUN/checkpoints/STEP."""
+    flips: str | None = None
+    """Instead of a run: a sweep's --out prefix, whose per-pair results are analysed."""
     pairs: int = 1000
     """Evaluation pairs (those of ``python -m bgcb_jax.eval``)."""
     far_mm: float = 20.0
@@ -121,8 +133,102 @@ def report(out: dict) -> str:
     return "\n".join(lines)
 
 
+def _group(m: np.ndarray, start_target_mm, direction_deg, arrival, speed) -> dict:
+    """A group of pairs: its size and the medians that tell its moves apart."""
+    if not m.any():
+        return {"pairs": 0}
+    arrived = m & (arrival >= 0)
+    return {"pairs": int(m.sum()),
+            "start_target_mm": float(np.median(start_target_mm[m])),
+            "direction_deg_mean": float(np.degrees(np.angle(
+                np.exp(1j * np.radians(direction_deg[m])).mean()))),
+            "arrived": float(arrived.sum() / m.sum()),
+            "arrival_ms": float(np.median(arrival[arrived])) if arrived.any() else None,
+            "end_speed_mm_per_ms": float(np.median(speed[m]))}
+
+
+def flip_analysis(prefix: str) -> dict:
+    """Pairs that flip between success and failure over a sweep's held-out chunks."""
+    from bgcb_jax import config as config_lib
+    from bgcb_jax.env import make_env
+    from bgcb_jax.training.evaluation import eval_pairs
+
+    with open(prefix + ".json") as f:
+        info = json.load(f)["info"]
+    data = np.load(prefix + ".pairs.npz")
+    chunks = sorted(int(k.removeprefix("error_chunk")) for k in data.files
+                    if k.startswith("error_chunk"))
+    if len(chunks) < 2:
+        raise ValueError(f"{prefix}.pairs.npz: {len(chunks)} held-out chunk(s); flips need 2")
+    cfg = config_lib.from_dict(info["config"])
+    env = make_env(cfg.env)
+    err = np.stack([data[f"error_chunk{c}"] for c in chunks], 1) * 1e3  # [agents, chunks, P]
+    arrival = np.stack([data[f"arrival_ms_chunk{c}"] for c in chunks], 1)
+    speed = np.stack([data[f"speed_chunk{c}"] for c in chunks], 1) * 1e-3  # mm per ms
+    starts, targets = (np.asarray(x) for x in eval_pairs(env, err.shape[-1]))
+    d = targets - starts
+    start_target_mm = np.linalg.norm(d, axis=1) * 1e3
+    direction_deg = np.degrees(np.arctan2(d[:, 1], d[:, 0]))
+    ok = err <= cfg.env.threshold * 1e3
+    flipped = (ok[:, 1:] != ok[:, :-1]).any(1)  # [agents, P]
+    always, never = ok.all(1), (~ok).all(1)
+    agents = []
+    for i, seed in enumerate(data["seeds"].tolist()):
+        a, s = arrival[i, -1], speed[i, -1]
+        agents.append({
+            "agent": i, "seed": int(seed), "chunks": chunks,
+            "success_rate": ok[i].mean(1).round(4).tolist(),
+            "flips_per_step": (ok[i, 1:] != ok[i, :-1]).sum(1).tolist(),
+            "groups": {name: _group(m, start_target_mm, direction_deg, a, s) for name, m in
+                       (("always_success", always[i]), ("flipped", flipped[i]),
+                        ("always_fail", never[i]))}})
+    overlap = []
+    for i in range(len(agents)):
+        for j in range(i + 1, len(agents)):
+            both = int((flipped[i] & flipped[j]).sum())
+            chance = float(flipped[i].mean() * flipped[j].mean() * flipped.shape[1])
+            overlap.append({"agents": [i, j], "flipped": [int(flipped[i].sum()),
+                                                          int(flipped[j].sum())],
+                            "both": both, "both_if_independent": round(chance, 1)})
+    return {"sweep": prefix, "threshold_mm": cfg.env.threshold * 1e3, "agents": agents,
+            "overlap": overlap}
+
+
+def flip_report(out: dict) -> str:
+    lines = [f"{out['sweep']}: flips between success (≤ {out['threshold_mm']:g} mm) and failure",
+             "", "| agent | seed | ≤ 3 mm per chunk | flips per step | group | pairs | "
+             "start–target mm | direction ° | arrived | arrival ms | end speed mm/ms |",
+             "| ---: | ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for a in out["agents"]:
+        for name, g in a["groups"].items():
+            head = (f"| {a['agent']} | {a['seed']} | {a['success_rate']} | "
+                    f"{a['flips_per_step']} |") if name == "always_success" else "| | | | |"
+            if not g["pairs"]:
+                lines.append(f"{head} {name} | 0 | | | | | |")
+                continue
+            arr = "" if g["arrival_ms"] is None else f"{g['arrival_ms']:.0f}"
+            lines.append(f"{head} {name} | {g['pairs']} | {g['start_target_mm']:.0f} | "
+                         f"{g['direction_deg_mean']:.0f} | {100 * g['arrived']:.0f} % | "
+                         f"{arr} | {g['end_speed_mm_per_ms']:.3f} |")
+    for o in out["overlap"]:
+        lines.append(f"\nagents {o['agents']}: {o['flipped']} pairs flipped, {o['both']} by both "
+                     f"({o['both_if_independent']} if independent)")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> dict:
     args = parse(FailureModesArgs, argv, "python -m experiments.failure_modes", __doc__)
+    if (args.run is None) == (args.flips is None):
+        from bgcb_jax.config import ConfigError
+        raise ConfigError(f"run / flips: got run={args.run!r}, flips={args.flips!r}; allowed: "
+                          "exactly one of a run directory and --flips SWEEP_OUT")
+    if args.flips is not None:
+        out = flip_analysis(args.flips)
+        print(flip_report(out))
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump(out, f, indent=1)
+        return out
     out = analyse(args.run, args.pairs, args.far_mm)
     print(report(out))
     if args.out:

@@ -105,6 +105,10 @@ class SweepArgs:
     """How --final-noise reads σ, as the eval command's --noise-reading (design.md §11)."""
     noise_window: BurstWindow = "random"
     """Where the --final-noise burst lies, as the eval command's --noise-window."""
+    pair_detail: bool = False
+    """With --final-pairs, also write OUT.pairs.npz: for every held-out chunk and agent, each
+    pair's final error, time of arrival within the threshold and wrist speed at the end
+    (what ``python -m experiments.failure_modes --pairs-file`` reads)."""
     save_policies: str | None = None
     """At the end, write each agent's policy as SAVE_POLICIES/agentNNN, a run directory that
     ``python -m bgcb_jax.eval`` evaluates."""
@@ -246,16 +250,25 @@ def summarise(metrics: dict, cfg, variants, seeds, n_seeds, hw, compile_s, run_s
 
 
 def held_out_eval(env, n_pairs: int, sigma: float = 0.0, reading: str = "std",
-                  window: str = "random"):
+                  window: str = "random", detail: bool = False):
     """``errors(policies) -> [agents, n_pairs]`` final errors (m) of every agent's policy on the
     eval command's ``n_pairs`` protocol (``sigma`` > 0: its noise bursts, key 2, σ read as
-    ``reading``, the burst placed by ``window``), one vmapped program."""
+    ``reading``, the burst placed by ``window``), one vmapped program. With ``detail``:
+    ``(errors, arrival_ms, final_speed)``, the first millisecond each pair's wrist is within
+    the threshold (−1: never) and its speed (m/s) over the last millisecond."""
     starts, targets = eval_pairs(env, n_pairs)
     key = jax.random.PRNGKey(2)
 
     def one(params):
-        return evaluate(env, params, starts, targets, noise_sigma=sigma, noise_key=key,
-                        noise_reading=reading, noise_window=window).final_error
+        res = evaluate(env, params, starts, targets, record_path=detail, noise_sigma=sigma,
+                       noise_key=key, noise_reading=reading, noise_window=window)
+        if not detail:
+            return res.final_error
+        dist = jnp.linalg.norm(res.wrist_path - targets[None], axis=-1)  # [T + 1, P]
+        inside = dist <= env.cfg.threshold
+        arrival = jnp.where(inside.any(0), jnp.argmax(inside, axis=0), -1)
+        speed = jnp.linalg.norm(res.wrist_path[-1] - res.wrist_path[-2], axis=-1) * 1e3
+        return res.final_error, arrival.astype(jnp.int32), speed
 
     return jax.jit(jax.vmap(one))
 
@@ -309,7 +322,10 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     state = init(keys, hps)
     compiled = chunk.lower(state).compile()
     compile_s = time.perf_counter() - t0
-    held_out = held_out_eval(env, args.final_pairs) if args.final_pairs else None
+    detail = args.pair_detail and args.final_pairs > 0
+    held_out = (held_out_eval(env, args.final_pairs, detail=detail) if args.final_pairs
+                else None)
+    pair_detail: dict[str, np.ndarray] = {}
     total = num_chunks(cfg)
     per_chunk: list[dict] = []
     held: dict[int, np.ndarray] = {}
@@ -325,7 +341,15 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
         result["stop"] = (c + 1 == total or
                           (args.max_seconds is not None and run_s >= args.max_seconds))
         if held_out is not None and (c + 1 > total - args.final_chunks or result["stop"]):
-            held[c + 1] = np.asarray(held_out(state.agent.policy))
+            out = held_out(state.agent.policy)
+            if detail:
+                out, arrival, speed = out
+                pair_detail.update({f"error_chunk{c + 1}": np.asarray(out),
+                                    f"arrival_ms_chunk{c + 1}": np.asarray(arrival),
+                                    f"speed_chunk{c + 1}": np.asarray(speed)})
+                np.savez_compressed(args.out + ".pairs.npz", seeds=np.asarray(seeds),
+                                    **pair_detail)
+            held[c + 1] = np.asarray(out)
         metrics = {k: np.stack([pc[k] for pc in per_chunk], axis=1) for k in per_chunk[0]}
         rows, info = summarise(metrics, cfg, variants, seeds, n_seeds, hw, compile_s, run_s)
         info["chunk_end_s"] = list(ends)  # run seconds at each chunk's end: curves over time

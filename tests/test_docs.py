@@ -128,7 +128,8 @@ def test_readme_opens_with_the_two_commands_and_ci_runs_its_test_command():
     block = re.search(r"```bash\n(.*?)```", readme, flags=re.S)
     assert block and readme[:block.start()].strip() == "# bgcb_jax"
     setup, tests = block.group(1).strip().splitlines()
-    assert setup.startswith("python3 -m venv .venv && .venv/bin/pip install -e '.[test]'")
+    assert "apt-get install -y -qq libosmesa6" in setup
+    assert "&& python3 -m venv .venv && .venv/bin/pip install -e '.[test]' &&" in setup
     assert setup.endswith("&& .venv/bin/python -m bgcb_jax.train")
     assert tests == ".venv/bin/python -m pytest -q"
     ci = (ROOT / ".ci" / "run").read_text().splitlines()

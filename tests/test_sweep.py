@@ -89,8 +89,20 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
         "--num-envs", "2", "--agent.hidden", "16", "--agent.batch-size", "8",
         "--agent.buffer-size", "256", "--agent.recent-size", "256", "--total-env-steps", "80",
         "--iters-per-chunk", "20", "--learning-starts", "16", "--eval-pairs", "2",
+        "--final-pairs", "6", "--final-chunks", "2", "--pair-detail",
         "--out", str(out), "--save-policies", str(tmp_path / "pol")])
     assert info["chunks_done"] == 2
+    # --pair-detail: per-pair results of both held-out chunks, and the flips read from them
+    pairs = np.load(str(out) + ".pairs.npz")
+    assert pairs["seeds"].tolist() == [3, 3] and pairs["error_chunk2"].shape == (2, 6)
+    assert ((pairs["arrival_ms_chunk2"] >= -1) & (pairs["arrival_ms_chunk2"] <= 500)).all()
+    from experiments import failure_modes
+    flips = failure_modes.flip_analysis(str(out))
+    ok = np.stack([pairs["error_chunk1"], pairs["error_chunk2"]], 1) <= 0.003
+    for a, agent_ok in zip(flips["agents"], ok, strict=True):
+        assert sum(g["pairs"] for g in a["groups"].values()) == 6
+        assert a["groups"]["flipped"]["pairs"] == int((agent_ok[0] != agent_ok[1]).sum())
+    assert "flips between success" in failure_modes.flip_report(flips)
     for row in rows:
         run_dir = tmp_path / "pol" / f"agent{row['agent']:03d}"
         params, meta = checkpoint.restore_policy(run_dir)
@@ -101,6 +113,9 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
         assert checkpoint.latest_step(run_dir) == 2
         res, _ = evaluate_checkpoint(run_dir, pairs=(2,))
         np.testing.assert_allclose(res["pairs_2"]["mean_mm"], row["eval_error_mm"], rtol=1e-3)
+        _, paths = evaluate_checkpoint(run_dir, pairs=(6,))
+        np.testing.assert_allclose(paths["error"], pairs["error_chunk2"][row["agent"]],
+                                   rtol=1e-4, atol=1e-7)
     # The two agents' policies differ (different learning rates from the same seed).
     p0, _ = checkpoint.restore_policy(tmp_path / "pol" / "agent000")
     p1, _ = checkpoint.restore_policy(tmp_path / "pol" / "agent001")
