@@ -329,26 +329,22 @@ def _paper() -> TrainConfig:
     )
 
 
-# Departures from the paper in `cpu` and `gpu` (each measured in docs/results.md §2–§3):
-# observation scaling, LayerNorm in the critics, κ = 10 so that the
-# dopamine proportion ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M at κ = 2000, and a
-# success bonus of 10 instead of 1000 per step (the critic loss stays ≈ 10^4 times smaller and
-# the far-off failures that dominate the mean error become rarer: study S1); and learning rates
-# 1e-3 for actor and critics instead of 3e-4 (N16-lr and P6: the millimetre regime in ≈ 80 k
-# instead of ≈ 140 k updates on seed 0, fewer far-off pairs on seed 1). The `cpu` preset also
-# trains on 3-step returns (P9–P11: on seeds 0, 1 and 2 a lower mean error, no far-off tail
-# and a higher share within 3 mm than with one-step targets, at no measurable cost per
-# iteration); the `gpu` preset keeps one-step targets until a GPU run measures the change there.
+# Departures from the paper in `cpu` and `gpu` (design.md §10); why each value, with its
+# numbers, is in docs/results.md:
+# - observation scaling, critic LayerNorm: §3, "Critic LayerNorm and DAER, each off";
+# - κ = 10 (ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M): §2, "How the presets were found";
+# - bonus 10 instead of 1000: §3, "Success bonus 1000 against 10";
+# - learning rates 1e-3: §3, "Replay ratio: N, learning rate and batch at a fixed agent";
+# - 3-step returns in `cpu` only: §2, "Precision levers: 3-step returns on the cpu preset".
 _FAST_ENV = EnvConfig(obs_scaling=True, bonus=10.0)
 
 
 def _cpu() -> TrainConfig:
+    # 2.4 M env steps: 30–80 minutes on 2 CPU cores (§2, "Where the presets stand").
     return TrainConfig(
         num_envs=16,
         updates_per_iter=2,
         learning_starts=5_000,
-        # ≈ 30 min on the 2-core Xeon of 2026-12-14 (≈ 1,340 env steps/s), 76 min on a
-        # 2-core 2.0 GHz Xeon (P13, 2026-12-18: 4561 s, ≈ 530 env steps/s)
         total_env_steps=2_400_000,
         iters_per_chunk=1_000,
         eval_pairs=32,
@@ -360,11 +356,9 @@ def _cpu() -> TrainConfig:
 
 
 def _gpu() -> TrainConfig:
-    # The cpu preset's small agent with a larger budget: one GPU runs it at ≈ 1,400 updates/s
-    # (11 k env steps/s on an H100) against ≈ 130–180 on 2 CPU cores. Wider and larger-N agents
-    # (N = 2048, 3 × 256, batch 1024: ≈ 1,100 updates/s) plateaued at 40–90 mm where this one
-    # reached millimetres (docs/results.md §3, S3-GPU and S4-GPU). 4 M steps ≈ 6 min. One-step
-    # targets, as measured on GPUs (the cpu preset's 3-step returns are not yet).
+    # The cpu preset's small agent with a larger budget and one-step targets (3-step returns
+    # are not yet measured on a GPU); why small rather than wide: §3, "Agent size against
+    # width on a GPU".
     cpu = _cpu()
     return dataclasses.replace(cpu, total_env_steps=4_000_000, iters_per_chunk=2_000,
                                checkpoint_every=5, preset="gpu",

@@ -169,16 +169,14 @@ def memory_estimate(abstract, shardings, cfg: TrainConfig) -> dict[str, int]:
 
 
 UPDATE_FLOATS_PER_UNIT = 48
-"""float32 temporaries of one update per minibatch sample and hidden unit. XLA's
-``memory_analysis`` of the CPU chunk (gpu preset, hidden 64; 2026-12-15, 2-core CPU) gave
-2.7 MB of temporaries at batch 256 and 22.3 MB at batch 2048: 10.9 kB per sample, 43 floats
-per unit; 48 leaves a margin."""
+"""float32 temporaries of one update per minibatch sample and hidden unit: XLA's
+``memory_analysis`` of the CPU chunk gave 43 at 64 units (docs/results.md §1, "Training
+loop"); 48 leaves a margin."""
 
 ENV_COPIES = 3
 """Environment states counted: the state, the stepped state and the step's working arrays.
-On CPU the chunk updates the states in place (its temporaries grew by 19 kB from N = 16 to
-256, same measurement); the other two are a margin for accelerators, where it was not
-measured."""
+On CPU the chunk updates the states in place (its temporaries barely grow with N); the
+other two are a margin for accelerators, where it was not measured."""
 
 
 def _check_memory(abstract, shardings, cfg: TrainConfig) -> int:
