@@ -50,9 +50,13 @@ def _state(cfg=CFG, seed=0):
     return ag.init_agent(jax.random.PRNGKey(seed), cfg, OBS, ACT)
 
 
-def _leaves_equal(a, b):
-    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
-    return len(la) == len(lb) and all(np.array_equal(x, y) for x, y in zip(la, lb, strict=True))
+def _leaves_equal(a, b) -> bool:
+    """Whether two trees are equal, structure and every value (chex's check, as a bool)."""
+    try:
+        chex.assert_trees_all_equal(a, b)
+    except AssertionError:
+        return False
+    return True
 
 
 def test_init_state():

@@ -4,6 +4,7 @@ import dataclasses
 import subprocess
 import sys
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -27,15 +28,12 @@ TINY = TrainConfig(
 
 
 def _leaves_equal(a, b, exact=True):
-    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
-    assert len(la) == len(lb)
-    for x, y in zip(la, lb, strict=True):
-        x, y = np.asarray(x), np.asarray(y)
-        assert x.shape == y.shape and x.dtype == y.dtype
-        if exact:
-            np.testing.assert_array_equal(x, y)
-        else:
-            np.testing.assert_allclose(x, y, rtol=2e-4, atol=2e-5)
+    """Equal trees (structure, shapes, dtypes), value for value or to float rounding."""
+    chex.assert_trees_all_equal_shapes_and_dtypes(a, b)
+    if exact:
+        chex.assert_trees_all_equal(a, b)
+    else:
+        chex.assert_trees_all_close(a, b, rtol=2e-4, atol=2e-5)
 
 
 @pytest.fixture(scope="module")
