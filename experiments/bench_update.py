@@ -10,7 +10,9 @@ Every row also carries the launches the compiled chunk makes per iteration and p
 counted from its optimised HLO (:mod:`experiments.hlo_kernels`). The ``base`` case with
 n_g = 2 is the ``gpu`` preset's own learner: the baseline every other row is read against,
 measured in the same run. The ``nstep3`` cases train on 3-step transitions (``--agent.n-step
-3``, design.md §12): what that precision lever costs per iteration and per update.
+3``, design.md §12): what that precision lever costs per iteration and per update. The
+``eigen1`` cases, for a CPU, keep XLA's matrix products on one thread
+(``--xla_cpu_multi_thread_eigen=false``).
 
     python -m experiments.bench_update --cases base base8 nstep3 nstep3_8   # also on a CPU
     python -m experiments.bench_update --out bench_update.json
@@ -48,6 +50,9 @@ CASES: dict[str, tuple[str, tuple[str, ...]]] = {
     "deterministic": ("--xla_gpu_deterministic_ops=true", ("--updates-per-iter", "2")),
     "nstep3": ("", ("--updates-per-iter", "2", "--agent.n-step", "3")),
     "nstep3_8": ("", ("--updates-per-iter", "8", "--agent.n-step", "3")),
+    # on a CPU: XLA's matrix products on one thread instead of all cores
+    "eigen1": ("--xla_cpu_multi_thread_eigen=false", ("--updates-per-iter", "2")),
+    "eigen1_8": ("--xla_cpu_multi_thread_eigen=false", ("--updates-per-iter", "8")),
 }
 
 
@@ -122,7 +127,8 @@ def slopes(rows: list[dict]) -> dict:
     by = {(r["case"], r.get("code")): r for r in rows if "error" not in r}
     out = {}
     for code in dict.fromkeys(r.get("code") for r in rows):
-        for lo, hi in (("base", "base8"), ("cmdbuf", "cmdbuf8"), ("nstep3", "nstep3_8")):
+        for lo, hi in (("base", "base8"), ("cmdbuf", "cmdbuf8"), ("nstep3", "nstep3_8"),
+                       ("eigen1", "eigen1_8")):
             if (lo, code) in by and (hi, code) in by:
                 a, b = by[lo, code], by[hi, code]
                 per_update = (b["ms_per_iter"] - a["ms_per_iter"]) / (b["n_g"] - a["n_g"])
