@@ -36,6 +36,7 @@ import csv
 import dataclasses
 import itertools
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -279,6 +280,57 @@ def add_held_out(rows: list[dict], name: str, errors, threshold: float) -> None:
         rows[i][name] = {**summary(e, threshold), "p99_mm": float(np.percentile(e * 1e3, 99))}
 
 
+def config_diff(cfg: dict) -> dict:
+    """The fields of a saved config (``config.to_dict``) that differ from its preset's, as
+    dotted names."""
+    base = config_lib.to_dict(config_lib.preset(cfg["preset"]))
+
+    def walk(a, b, prefix=""):
+        out = {}
+        for k, v in a.items():
+            if isinstance(v, dict):
+                out |= walk(v, b.get(k, {}), f"{prefix}{k}.")
+            elif b.get(k) != v and not (isinstance(v, list) and tuple(v) == b.get(k)):
+                out[prefix + k] = v
+        return out
+
+    return walk(cfg, base)
+
+
+TIDY_FIELDS = ("agent", "variant", "seed", "config_diff", "chunk", "env_steps", "protocol",
+               "pairs", "mean_mm", "std_mm", "median_mm", "p99_mm", "success_rate",
+               "wall_s", "device", "cpu", "date", "command")
+
+
+def tidy_rows(rows: list[dict], info: dict) -> list[dict]:
+    """One row per agent × held-out evaluation (each chunk's N-pair protocol, each noise
+    level): what a study's table is read from."""
+    hw, shared = info["hardware"], config_diff(info["config"])
+    per_chunk = info["env_steps_per_agent"] // max(info["chunks_done"], 1)
+    out = []
+    for r in rows:
+        sets = next(v["set"] for v in info["variants"] if v["name"] == r["variant"])
+        diff = json.dumps(shared | sets, sort_keys=True)
+        for key, res in r.items():
+            if key.startswith("held_out_chunk"):
+                chunk, protocol = int(key.removeprefix("held_out_chunk")), "pairs"
+            elif key.startswith("noise_"):
+                chunk = info["chunks_done"]
+                protocol = f"burst sigma {key.removeprefix('noise_')}"
+            else:
+                continue
+            ends = info.get("chunk_end_s") or [info["run_s"]] * chunk
+            out.append({"agent": r["agent"], "variant": r["variant"], "seed": r["seed"],
+                        "config_diff": diff, "chunk": chunk, "env_steps": chunk * per_chunk,
+                        "protocol": protocol, "pairs": res["pairs"],
+                        **{k: res[k] for k in ("mean_mm", "std_mm", "median_mm", "p99_mm",
+                                               "success_rate")},
+                        "wall_s": round(ends[chunk - 1], 1), "device": hw["jax_device"],
+                        "cpu": hw["cpu"], "date": hw["date"],
+                        "command": info.get("command", "")})
+    return out
+
+
 def write(out: str, rows: list[dict], info: dict) -> None:
     with open(out + ".json", "w") as f:
         json.dump({"info": info, "rows": rows}, f, indent=2)
@@ -287,6 +339,12 @@ def write(out: str, rows: list[dict], info: dict) -> None:
         w = csv.DictWriter(f, fieldnames=list(flat[0]))
         w.writeheader()
         w.writerows(flat)
+    tidy = tidy_rows(rows, info)
+    if tidy:
+        with open(out + ".tidy.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=TIDY_FIELDS)
+            w.writeheader()
+            w.writerows(tidy)
 
 
 def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
@@ -353,6 +411,8 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
         metrics = {k: np.stack([pc[k] for pc in per_chunk], axis=1) for k in per_chunk[0]}
         rows, info = summarise(metrics, cfg, variants, seeds, n_seeds, hw, compile_s, run_s)
         info["chunk_end_s"] = list(ends)  # run seconds at each chunk's end: curves over time
+        info["command"] = "python -m experiments.sweep " + " ".join(
+            sys.argv[1:] if argv is None else argv)
         for chunk_no, errors in held.items():
             add_held_out(rows, f"held_out_chunk{chunk_no}", errors, cfg.env.threshold)
         result["rows"], result["info"] = rows, info

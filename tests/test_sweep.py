@@ -1,12 +1,15 @@
 """The sweep CLI: variant parsing and per-agent HParams (no compile), saved policies (a tiny
 sweep on the real arm)."""
 
+import dataclasses
+import json
 from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
+from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError, preset
 from experiments import plot_sweep, sweep
 from experiments.common import parse
@@ -48,6 +51,15 @@ def test_options_are_the_train_commands_over_the_preset():
         sweep.main(["--seed", "2"])
     with pytest.raises(ConfigError, match="preset: unknown value 'nosuch'"):
         sweep.main(["--preset", "nosuch"])
+
+
+def test_config_diff_names_what_differs_from_the_preset():
+    cfg = preset("cpu")
+    changed = dataclasses.replace(cfg, num_envs=4, env=dataclasses.replace(cfg.env,
+                                                                          obs_time=True))
+    assert sweep.config_diff(config_lib.to_dict(cfg)) == {}
+    assert sweep.config_diff(config_lib.to_dict(changed)) == {"num_envs": 4,
+                                                              "env.obs_time": True}
 
 
 def test_batched_hparams_variant_major_with_config_defaults():
@@ -103,6 +115,14 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
         assert sum(g["pairs"] for g in a["groups"].values()) == 6
         assert a["groups"]["flipped"]["pairs"] == int((agent_ok[0] != agent_ok[1]).sum())
     assert "flips between success" in failure_modes.flip_report(flips)
+    # the tidy file: one row per agent × held-out chunk, the command and the config diff in it
+    import csv
+    with open(str(out) + ".tidy.csv") as f:
+        tidy = list(csv.DictReader(f))
+    assert [(int(r["agent"]), int(r["chunk"])) for r in tidy] == [(0, 1), (0, 2), (1, 1), (1, 2)]
+    assert all(r["command"].startswith("python -m experiments.sweep --preset cpu") for r in tidy)
+    assert json.loads(tidy[2]["config_diff"])["lr_actor"] == 0.01
+    assert float(tidy[1]["mean_mm"]) == pytest.approx(rows[0]["held_out_chunk2"]["mean_mm"])
     for row in rows:
         run_dir = tmp_path / "pol" / f"agent{row['agent']:03d}"
         params, meta = checkpoint.restore_policy(run_dir)
