@@ -133,12 +133,16 @@ def report(out: dict) -> str:
     return "\n".join(lines)
 
 
-def _group(m: np.ndarray, start_target_mm, direction_deg, arrival, speed) -> dict:
-    """A group of pairs: its size and the medians that tell its moves apart."""
+def _group(m: np.ndarray, start_target_mm, direction_deg, arrival, speed, err) -> dict:
+    """A group of pairs: its size and the medians that tell its moves apart (arrival and speed
+    at the last chunk; the final error's median and 10–90 % range over all chunks)."""
     if not m.any():
         return {"pairs": 0}
     arrived = m & (arrival >= 0)
+    e = err[:, m]
     return {"pairs": int(m.sum()),
+            "final_mm_median": float(np.median(e)),
+            "final_mm_p10_p90": np.percentile(e, [10, 90]).round(2).tolist(),
             "start_target_mm": float(np.median(start_target_mm[m])),
             "direction_deg_mean": float(np.degrees(np.angle(
                 np.exp(1j * np.radians(direction_deg[m])).mean()))),
@@ -164,7 +168,7 @@ def flip_analysis(prefix: str) -> dict:
     env = make_env(cfg.env)
     err = np.stack([data[f"error_chunk{c}"] for c in chunks], 1) * 1e3  # [agents, chunks, P]
     arrival = np.stack([data[f"arrival_ms_chunk{c}"] for c in chunks], 1)
-    speed = np.stack([data[f"speed_chunk{c}"] for c in chunks], 1) * 1e-3  # mm per ms
+    speed = np.stack([data[f"speed_chunk{c}"] for c in chunks], 1)  # m/s, i.e. mm per ms
     starts, targets = (np.asarray(x) for x in eval_pairs(env, err.shape[-1]))
     d = targets - starts
     start_target_mm = np.linalg.norm(d, axis=1) * 1e3
@@ -179,7 +183,8 @@ def flip_analysis(prefix: str) -> dict:
             "agent": i, "seed": int(seed), "chunks": chunks,
             "success_rate": ok[i].mean(1).round(4).tolist(),
             "flips_per_step": (ok[i, 1:] != ok[i, :-1]).sum(1).tolist(),
-            "groups": {name: _group(m, start_target_mm, direction_deg, a, s) for name, m in
+            "groups": {name: _group(m, start_target_mm, direction_deg, a, s, err[i])
+                       for name, m in
                        (("always_success", always[i]), ("flipped", flipped[i]),
                         ("always_fail", never[i]))}})
     overlap = []
@@ -197,17 +202,20 @@ def flip_analysis(prefix: str) -> dict:
 def flip_report(out: dict) -> str:
     lines = [f"{out['sweep']}: flips between success (≤ {out['threshold_mm']:g} mm) and failure",
              "", "| agent | seed | ≤ 3 mm per chunk | flips per step | group | pairs | "
-             "start–target mm | direction ° | arrived | arrival ms | end speed mm/ms |",
-             "| ---: | ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "final mm (10–90 %) | start–target mm | direction ° | arrived | arrival ms "
+             "| end speed mm/ms |",
+             "| ---: | ---: | --- | --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: |"]
     for a in out["agents"]:
         for name, g in a["groups"].items():
             head = (f"| {a['agent']} | {a['seed']} | {a['success_rate']} | "
                     f"{a['flips_per_step']} |") if name == "always_success" else "| | | | |"
             if not g["pairs"]:
-                lines.append(f"{head} {name} | 0 | | | | | |")
+                lines.append(f"{head} {name} | 0 | | | | | | |")
                 continue
             arr = "" if g["arrival_ms"] is None else f"{g['arrival_ms']:.0f}"
-            lines.append(f"{head} {name} | {g['pairs']} | {g['start_target_mm']:.0f} | "
+            lo, hi = g["final_mm_p10_p90"]
+            lines.append(f"{head} {name} | {g['pairs']} | {g['final_mm_median']:.2f} "
+                         f"({lo:.2f}–{hi:.2f}) | {g['start_target_mm']:.0f} | "
                          f"{g['direction_deg_mean']:.0f} | {100 * g['arrived']:.0f} % | "
                          f"{arr} | {g['end_speed_mm_per_ms']:.3f} |")
     for o in out["overlap"]:
