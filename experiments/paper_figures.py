@@ -1,10 +1,13 @@
-"""The paper's Figs. 6, 7, 9, 10 and 11 from saved results, and our numbers beside the paper's.
+"""The paper's Figs. 6–11 from saved results and a published policy, and our numbers beside the
+paper's.
 
     python -m experiments.paper_figures            # or: python experiments/paper_figures.py
     python -m experiments.paper_figures --out-dir /tmp/figs --table /tmp/figs/table.md
 
-Nothing is trained or evaluated: every figure is drawn from result files, named by options
-whose defaults are the committed results in ``experiments/results/``. A curve source is
+Nothing is trained, and only Fig. 8 evaluates: it draws the 20-pair episodes of a published
+policy (``--trajectories RUN_DIR``, default the G3 policy), run here on the eval command's 20
+pairs. Every other figure is drawn from result files, named by options whose defaults are the
+committed results in ``experiments/results/``. A curve source is
 ``LABEL=PATH`` or ``LABEL=PATH#VARIANT``, PATH one of
 
 - a sweep's OUT.json (``python -m experiments.sweep``): every row of VARIANT (every row without
@@ -25,10 +28,9 @@ output. Fig. 11's bars read ``python -m experiments.robustness`` outputs and ``p
 bgcb_jax.eval --noise`` results, the accuracy table ``python -m bgcb_jax.eval`` results; an
 evaluation is given as ``LABEL=PATH``, and files of the same label are pooled over seeds.
 
-Outputs: ``OUT_DIR/paper_fig{6,7,9,10,11}.png`` and the markdown ``--table`` with the inputs
-used, the 20-pair accuracy and the noise table beside the paper's numbers. Fig. 8 (the
-trajectories of the 20 pairs) is ``python -m bgcb_jax.eval``'s ``trajectories.png`` and
-Fig. 11's paths ``python -m experiments.robustness --plot``: both need a policy, not results.
+Outputs: ``OUT_DIR/paper_fig{6,7,8,9,10,11}.png`` and the markdown ``--table`` with the inputs
+used, the 20-pair accuracy and the noise table beside the paper's numbers. Fig. 11's paths
+are ``python -m experiments.robustness --plot``'s, linked when present.
 """
 
 from __future__ import annotations
@@ -115,6 +117,9 @@ class PaperFiguresArgs:
         "gpu preset, G2/G3=" + R + "g2.eval.json",
         "gpu preset, G2/G3=" + R + "g3.eval.json")
     """The accuracy table: ``python -m bgcb_jax.eval`` results.json files."""
+    trajectories: str = R + "g3_run"
+    """Fig. 8: a run directory (or a checkpoint step) whose policy's 20-pair episodes are drawn;
+    left out with a note when missing."""
     paths_figure: str = "docs/robustness_trajectories.png"
     """Fig. 11's wrist paths (``python -m experiments.robustness --plot``), linked when present."""
     out_dir: str = "docs"
@@ -486,6 +491,22 @@ def table(acc, noise, used: dict, figures: list[str], path: Path,
     return text
 
 
+def trajectories_figure(run: str, out: Path) -> bool:
+    """Fig. 8: the wrist paths of a policy's 20-pair episodes (the eval command's pairs)."""
+    if not Path(run).exists():
+        print(f"note: {run} is missing; Fig. 8 left out")
+        return False
+    from bgcb_jax.eval import evaluate_checkpoint, plot_trajectories
+
+    results, paths = evaluate_checkpoint(run, pairs=(20,))
+    r = results["pairs_20"]
+    print(f"Fig. 8: {run}, 20 pairs: {r['mean_mm']:.3f} ± {r['std_mm']:.3f} mm")
+    plot_trajectories(paths, out, f"Fig. 8: {Path(run).name}, 20 pairs, {r['mean_mm']:.2f} ± "
+                                  f"{r['std_mm']:.2f} mm (paper {PAPER_20_PAIRS[0]:.2f} ± "
+                                  f"{PAPER_20_PAIRS[1]:.2f})")
+    return True
+
+
 def _present(specs) -> list[str]:
     return [s for s in specs if _spec(s)[1].exists()]
 
@@ -503,6 +524,8 @@ def main(argv: list[str] | None = None) -> dict:
         made.append(str(out / "paper_fig6.png"))
     if entropy_figure(curves, out / "paper_fig7.png", k):
         made.append(str(out / "paper_fig7.png"))
+    if trajectories_figure(args.trajectories, out / "paper_fig8.png"):
+        made.append(str(out / "paper_fig8.png"))
     if reward_error_figure(baselines, out / "paper_fig9.png",
                            "Fig. 9: against the baselines (error on each source's own "
                            "evaluation pairs)", k):
@@ -514,7 +537,9 @@ def main(argv: list[str] | None = None) -> dict:
     if noise_figure(noise, out / "paper_fig11.png"):
         made.append(str(out / "paper_fig11.png"))
     used = {"Figs. 6 and 7": _present(args.curves), "Fig. 9": _present(args.baselines),
-            "Fig. 10": _present(args.ablation), "Fig. 11 and the noise table":
+            "Fig. 10": _present(args.ablation),
+            "Fig. 8": [args.trajectories] if Path(args.trajectories).exists() else [],
+            "Fig. 11 and the noise table":
             _present(args.noise),
             "accuracy table": _present(args.accuracy)}
     if Path(args.paths_figure).is_file():

@@ -25,9 +25,13 @@ def test_figures_and_table_from_committed_results(tmp_path, capsys, monkeypatch)
                    "--baselines", "SB3=" + R + "tta_sb3_cpu_long.json", R + "missing.json",
                    "--accuracy", "cpu=" + R + "cpu_lr_seed0.eval.json",
                    "cpu=" + R + "cpu_lr_seed2.eval.json"])
-    for n in (6, 7, 9, 10, 11):
+    for n in (6, 7, 8, 9, 10, 11):
         assert (tmp_path / f"paper_fig{n}.png").stat().st_size > 20_000, n
-    assert "note: experiments/results/missing.json is missing" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "note: experiments/results/missing.json is missing" in out
+    # Fig. 8 ran the published G3 policy on the eval command's 20 pairs: its own score
+    g3 = json.loads((ROOT / R / "g3.eval.json").read_text())["pairs_20"]
+    assert f"20 pairs: {g3['mean_mm']:.3f} ± {g3['std_mm']:.3f} mm" in out
     text = table.read_text()
     assert text == res["table"]
     # the paper's numbers, as section 4.2 and 4.4 print them
@@ -54,10 +58,12 @@ def test_a_figure_without_inputs_is_skipped(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(ROOT)
     pf.main(["--out-dir", str(tmp_path), "--table", str(tmp_path / "t.md"),
              "--baselines", R + "baselines_absent.json", "--noise", R + "absent.json",
-             "--curves", "x=" + R + "study_cpu_bonus.json#bonus10"])
+             "--curves", "x=" + R + "study_cpu_bonus.json#bonus10",
+             "--trajectories", R + "absent_run"])
     out = capsys.readouterr().out
     assert "no input for paper_fig9.png; skipped" in out
     assert "no robustness input for paper_fig11.png; skipped" in out
+    assert "absent_run is missing; Fig. 8 left out" in out
     assert not (tmp_path / "paper_fig9.png").exists()
     assert (tmp_path / "paper_fig6.png").exists() and (tmp_path / "paper_fig10.png").exists()
     assert "No robustness input." in (tmp_path / "t.md").read_text()
@@ -82,7 +88,7 @@ def test_fig11_pools_evaluations_of_one_label_over_seeds(tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)
     files = [R + "cpu_nstep3_2026-12-18/" + f for f in ("seed2.eval.json", "seed4.eval.json")]
     res = pf.main(["--out-dir", str(tmp_path), "--table", str(tmp_path / "t.md"),
-                   "--noise", *("two=" + f for f in files)])
+                   "--noise", *("two=" + f for f in files), "--trajectories", "-"])
     assert (tmp_path / "paper_fig11.png").stat().st_size > 20_000
     data = [json.loads((ROOT / f).read_text()) for f in files]
     row = next(line for line in res["table"].splitlines()
