@@ -10,7 +10,7 @@ program's launches, never its numbers (``tests/test_threefry_cpu.py`` compares t
 and without it, and ``experiments/bench_update.py`` counts the launches).
 
 :func:`install` runs when :mod:`bgcb_jax` is imported and is a no-op if the JAX in use no
-longer has the two lowering rules it registers (then the CPU keeps JAX's own).
+longer has the primitive or the unrolled rule it reads (then the CPU keeps JAX's own).
 """
 
 from __future__ import annotations

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import tyro
 
+from bgcb_jax.config import ConfigError
 from bgcb_jax.eval import evaluate_checkpoint
 from experiments.common import cli, parse
 
@@ -227,7 +228,6 @@ def flip_report(out: dict) -> str:
 def main(argv: list[str] | None = None) -> dict:
     args = parse(FailureModesArgs, argv, "python -m experiments.failure_modes", __doc__)
     if (args.run is None) == (args.flips is None):
-        from bgcb_jax.config import ConfigError
         raise ConfigError(f"run / flips: got run={args.run!r}, flips={args.flips!r}; allowed: "
                           "exactly one of a run directory and --flips SWEEP_OUT")
     if args.flips is not None:

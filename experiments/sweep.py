@@ -109,7 +109,7 @@ class SweepArgs:
     pair_detail: bool = False
     """With --final-pairs, also write OUT.pairs.npz: for every held-out chunk and agent, each
     pair's final error, time of arrival within the threshold and wrist speed at the end
-    (what ``python -m experiments.failure_modes --pairs-file`` reads)."""
+    (what ``python -m experiments.failure_modes --flips OUT`` reads)."""
     save_policies: str | None = None
     """At the end, write each agent's policy as SAVE_POLICIES/agentNNN, a run directory that
     ``python -m bgcb_jax.eval`` evaluates."""
@@ -307,6 +307,7 @@ def tidy_rows(rows: list[dict], info: dict) -> list[dict]:
     level): what a study's table is read from."""
     hw, shared = info["hardware"], config_diff(info["config"])
     per_chunk = info["env_steps_per_agent"] // max(info["chunks_done"], 1)
+    ends = info.get("chunk_end_s") or [info["run_s"]] * info["chunks_done"]
     out = []
     for r in rows:
         sets = next(v["set"] for v in info["variants"] if v["name"] == r["variant"])
@@ -319,7 +320,6 @@ def tidy_rows(rows: list[dict], info: dict) -> list[dict]:
                 protocol = f"burst sigma {key.removeprefix('noise_')}"
             else:
                 continue
-            ends = info.get("chunk_end_s") or [info["run_s"]] * chunk
             out.append({"agent": r["agent"], "variant": r["variant"], "seed": r["seed"],
                         "config_diff": diff, "chunk": chunk, "env_steps": chunk * per_chunk,
                         "protocol": protocol, "pairs": res["pairs"],
@@ -390,6 +390,7 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     result: dict = {}
 
     ends: list[float] = []
+    command = "python -m experiments.sweep " + " ".join(sys.argv[1:] if argv is None else argv)
 
     def record(c, state, m, run_s) -> None:
         per_chunk.append(m)
@@ -399,20 +400,19 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
         result["stop"] = (c + 1 == total or
                           (args.max_seconds is not None and run_s >= args.max_seconds))
         if held_out is not None and (c + 1 > total - args.final_chunks or result["stop"]):
-            out = held_out(state.agent.policy)
+            errors = held_out(state.agent.policy)
             if detail:
-                out, arrival, speed = out
-                pair_detail.update({f"error_chunk{c + 1}": np.asarray(out),
+                errors, arrival, speed = errors
+                pair_detail.update({f"error_chunk{c + 1}": np.asarray(errors),
                                     f"arrival_ms_chunk{c + 1}": np.asarray(arrival),
                                     f"speed_chunk{c + 1}": np.asarray(speed)})
                 np.savez_compressed(args.out + ".pairs.npz", seeds=np.asarray(seeds),
                                     **pair_detail)
-            held[c + 1] = np.asarray(out)
+            held[c + 1] = np.asarray(errors)
         metrics = {k: np.stack([pc[k] for pc in per_chunk], axis=1) for k in per_chunk[0]}
         rows, info = summarise(metrics, cfg, variants, seeds, n_seeds, hw, compile_s, run_s)
         info["chunk_end_s"] = list(ends)  # run seconds at each chunk's end: curves over time
-        info["command"] = "python -m experiments.sweep " + " ".join(
-            sys.argv[1:] if argv is None else argv)
+        info["command"] = command
         for chunk_no, errors in held.items():
             add_held_out(rows, f"held_out_chunk{chunk_no}", errors, cfg.env.threshold)
         result["rows"], result["info"] = rows, info
