@@ -1,6 +1,6 @@
 """The Brax adapter of the task (bgcb_jax.env.brax_env) on the real arm: its step is the task's
 step; episodes end at the task's length with the truncation flag and begin at a fresh start
-and target; Brax's PPO and SAC train on it (tiny budgets); experiments.baselines runs end to
+and target; Brax's PPO and SAC train on it (tiny budgets); experiments.baselines.run runs end to
 end with PPO, SAC and DDPG (slow)."""
 
 from __future__ import annotations
@@ -97,9 +97,9 @@ def test_brax_ppo_trains_on_the_adapter(short_env):
     from brax.training.agents.ppo import networks
     from brax.training.agents.ppo.train import train
 
-    from experiments.baselines import brax_jax_compat
+    from experiments.baselines import brax_compat
 
-    brax_jax_compat()
+    brax_compat.install()
     starts, targets = eval_pairs(short_env, 4)
     seen = []
     _, params, metrics = train(
@@ -126,7 +126,7 @@ def test_brax_ppo_trains_on_the_adapter(short_env):
 ])
 def test_baselines_refuses_bad_options_before_compiling(argv, field):
     from bgcb_jax.config import ConfigError
-    from experiments import baselines
+    from experiments.baselines import run as baselines
 
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         baselines.main(argv)
@@ -134,9 +134,9 @@ def test_baselines_refuses_bad_options_before_compiling(argv, field):
 
 @pytest.mark.slow
 def test_baselines_script_runs_ppo_sac_and_ddpg(tmp_path):
-    """experiments.baselines end to end at tiny budgets on the full-length task: finite final
+    """experiments.baselines.run end to end at tiny budgets on the full-length task: finite final
     scores on the held-out protocol and the JSON it writes."""
-    from experiments import baselines
+    from experiments.baselines import run as baselines
 
     for algo, extra in (("ppo", ["--ppo.num-envs", "8", "--ppo.num-minibatches", "4"]),
                         ("sac", ["--sac.learning-starts", "256", "--sac.buffer-size", "4096"]),

@@ -8,7 +8,7 @@ import pytest
 from tiny import TINY
 
 from bgcb_jax.training import checkpoint, runner
-from experiments import time_to_accuracy as tta
+from experiments.baselines import time_to_accuracy as tta
 
 
 def test_loop_over_a_vmapped_batch_until_the_stop_rule():

@@ -1,4 +1,5 @@
-"""experiments.ddpg: its two losses and the Polyak update against NumPy on a hand-built batch,
+"""experiments.baselines.ddpg: its two losses and the Polyak update against NumPy on a hand-built
+batch,
 the exploration policy's bounds, a tiny training run on the real arm through the Brax adapter,
 and ``--algo ddpg``'s refusal of bad options."""
 
@@ -16,7 +17,7 @@ from brax.envs.base import Env as BraxEnv
 from brax.envs.base import State
 from brax.training.types import Transition
 
-from experiments import ddpg
+from experiments.baselines import ddpg
 
 OBS, ACT, H = 3, 2, 4
 GAMMA = 0.9
@@ -170,7 +171,7 @@ def test_ddpg_trains_on_the_adapter():
     (["--total-env-steps", "5000"], "ddpg.learning_starts"),
 ])
 def test_ddpg_cli_refuses_bad_options_with_exit_2(argv, field, monkeypatch, capsys):
-    from experiments import baselines
+    from experiments.baselines import run as baselines
     from experiments.common import cli
 
     def no_env(*_):

@@ -19,7 +19,7 @@ from bgcb_jax.env import make_env, observe, reset, reset_to, step
 from bgcb_jax.training import curriculum
 from bgcb_jax.training.evaluation import evaluate
 from bgcb_jax.training.learner import budget_updates, init_state, iteration
-from experiments import sweep
+from experiments.studies import sweep
 
 KNOWN = np.array([[[0.15, 0.45], [0.20, 0.50]],
                   [[0.22, 0.40], [0.12, 0.47]],

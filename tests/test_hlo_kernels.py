@@ -1,10 +1,10 @@
-"""The launch counter of experiments/hlo_kernels.py on programs whose structure is known."""
+"""The launch counter of experiments/bench/hlo_kernels.py on programs whose structure is known."""
 
 import jax
 import jax.numpy as jnp
 import pytest
 
-from experiments.hlo_kernels import kernel_counts, loop_launches
+from experiments.bench.hlo_kernels import kernel_counts, loop_launches
 
 
 def _compiled_text(f, *args) -> str:
@@ -48,7 +48,7 @@ def test_no_entry_is_an_error():
 
 
 def test_bench_update_slope_separates_update_from_environment_step():
-    from experiments.bench_update import slopes
+    from experiments.bench.bench_update import slopes
 
     # 0.2 ms of environment step and loop per iteration, 0.5 ms per update
     rows = [{"case": "base", "n_g": 2, "ms_per_iter": 0.2 + 2 * 0.5},
@@ -63,7 +63,7 @@ def test_bench_update_slope_separates_update_from_environment_step():
 
 def test_bench_update_refuses_unknown_cases_before_running_any():
     from bgcb_jax.config import ConfigError
-    from experiments.bench_update import main
+    from experiments.bench.bench_update import main
 
     with pytest.raises(ConfigError, match="cases: got \\['fast'\\]"):
         main(["--cases", "fast"])
@@ -78,7 +78,7 @@ def test_bench_prefill_fills_every_column_the_buffer_has(n_step):
 
     from bgcb_jax.env import make_env
     from bgcb_jax.training.learner import init_state
-    from experiments.bench_train import prefill
+    from experiments.bench.bench_train import prefill
 
     cfg = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, n_step=n_step))
     env = make_env(cfg.env)

@@ -18,7 +18,7 @@ from bgcb_jax.agent.networks import init_actor
 from bgcb_jax.config import ConfigError, EnvConfig
 from bgcb_jax.eval import main as eval_main
 from bgcb_jax.training import evaluation as ev
-from experiments import robustness, sweep
+from experiments.studies import robustness, sweep
 
 STEPS = 500
 

@@ -1,18 +1,15 @@
-"""``experiments.paper_figures`` on the committed results: every figure and the table, the
+"""``experiments.figures.paper_figures`` on the committed results: every figure and the table, the
 table's numbers read back from the inputs, a missing input skipped with a note, and the
 script run as a file as well as a module."""
 
 import json
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from experiments import paper_figures as pf
+from experiments.figures import paper_figures as pf
 
 ROOT = Path(__file__).resolve().parents[1]
 R = "experiments/results/"
@@ -67,18 +64,6 @@ def test_a_figure_without_inputs_is_skipped(tmp_path, capsys, monkeypatch):
     assert not (tmp_path / "paper_fig9.png").exists()
     assert (tmp_path / "paper_fig6.png").exists() and (tmp_path / "paper_fig10.png").exists()
     assert "No robustness input." in (tmp_path / "t.md").read_text()
-
-
-def test_runs_as_a_file():
-    """``python experiments/paper_figures.py`` from the repository root, without PYTHONPATH:
-    ``bgcb_jax`` comes from the installed package (``pip install -e .``), ``experiments`` from
-    the file's folder (the module form is the test above)."""
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    done = subprocess.run([sys.executable, "experiments/paper_figures.py", "--help"], cwd=ROOT,
-                          env=env,
-                          capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-    assert "--out-dir" in done.stdout and "--noise" in done.stdout
 
 
 def test_fig11_pools_evaluations_of_one_label_over_seeds(tmp_path, monkeypatch):

@@ -1,11 +1,11 @@
-"""experiments.plot_tta on the committed time-to-accuracy results."""
+"""experiments.figures.plot_tta on the committed time-to-accuracy results."""
 
 from pathlib import Path
 
 import pytest
 
 from bgcb_jax.config import ConfigError
-from experiments import plot_tta
+from experiments.figures import plot_tta
 
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
 

@@ -21,8 +21,8 @@ import pytest
 
 from bgcb_jax.config import ConfigError
 from bgcb_jax.eval import evaluate_checkpoint, main
-from experiments import failure_modes as fm
-from experiments import time_to_accuracy as tta
+from experiments.baselines import time_to_accuracy as tta
+from experiments.studies import failure_modes as fm
 
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
 # run folder, its recorded evaluation, (step, env steps) of its checkpoint

@@ -1,4 +1,4 @@
-"""experiments/remote_gpu.sh: carried wheels installed offline, the command's output and exit
+"""experiments/tools/remote_gpu.sh: carried wheels installed offline, the command's output and exit
 status, the environment record and the named outputs copied (on a CPU: no nvidia-smi here)."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "experiments" / "remote_gpu.sh"
+SCRIPT = ROOT / "experiments" / "tools" / "remote_gpu.sh"
 
 pytestmark = pytest.mark.skipif(shutil.which("bash") is None, reason="needs bash")
 
@@ -32,16 +32,16 @@ def _wheel(folder: Path) -> None:
 
 
 def _run(tmp_path: Path, *args: str, wheels: bool = False):
-    """Run the script from a copy of the checkout's layout (experiments/, .whl/)."""
+    """Run the script from a copy of the checkout's layout (experiments/tools/, .whl/)."""
     checkout = tmp_path / "checkout"
-    (checkout / "experiments").mkdir(parents=True)
-    shutil.copy(SCRIPT, checkout / "experiments" / SCRIPT.name)
+    (checkout / "experiments" / "tools").mkdir(parents=True)
+    shutil.copy(SCRIPT, checkout / "experiments" / "tools" / SCRIPT.name)
     if wheels:
         (checkout / ".whl").mkdir()
         _wheel(checkout / ".whl")
     env = {k: v for k, v in os.environ.items() if k != "OUT"}
     env.update(PYTHON=sys.executable, SITE=str(tmp_path / "site"))
-    return subprocess.run(["bash", str(checkout / "experiments" / SCRIPT.name), *args],
+    return subprocess.run(["bash", str(checkout / "experiments" / "tools" / SCRIPT.name), *args],
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
 
 

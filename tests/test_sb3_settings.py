@@ -70,7 +70,7 @@ def test_the_batched_sb3_evaluation_equals_one_pair_after_another():
     from bgcb_jax.env import make_env
     from bgcb_jax.env.gym import ENV_ID
     from bgcb_jax.training.evaluation import eval_pairs
-    from experiments.time_to_accuracy import score_sb3
+    from experiments.baselines.time_to_accuracy import score_sb3
 
     cfg = config_lib.preset("cpu")
     model = sb3_sac(cfg, seed=0)
@@ -84,7 +84,7 @@ def test_the_batched_sb3_evaluation_equals_one_pair_after_another():
 
 
 def test_time_to_accuracy_passes_the_seed_and_preset_to_sb3(monkeypatch):
-    from experiments import time_to_accuracy as tta
+    from experiments.baselines import time_to_accuracy as tta
 
     seen = {}
 

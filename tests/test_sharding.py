@@ -224,7 +224,9 @@ def test_sharded_training_layout_and_equality(two_devices, one_device_run):
 def test_runner_on_a_chosen_device_subset(two_devices, one_device_run):
     """``devices=`` gives a 1-device mesh inside a 2-device process, with the 1-device result;
     bench_devices reads the runs' logs."""
-    from experiments import bench_devices  # here: the 2-device child runs this file as a script
+    from experiments.bench import (
+        bench_devices,  # here: the 2-device child runs this file as a script
+    )
 
     out, report = two_devices
     assert " on 1 × cpu " in report["first_device_banner"], report["first_device_banner"]

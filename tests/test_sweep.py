@@ -11,8 +11,9 @@ import pytest
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError, preset
-from experiments import plot_sweep, sweep
 from experiments.common import parse
+from experiments.figures import plot_sweep
+from experiments.studies import sweep
 
 
 def test_variants_listed_then_grid_product():
@@ -108,7 +109,7 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     pairs = np.load(str(out) + ".pairs.npz")
     assert pairs["seeds"].tolist() == [3, 3] and pairs["error_chunk2"].shape == (2, 6)
     assert ((pairs["arrival_ms_chunk2"] >= -1) & (pairs["arrival_ms_chunk2"] <= 500)).all()
-    from experiments import failure_modes
+    from experiments.studies import failure_modes
     flips = failure_modes.flip_analysis(str(out))
     ok = np.stack([pairs["error_chunk1"], pairs["error_chunk2"]], 1) <= 0.003
     for a, agent_ok in zip(flips["agents"], ok, strict=True):
@@ -120,7 +121,8 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     with open(str(out) + ".tidy.csv") as f:
         tidy = list(csv.DictReader(f))
     assert [(int(r["agent"]), int(r["chunk"])) for r in tidy] == [(0, 1), (0, 2), (1, 1), (1, 2)]
-    assert all(r["command"].startswith("python -m experiments.sweep --preset cpu") for r in tidy)
+    cmd = "python -m experiments.studies.sweep --preset cpu"
+    assert all(r["command"].startswith(cmd) for r in tidy)
     assert json.loads(tidy[2]["config_diff"])["lr_actor"] == 0.01
     assert float(tidy[1]["mean_mm"]) == pytest.approx(rows[0]["held_out_chunk2"]["mean_mm"])
     for row in rows:

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bgcb_jax import threefry_cpu
-from experiments.hlo_kernels import kernel_counts
+from experiments.bench.hlo_kernels import kernel_counts
 
 # Draws of the kinds the learner makes (key splits, fold_in, normals, uniforms, integers),
 # of odd sizes too (the hash pads odd counts), under jit and vmap.

@@ -22,10 +22,10 @@ The table gives, per agent, the last chunk's deterministic evaluation on the fix
 program the compile time, the run time and the throughput: environment steps and updates per
 second over all agents and per agent.
 
-    python -m experiments.sweep --preset gpu --total-env-steps 20_000_000
-    python -m experiments.sweep --preset gpu --seeds 0 1 --max-seconds 400 \
+    python -m experiments.studies.sweep --preset gpu --total-env-steps 20_000_000
+    python -m experiments.studies.sweep --preset gpu --seeds 0 1 --max-seconds 400 \
         --variant base --variant "bonus10:bonus=10" --variant "fixedH:rho_init=1"
-    python -m experiments.sweep --num-envs 4 --agent.hidden 32 --agent.batch-size 64 \
+    python -m experiments.studies.sweep --num-envs 4 --agent.hidden 32 --agent.batch-size 64 \
         --agent.buffer-size 20000 --total-env-steps 4000 --iters-per-chunk 250 \
         --learning-starts 500 --eval-pairs 8
 """
@@ -77,7 +77,7 @@ Repeated = Annotated[tuple[str, ...], tyro.conf.UseAppendAction]
 
 @dataclass(frozen=True)
 class SweepArgs:
-    """Options of ``python -m experiments.sweep``."""
+    """Options of ``python -m experiments.studies.sweep``."""
 
     train: Train = field(default_factory=lambda: config_lib.preset("cpu"))
     """The config every agent trains with, before its variant (the train command's options)."""
@@ -109,7 +109,7 @@ class SweepArgs:
     pair_detail: bool = False
     """With --final-pairs, also write OUT.pairs.npz: for every held-out chunk and agent, each
     pair's final error, time of arrival within the threshold and wrist speed at the end
-    (what ``python -m experiments.failure_modes --flips OUT`` reads)."""
+    (what ``python -m experiments.studies.failure_modes --flips OUT`` reads)."""
     save_policies: str | None = None
     """At the end, write each agent's policy as SAVE_POLICIES/agentNNN, a run directory that
     ``python -m bgcb_jax.eval`` evaluates."""
@@ -348,7 +348,7 @@ def write(out: str, rows: list[dict], info: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
-    args = parse(SweepArgs, argv, "python -m experiments.sweep", __doc__, preset="cpu")
+    args = parse(SweepArgs, argv, "python -m experiments.studies.sweep", __doc__, preset="cpu")
     cfg = args.train
     if cfg.eval_pairs < 1:
         raise ConfigError(f"eval_pairs: got {cfg.eval_pairs}; allowed: ≥ 1 (the table is the "
@@ -390,7 +390,8 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     result: dict = {}
 
     ends: list[float] = []
-    command = "python -m experiments.sweep " + " ".join(sys.argv[1:] if argv is None else argv)
+    args_used = sys.argv[1:] if argv is None else argv
+    command = "python -m experiments.studies.sweep " + " ".join(args_used)
 
     def record(c, state, m, run_s) -> None:
         per_chunk.append(m)

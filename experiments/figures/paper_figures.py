@@ -1,8 +1,8 @@
 """The paper's Figs. 6–11 from saved results and a published policy, and our numbers beside the
 paper's.
 
-    python -m experiments.paper_figures            # or: python experiments/paper_figures.py
-    python -m experiments.paper_figures --out-dir /tmp/figs --table /tmp/figs/table.md
+    python -m experiments.figures.paper_figures
+    python -m experiments.figures.paper_figures --out-dir /tmp/figs --table /tmp/figs/table.md
 
 Nothing is trained, and only Fig. 8 evaluates: it draws the 20-pair episodes of a published
 policy (``--trajectories RUN_DIR``, default the G3 policy), run here on the eval command's 20
@@ -10,10 +10,11 @@ pairs. Every other figure is drawn from result files, named by options whose def
 committed results in ``experiments/results/``. A curve source is
 ``LABEL=PATH`` or ``LABEL=PATH#VARIANT``, PATH one of
 
-- a sweep's OUT.json (``python -m experiments.sweep``): every row of VARIANT (every row without
+- a sweep's OUT.json (``python -m experiments.studies.sweep``): every row of VARIANT (every row
+  without
   ``#``) is one seed; x is the sweep's environment steps per agent;
 - a run directory or its ``metrics.jsonl`` (``python -m bgcb_jax.train``): one seed;
-- a ``python -m experiments.time_to_accuracy`` output: its held-out-pair error against
+- a ``python -m experiments.baselines.time_to_accuracy`` output: its held-out-pair error against
   environment steps, one seed;
 - a baselines file: JSON whose ``rows`` each carry ``method`` (or ``variant``), ``seed`` and
   ``curves`` with ``env_steps`` and any of ``episode_return`` and ``eval_error_mm``; without
@@ -23,34 +24,23 @@ Sources with the same label pool their seeds: the figure draws their mean with a
 standard deviation band over seeds (each seed interpolated onto the first one's steps, up to
 the shortest), or the one line of a single seed; the legend gives the count. A source whose
 file is missing is skipped with a printed note, and a figure with no source left is skipped
-the same way (exit status 0): the baselines figure waits for ``experiments/baselines.py``'s
-output. Fig. 11's bars read ``python -m experiments.robustness`` outputs and ``python -m
+the same way (exit status 0): the baselines figure waits for ``experiments/baselines/run.py``'s
+output. Fig. 11's bars read ``python -m experiments.studies.robustness`` outputs and ``python -m
 bgcb_jax.eval --noise`` results, the accuracy table ``python -m bgcb_jax.eval`` results; an
 evaluation is given as ``LABEL=PATH``, and files of the same label are pooled over seeds.
 
 Outputs: ``OUT_DIR/paper_fig{6,7,8,9,10,11}.png`` and the markdown ``--table`` with the inputs
 used, the 20-pair accuracy and the noise table beside the paper's numbers. Fig. 11's paths
-are ``python -m experiments.robustness --plot``'s, linked when present.
+are ``python -m experiments.studies.robustness --plot``'s, linked when present.
 """
 
 from __future__ import annotations
-
-import sys
-from pathlib import Path
-
-if not __package__:  # run as a file: the folder is the package ``experiments`` (no path edit)
-    import importlib.util
-
-    _spec = importlib.util.spec_from_file_location(
-        "experiments", Path(__file__).with_name("__init__.py"),
-        submodule_search_locations=[str(Path(__file__).parent)])
-    sys.modules["experiments"] = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(sys.modules["experiments"])
 
 import json  # noqa: E402
 import math  # noqa: E402
 import os  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
+from pathlib import Path
 
 import matplotlib  # noqa: E402
 
@@ -60,7 +50,7 @@ import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
 from experiments.common import cli, parse  # noqa: E402
-from experiments.plot_curves import _steps_fmt, load_run  # noqa: E402
+from experiments.figures.plot_curves import _steps_fmt, load_run  # noqa: E402
 
 R = "experiments/results/"
 PAPER_20_PAIRS = (2.147, 0.176)  # mean ± std final error in mm, 20 pairs (section 4.2, Fig. 8)
@@ -73,7 +63,7 @@ H_ACTIONS = 9  # |A| of the arm: H* = |A| ln 2 − ρ(|A| ln 2 + |A|) (eq 26)
 
 @dataclass(frozen=True)
 class PaperFiguresArgs:
-    """Options of ``python -m experiments.paper_figures``."""
+    """Options of ``python -m experiments.figures.paper_figures``."""
 
     curves: tuple[str, ...] = (
         "full model, S4-GPU=" + R + "study_gpu_cpushape.json#base",)
@@ -104,7 +94,7 @@ class PaperFiguresArgs:
         *("cpu preset, P9-P13=" + R + "cpu_nstep3_2026-12-18/" + f for f in (
             "p9_noise200.eval.json", "p10_noise200.eval.json", "seed2.eval.json",
             "seed3.eval.json", "seed4.eval.json")))
-    """Fig. 11's bars and the noise table: ``python -m experiments.robustness`` outputs, and
+    """Fig. 11's bars and the noise table: ``python -m experiments.studies.robustness`` outputs, and
     ``LABEL=PATH`` to ``python -m bgcb_jax.eval --noise`` results (one a seed)."""
     accuracy: tuple[str, ...] = (
         *("cpu preset, P9-P13=" + R + f for f in (
@@ -121,7 +111,8 @@ class PaperFiguresArgs:
     """Fig. 8: a run directory (or a checkpoint step) whose policy's 20-pair episodes are drawn;
     left out with a note when missing."""
     paths_figure: str = "docs/robustness_trajectories.png"
-    """Fig. 11's wrist paths (``python -m experiments.robustness --plot``), linked when present."""
+    """Fig. 11's wrist paths (``python -m experiments.studies.robustness --plot``), linked when
+    present."""
     out_dir: str = "docs"
     """Where the PNGs go."""
     table: str = "docs/paper_figures.md"
@@ -216,7 +207,7 @@ def pooled(specs) -> dict[str, list[dict]]:
 def band(seeds: list[dict], key: str, k: int = 1):
     """(x, mean, std, n) over the seeds that have ``key``: each seed's finite points
     interpolated onto the first seed's steps up to the shortest seed's last step."""
-    from experiments.plot_curves import smooth
+    from experiments.figures.plot_curves import smooth
 
     have = [s for s in seeds if key in s and np.isfinite(s[key]).any()]
     if not have:
@@ -307,7 +298,8 @@ def _hardware(hw: dict) -> str:
 def noise_rows(specs) -> list[dict]:
     """The rows of Fig. 11 and the noise table, from two kinds of input:
 
-    - a ``python -m experiments.robustness`` output: a row per policy, reading and window, each
+    - a ``python -m experiments.studies.robustness`` output: a row per policy, reading and
+      window, each
       level's mean error and its spread pooled over the noise seeds (pairs × draws);
     - ``LABEL=PATH`` to a ``python -m bgcb_jax.eval --noise`` results.json, one file a seed:
       files of one label pool into one row (:func:`_seed_noise_row`)."""
@@ -429,7 +421,7 @@ def table(acc, noise, used: dict, figures: list[str], path: Path,
     lines = [
         "# The paper's figures from our results",
         "",
-        "Written by `python -m experiments.paper_figures` from saved results (nothing is "
+        "Written by `python -m experiments.figures.paper_figures` from saved results (nothing is "
         "trained or evaluated there); regenerate with the same command.",
         "",
         "## Accuracy (paper section 4.2, Fig. 8)",
@@ -512,7 +504,7 @@ def _present(specs) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    args = parse(PaperFiguresArgs, argv, "python -m experiments.paper_figures", __doc__)
+    args = parse(PaperFiguresArgs, argv, "python -m experiments.figures.paper_figures", __doc__)
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     k = args.smooth
@@ -550,7 +542,8 @@ def main(argv: list[str] | None = None) -> dict:
                for what, groups in (("Figs. 6 and 7", curves), ("Fig. 9", baselines),
                                     ("Fig. 10", ablation))}
     notes = ["Fig. 9's errors are on each source's own evaluation pairs: the held-out 100 "
-             "pairs of `python -m experiments.time_to_accuracy` for its outputs, the log pairs "
+             "pairs of `python -m experiments.baselines.time_to_accuracy` for its outputs, "
+             "the log pairs "
              "of the run or sweep otherwise."]
     if any(x.get("h_star_from_rho") for seeds in curves.values() for x in seeds):
         notes.append("Fig. 7's H* for a sweep that did not log it is eq 26 of its logged ρ.")

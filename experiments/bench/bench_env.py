@@ -16,8 +16,8 @@ Each configuration is timed ``--reps`` times, the two backends' repetitions inte
 both see the same machine load; the table gives the best and the median, and the header the
 load average (other processes on a small machine move these numbers a lot).
 
-    python -m experiments.bench_env                      # CPU sizes (GPU sizes on a GPU)
-    python -m experiments.bench_env --sizes 1 64 --steps 200 --out results.json
+    python -m experiments.bench.bench_env                      # CPU sizes (GPU sizes on a GPU)
+    python -m experiments.bench.bench_env --sizes 1 64 --steps 200 --out results.json
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ GPU_SIZES = (1024, 4096, 16384, 65536)
 
 @dataclass(frozen=True)
 class BenchEnvArgs:
-    """Options of ``python -m experiments.bench_env``."""
+    """Options of ``python -m experiments.bench.bench_env``."""
 
     sizes: tuple[int, ...] | None = None
     """Batch sizes N (default: the CPU sizes, or the GPU sizes on a GPU)."""
@@ -107,7 +107,7 @@ def table(rows: list[dict], hw: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
-    args = parse(BenchEnvArgs, argv, "python -m experiments.bench_env", __doc__)
+    args = parse(BenchEnvArgs, argv, "python -m experiments.bench.bench_env", __doc__)
     hw = hardware()
     if args.sizes is None:
         sizes = list(GPU_SIZES) if hw["jax_platform"] == "gpu" else list(CPU_SIZES)

@@ -12,8 +12,8 @@ If ``timing.jsonl`` sits beside the metrics, the legend gives each run's wall-cl
 A RUN is a run directory (holding ``metrics.jsonl``) or a metrics file itself; for a file
 named ``metricsX.jsonl`` the timing is read from ``timingX.jsonl`` beside it.
 
-    python -m experiments.plot_curves runs/probe2 runs/cpu-probe --out curves.png
-    python -m experiments.plot_curves A/metrics.jsonl B/metrics.jsonl --labels paper scaled
+    python -m experiments.figures.plot_curves runs/probe2 runs/cpu-probe --out curves.png
+    python -m experiments.figures.plot_curves A/metrics.jsonl B/metrics.jsonl --labels paper scaled
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from experiments.common import at_least_one, cli, parse  # noqa: E402
 
 @dataclass(frozen=True)
 class PlotCurvesArgs:
-    """Options of ``python -m experiments.plot_curves``."""
+    """Options of ``python -m experiments.figures.plot_curves``."""
 
     runs: tyro.conf.Positional[tuple[str, ...]]
     """Run directories or metrics .jsonl files."""
@@ -207,7 +207,7 @@ def plot(runs: list[dict], out: str, title: str | None = None, threshold_mm: flo
 
 
 def main(argv: list[str] | None = None) -> None:
-    args = parse(PlotCurvesArgs, argv, "python -m experiments.plot_curves", __doc__)
+    args = parse(PlotCurvesArgs, argv, "python -m experiments.figures.plot_curves", __doc__)
     at_least_one("runs", args.runs)
     if args.labels is not None and len(args.labels) != len(args.runs):
         raise ConfigError(f"labels: got {len(args.labels)} labels; allowed: one per run "

@@ -30,6 +30,12 @@ from bgcb_jax.config import ConfigError, TrainConfig
 
 T = TypeVar("T")
 
+HELD_OUT_SEED = 777
+"""Seed of the held-out pairs the time-to-accuracy and baseline scripts score: neither a training
+seed nor ``evaluation.EVAL_SEED``."""
+THRESHOLDS_MM = (10.0, 5.0, 3.0)
+"""Errors at which time to accuracy is read."""
+
 Train = Annotated[TrainConfig, tyro.conf.arg(name="")]
 """A script's training config: its options are TrainConfig's own, without a prefix."""
 

@@ -8,9 +8,10 @@ lie (relative to the circle, in radii: x forward, y up), how far the path rises,
 median distance to the target along the episode; then the failure rates by the start's and
 the target's angular sector around the circle's centre.
 
-    python -m experiments.failure_modes experiments/results/p5_run --out p5_failures.json
+    python -m experiments.studies.failure_modes experiments/results/p5_run --out p5_failures.json
 
-``--flips OUT`` reads instead what ``python -m experiments.sweep --final-pairs N --pair-detail
+``--flips OUT`` reads instead what
+``python -m experiments.studies.sweep --final-pairs N --pair-detail
 --out OUT`` wrote (OUT.json and OUT.pairs.npz: every agent's per-pair results after each of
 its last chunks) and reports the pairs that flip between success and failure from one chunk
 to the next: how many, how far apart and in which direction their start and target lie, when
@@ -18,7 +19,7 @@ the wrist arrives within the threshold and how fast it still moves at the end, a
 pairs that always succeed or always fail; and whether the same pairs flip for every seed
 (their overlap against the overlap of independent draws of the same sizes).
 
-    python -m experiments.failure_modes --flips sweep_results
+    python -m experiments.studies.failure_modes --flips sweep_results
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ TIMES = (0, 50, 100, 200, 300, 400, 500)
 
 @dataclass(frozen=True)
 class FailureModesArgs:
-    """Options of ``python -m experiments.failure_modes``."""
+    """Options of ``python -m experiments.studies.failure_modes``."""
 
     run: tyro.conf.Positional[str | None] = None
     """A run directory (its newest checkpoint) or RUN/checkpoints/STEP."""
@@ -226,7 +227,7 @@ def flip_report(out: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    args = parse(FailureModesArgs, argv, "python -m experiments.failure_modes", __doc__)
+    args = parse(FailureModesArgs, argv, "python -m experiments.studies.failure_modes", __doc__)
     if (args.run is None) == (args.flips is None):
         raise ConfigError(f"run / flips: got run={args.run!r}, flips={args.flips!r}; allowed: "
                           "exactly one of a run directory and --flips SWEEP_OUT")

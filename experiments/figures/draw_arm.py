@@ -7,8 +7,8 @@ ten_wrapnum[i]]`` (sites and the tangent points on the wrapping cylinders; ``wra
 for a site and the geom id for a tangent point), and the wrapping cylinders are drawn as
 circles at their geom position. The task circle O and its centre P0 are drawn dashed.
 
-    python -m experiments.draw_arm                      # writes docs/arm9.png
-    python -m experiments.draw_arm --poses -10,90 10,50 -26,125 --out /tmp/arm.png
+    python -m experiments.figures.draw_arm                      # writes docs/arm9.png
+    python -m experiments.figures.draw_arm --poses -10,90 10,50 -26,125 --out /tmp/arm.png
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from bgcb_jax.config import EnvConfig  # noqa: E402
 from bgcb_jax.env import load_arm  # noqa: E402
 from experiments.common import cli, parse  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 # Extensors blue, elbow flexors red/orange, deltoids purple/teal, brachioradialis gold.
 COLORS = {
     "TRIlong": "#1f3b99", "TRIlat": "#3b6fd6", "TRImed": "#74a7f2",
@@ -86,7 +86,7 @@ def draw_pose(ax, cfg: EnvConfig, q_deg: tuple[float, float], label_muscles: boo
 
 @dataclass(frozen=True)
 class DrawArmArgs:
-    """Options of ``python -m experiments.draw_arm``."""
+    """Options of ``python -m experiments.figures.draw_arm``."""
 
     poses: tuple[str, ...] = ("-10,90", "10,50")
     """``shoulder,elbow`` in degrees, one panel each."""
@@ -97,7 +97,7 @@ class DrawArmArgs:
 
 
 def main(argv: list[str] | None = None) -> Path:
-    args = parse(DrawArmArgs, argv, "python -m experiments.draw_arm", __doc__)
+    args = parse(DrawArmArgs, argv, "python -m experiments.figures.draw_arm", __doc__)
     cfg = EnvConfig()
     poses = [tuple(float(v) for v in s.split(",")) for s in args.poses]
 

@@ -1,7 +1,7 @@
 """The paper's noise-robustness protocol (Fig. 11) for one or more policies, every reading.
 
 Each RUN is a run directory of ``python -m bgcb_jax.train`` (its newest checkpoint that
-restores), a policy directory of ``python -m experiments.sweep --save-policies DIR``
+restores), a policy directory of ``python -m experiments.studies.sweep --save-policies DIR``
 (``DIR/agentNNN``) or a step folder ``RUN/checkpoints/STEP``. Every policy is scored on the
 eval command's ``--pairs`` pairs (the fixed evaluation seed) at every level x of ``--sigmas``,
 under every reading of the paper's N(0, x) in ``--readings`` and every burst placement in
@@ -19,7 +19,8 @@ seed, one panel per x, the part of each path under the burst in red. Two program
 compiled per task and number of pairs: the noise-free one and one for every level, reading
 and window.
 
-    python -m experiments.robustness experiments/results/p7_run experiments/results/g3_run \\
+    python -m experiments.studies.robustness experiments/results/p7_run \\
+        experiments/results/g3_run \\
         --pairs 20 --out robustness.json --plot docs/robustness_trajectories.png
 """
 
@@ -56,7 +57,7 @@ PAPER_STD_MM = (0.123, 0.014, 0.818, 0.144, 2.295, 2.347)
 
 @dataclass(frozen=True)
 class RobustnessArgs:
-    """Options of ``python -m experiments.robustness``."""
+    """Options of ``python -m experiments.studies.robustness``."""
 
     runs: tyro.conf.Positional[tuple[str, ...]]
     """Run directories, ``--save-policies`` agent directories or checkpoint step folders."""
@@ -235,7 +236,7 @@ def plot_trajectories(raw: dict, starts, targets, env, out: str, k: int, title: 
 
 
 def main(argv: list[str] | None = None) -> dict:
-    args = parse(RobustnessArgs, argv, "python -m experiments.robustness", __doc__)
+    args = parse(RobustnessArgs, argv, "python -m experiments.studies.robustness", __doc__)
     check(args)
     t0 = time.perf_counter()
     result = {"hardware": hardware(), "pairs": args.pairs, "eval_seed": EVAL_SEED,

@@ -5,8 +5,8 @@ bgcb_jax.eval --video`` does), then renders the first one at 10 ms per frame sev
 and reports min and median ms per frame: whole frames (MuJoCo scene, markers, text) with and
 without MuJoCo's shadow pass, and the text overlay alone.
 
-    python -m experiments.bench_render                       # 320x240, g3_run
-    MUJOCO_GL=egl python -m experiments.bench_render --width 640 --height 480 --out r.json
+    python -m experiments.bench.bench_render                       # 320x240, g3_run
+    MUJOCO_GL=egl python -m experiments.bench.bench_render --width 640 --height 480 --out r.json
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from bgcb_jax.env import render
 from bgcb_jax.eval import evaluate_checkpoint
 from experiments import common
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _per_frame(fn, n: int, repeats: int) -> list[float]:
@@ -50,7 +50,7 @@ class Args:
 
 
 def main(argv=None) -> dict:
-    args = common.parse(Args, argv, "python -m experiments.bench_render",
+    args = common.parse(Args, argv, "python -m experiments.bench.bench_render",
                         __doc__.split("\n")[0])
 
     _, paths = evaluate_checkpoint(args.run, pairs=(2,), record_states=True)

@@ -28,12 +28,12 @@ budget or the last threshold. Every option of ``python -m bgcb_jax.train`` sets 
 (``--preset``, ``--num-envs``, ``--agent.lr-actor``, ...); ``--total-env-steps`` does not
 bound the run, the budget does.
 
-    python -m experiments.time_to_accuracy --preset gpu --budget-s 600 --run-dir runs/gpu
-    python -m experiments.time_to_accuracy --preset cpu --budget-s 1800 --out tta_cpu.json
-    python -m experiments.time_to_accuracy --system sb3 --budget-s 1800 --out tta_sb3.json
-    python -m experiments.time_to_accuracy --system sb3 --sb3-preset cpu --budget-s 2400 \
+    python -m experiments.baselines.time_to_accuracy --preset gpu --budget-s 600 --run-dir runs/gpu
+    python -m experiments.baselines.time_to_accuracy --preset cpu --budget-s 1800 --out tta_cpu.json
+    python -m experiments.baselines.time_to_accuracy --system sb3 --budget-s 1800 --out tta_sb3.json
+    python -m experiments.baselines.time_to_accuracy --system sb3 --sb3-preset cpu --budget-s 2400 \
         --sb3-eval-every 100000 --out tta_sb3_cpu_settings.json
-    python -m experiments.time_to_accuracy --score-run runs/gpu --out tta_gpu.json
+    python -m experiments.baselines.time_to_accuracy --score-run runs/gpu --out tta_gpu.json
 """
 
 from __future__ import annotations
@@ -53,15 +53,22 @@ from bgcb_jax.env import make_env
 from bgcb_jax.training import checkpoint, runner
 from bgcb_jax.training.evaluation import eval_pairs, evaluate
 from bgcb_jax.training.learner import init_state, make_chunk
-from experiments.common import Train, cli, cpu_name, hardware, parse, sb3_sac, sb3_settings
-
-HELD_OUT_SEED = 777  # neither the training seed nor evaluation.EVAL_SEED
-THRESHOLDS_MM = (10.0, 5.0, 3.0)
+from experiments.common import (
+    HELD_OUT_SEED,
+    THRESHOLDS_MM,
+    Train,
+    cli,
+    cpu_name,
+    hardware,
+    parse,
+    sb3_sac,
+    sb3_settings,
+)
 
 
 @dataclass(frozen=True)
 class TimeToAccuracyArgs:
-    """Options of ``python -m experiments.time_to_accuracy``."""
+    """Options of ``python -m experiments.baselines.time_to_accuracy``."""
 
     train: Train = field(default_factory=lambda: config_lib.preset("cpu"))
     """The config trained (``--system bgcb``; the train command's options)."""
@@ -229,7 +236,8 @@ def run_sb3(preset: str, budget_s: float, pairs: int, eval_every: int, seed: int
 
 
 def main(argv: list[str] | None = None) -> dict:
-    args = parse(TimeToAccuracyArgs, argv, "python -m experiments.time_to_accuracy", __doc__,
+    args = parse(TimeToAccuracyArgs, argv, "python -m experiments.baselines.time_to_accuracy",
+                 __doc__,
                  preset="cpu")
     taken = checkpoint.all_steps(args.run_dir) if args.run_dir is not None else []
     if taken:

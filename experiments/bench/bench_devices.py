@@ -13,9 +13,9 @@ Every option of ``python -m bgcb_jax.train`` sets the config (``--preset``, ``--
 ``--iters-per-chunk``, ``--seed``, ...) but its budget: ``--chunks`` sets ``total_env_steps``
 and ``checkpoint_every``.
 
-    python -m experiments.bench_devices --preset gpu --chunks 30 --out bench_devices
+    python -m experiments.bench.bench_devices --preset gpu --chunks 30 --out bench_devices
     XLA_FLAGS=--xla_force_host_platform_device_count=2 JAX_PLATFORMS=cpu \\
-        python -m experiments.bench_devices --preset cpu --num-envs 16 --chunks 3 \\
+        python -m experiments.bench.bench_devices --preset cpu --num-envs 16 --chunks 3 \\
         --iters-per-chunk 100 --learning-starts 64
 """
 
@@ -38,7 +38,7 @@ from experiments.common import Train, cli, hardware, parse
 
 @dataclass(frozen=True)
 class BenchDevicesArgs:
-    """Options of ``python -m experiments.bench_devices``."""
+    """Options of ``python -m experiments.bench.bench_devices``."""
 
     train: Train = field(default_factory=lambda: config_lib.preset("gpu"))
     """The config every run trains (the train command's options; the budget is --chunks)."""
@@ -81,7 +81,7 @@ def curve_gap(a: list, b: list) -> float:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    a = parse(BenchDevicesArgs, argv, "python -m experiments.bench_devices", __doc__,
+    a = parse(BenchDevicesArgs, argv, "python -m experiments.bench.bench_devices", __doc__,
               preset="gpu")
     cfg = a.train
     cfg = dataclasses.replace(cfg, total_env_steps=a.chunks * cfg.iters_per_chunk

@@ -9,8 +9,8 @@ compile or cache read, one chunk, evaluation and checkpoint):
 - "first" starts: each with an empty compilation cache (``--compile-cache`` to a fresh dir);
 - "second" starts: each with the cache the first starts filled.
 
-    python -m experiments.bench_startup                      # 3 starts of each
-    python -m experiments.bench_startup --starts 5 --out experiments/results/startup_cpu.json
+    python -m experiments.bench.bench_startup                      # 3 starts of each
+    python -m experiments.bench.bench_startup --starts 5 --out experiments/results/startup_cpu.json
 
 Prints a table and writes JSON (min and median of each, every start, hardware, load).
 """
@@ -30,7 +30,7 @@ from pathlib import Path
 
 from experiments import common
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 RUN_ARGS = ["--preset", "cpu", "--iters-per-chunk", "50", "--total-env-steps", "1600",
             "--learning-starts", "200", "--checkpoint-every", "1",
             "--agent.buffer-size", "50000", "--agent.recent-size", "10000"]
@@ -67,7 +67,7 @@ class Args:
 
 
 def main(argv=None) -> dict:
-    args = common.parse(Args, argv, "python -m experiments.bench_startup",
+    args = common.parse(Args, argv, "python -m experiments.bench.bench_startup",
                         __doc__.split("\n")[0])
 
     with tempfile.TemporaryDirectory(prefix="bench_startup_") as tmp:

@@ -1,11 +1,12 @@
-"""Learning curves of every agent of a sweep (``experiments.sweep``'s OUT.json).
+"""Learning curves of every agent of a sweep (``experiments.studies.sweep``'s OUT.json).
 
 Five panels against environment steps per agent: mean and median final error on the fixed
 evaluation pairs (log scale, 3 mm line), success rate, critic loss (log scale), α. One colour
 per variant (and file, when several sweeps are given), one line style per seed.
 
-    python -m experiments.plot_sweep experiments/results/study_cpu_bonus.json --out curves.png
-    python -m experiments.plot_sweep A.json B.json --x updates --out curves.png
+    python -m experiments.figures.plot_sweep experiments/results/study_cpu_bonus.json \\
+        --out curves.png
+    python -m experiments.figures.plot_sweep A.json B.json --x updates --out curves.png
 """
 
 from __future__ import annotations
@@ -34,10 +35,10 @@ STYLES = ("-", "--", ":", "-.")
 
 @dataclass(frozen=True)
 class PlotSweepArgs:
-    """Options of ``python -m experiments.plot_sweep``."""
+    """Options of ``python -m experiments.figures.plot_sweep``."""
 
     sweep_json: tyro.conf.Positional[tuple[str, ...]]
-    """OUT.json files written by ``python -m experiments.sweep``."""
+    """OUT.json files written by ``python -m experiments.studies.sweep``."""
     out: str = "sweep_curves.png"
     """Output image."""
     title: str | None = None
@@ -93,7 +94,7 @@ def plot(paths: list[str], out: str, title: str | None = None, x: str = "env_ste
 
 
 def main(argv: list[str] | None = None) -> None:
-    args = parse(PlotSweepArgs, argv, "python -m experiments.plot_sweep", __doc__)
+    args = parse(PlotSweepArgs, argv, "python -m experiments.figures.plot_sweep", __doc__)
     at_least_one("sweep_json", args.sweep_json)
     plot(list(args.sweep_json), args.out, args.title, args.x)
 

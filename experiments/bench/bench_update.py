@@ -1,23 +1,23 @@
 """Where one learner update's time goes on a GPU, and what XLA's command buffers save.
 
-Each case runs ``python -m experiments.bench_train`` in a child process (XLA reads its flags
+Each case runs ``python -m experiments.bench.bench_train`` in a child process (XLA reads its flags
 once, at start-up, so each flag set needs its own process) on the same learner: by default
 the ``gpu`` preset's small agent (N = 16 environments, 64 units, batch 256), every iteration
 updating. A case sets the updates per iteration n_g, parts of the update switched off, and
 ``XLA_FLAGS``. The per-update cost is the slope of the time per iteration over n_g (iterations
 step the environments once, then run n_g updates), so the environment step's share falls out.
 Every row also carries the launches the compiled chunk makes per iteration and per update,
-counted from its optimised HLO (:mod:`experiments.hlo_kernels`). The ``base`` case with
+counted from its optimised HLO (:mod:`experiments.bench.hlo_kernels`). The ``base`` case with
 n_g = 2 is the ``gpu`` preset's own learner: the baseline every other row is read against,
 measured in the same run. The ``nstep3`` cases train on 3-step transitions (``--agent.n-step
 3``, design.md §12): what that precision lever costs per iteration and per update. The
 ``eigen1`` cases, for a CPU, keep XLA's matrix products on one thread
 (``--xla_cpu_multi_thread_eigen=false``).
 
-    python -m experiments.bench_update --cases base base8 nstep3 nstep3_8   # also on a CPU
-    python -m experiments.bench_update --out bench_update.json
-    python -m experiments.bench_update --cases base base8 cmdbuf8 --reps 5
-    python -m experiments.bench_update --cases base base8 --baseline-ref 0fee37d
+    python -m experiments.bench.bench_update --cases base base8 nstep3 nstep3_8   # also on a CPU
+    python -m experiments.bench.bench_update --out bench_update.json
+    python -m experiments.bench.bench_update --cases base base8 cmdbuf8 --reps 5
+    python -m experiments.bench.bench_update --cases base base8 --baseline-ref 0fee37d
 
 ``--baseline-ref REV`` measures the same cases on the code of a git revision (exported with
 ``git archive`` into a temporary folder) in the same run, each case of the revision right
@@ -58,7 +58,7 @@ CASES: dict[str, tuple[str, tuple[str, ...]]] = {
 
 @dataclass(frozen=True)
 class BenchUpdateArgs:
-    """Options of ``python -m experiments.bench_update``."""
+    """Options of ``python -m experiments.bench.bench_update``."""
 
     cases: tuple[str, ...] = tuple(CASES)
     """Cases to run, each in its own process (default: all)."""
@@ -78,7 +78,7 @@ class BenchUpdateArgs:
     """Also run every case on this git revision's code, alternating with this tree's."""
 
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def export_revision(ref: str, dest: Path) -> str:
@@ -87,8 +87,9 @@ def export_revision(ref: str, dest: Path) -> str:
         sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", f"{ref}^{{commit}}"],
                              capture_output=True, text=True, check=True).stdout.strip()
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", sha, "bgcb_jax", "assets",
-                                  "experiments/__init__.py", "experiments/bench_train.py",
-                                  "experiments/common.py", "experiments/hlo_kernels.py"],
+                                  "experiments/__init__.py", "experiments/bench/bench_train.py",
+                                  "experiments/common/__init__.py",
+                                  "experiments/bench/hlo_kernels.py"],
                                  capture_output=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError) as e:
         raise ConfigError(f"baseline_ref: got {ref!r}; allowed: a git revision of {ROOT} "
@@ -106,7 +107,7 @@ def run_case(name: str, args: BenchUpdateArgs, root: Path = ROOT) -> dict:
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(root), env.get("PYTHONPATH")) if p)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "row.json"
-        cmd = [sys.executable, "-m", "experiments.bench_train", "--preset", args.preset,
+        cmd = [sys.executable, "-m", "experiments.bench.bench_train", "--preset", args.preset,
                "--sizes", str(args.num_envs), "--iters-per-chunk", str(args.iters),
                "--reps", str(args.reps), "--no-c", "--no-sb3", "--out", str(out), *opts]
         try:
@@ -163,7 +164,7 @@ def table(rows: list[dict], slope: dict, hw: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    args = parse(BenchUpdateArgs, argv, "python -m experiments.bench_update", __doc__)
+    args = parse(BenchUpdateArgs, argv, "python -m experiments.bench.bench_update", __doc__)
     bad = [c for c in args.cases if c not in CASES]
     if bad or not args.cases:
         raise ConfigError(f"cases: got {list(args.cases)}; allowed: one or more of "

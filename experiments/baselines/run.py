@@ -5,7 +5,7 @@ The task runs through :mod:`bgcb_jax.env.brax_env` (the task's own step, observa
 reward; fresh start and target every episode). ``--task-variant paper`` is the ``paper``
 preset's task (raw observations, bonus 1000); ``departures`` the ``gpu`` preset's (scaled
 observations, bonus 10; docs/design.md §10). Each seed is one call of Brax's ``train``
-(:func:`experiments.ddpg.train` for DDPG, called the same way):
+(:func:`experiments.baselines.ddpg.train` for DDPG, called the same way):
 
 - PPO (Table 3): 2 × 256 policy and value networks, Adam 3e-4, γ 0.99, GAE λ 0.95, 10 epochs
   over each rollout, clip 0.2, minibatches of 256 transitions (``--ppo.minibatch-size``: Brax's
@@ -15,18 +15,19 @@ observations, bonus 10; docs/design.md §10). Each seed is one call of Brax's ``
   paper's −9: Brax has no option for it. Its α learning rate is 3e-4, as the paper's.
 - DDPG (Table 2): 2 × 256 networks (ReLU), Adam 3e-4 for actor and critic, γ 0.99, τ 0.005,
   exploration noise N(0, 0.1²) on the action clipped to [−1, 1], replay of 10⁶, batch 256
-  (``experiments.ddpg``: Brax has none).
+  (``experiments.baselines.ddpg``: Brax has none).
 
 Every ``--num-evals`` evaluations Brax's evaluator runs the deterministic policy on the
-``--pairs`` held-out pairs of ``experiments.time_to_accuracy`` (seed 777); the mean final error
+``--pairs`` held-out pairs of ``experiments.baselines.time_to_accuracy`` (seed 777); the mean
+final error
 of each gives the curve and the wall-clock to 10, 5 and 3 mm (clock started before the first
 compile, evaluation inside it). The final policy is scored on the 20- and 1000-pair protocols
 of ``python -m bgcb_jax.eval`` (:func:`bgcb_jax.training.evaluation.evaluate_policy`).
 
-    python -m experiments.baselines --algo ppo --task-variant departures --out ppo.json
-    python -m experiments.baselines --algo sac --seeds 0 1 --total-env-steps 2_000_000
-    python -m experiments.baselines --algo ddpg --task-variant departures --out ddpg.json
-    python -m experiments.baselines --algo ppo --total-env-steps 40_000 --ppo.num-envs 32 \
+    python -m experiments.baselines.run --algo ppo --task-variant departures --out ppo.json
+    python -m experiments.baselines.run --algo sac --seeds 0 1 --total-env-steps 2_000_000
+    python -m experiments.baselines.run --algo ddpg --task-variant departures --out ddpg.json
+    python -m experiments.baselines.run --algo ppo --total-env-steps 40_000 --ppo.num-envs 32 \
         --pairs 16 --final-pairs 20 --num-evals 3
 """
 
@@ -44,8 +45,17 @@ from bgcb_jax.config import ConfigError, EnvConfig
 from bgcb_jax.env import make_env
 from bgcb_jax.env.brax_env import BraxArmReach, wrap
 from bgcb_jax.training.evaluation import eval_pairs, evaluate_policy, summary
-from experiments.common import at_least_one, cli, hardware, parse, report
-from experiments.time_to_accuracy import HELD_OUT_SEED, THRESHOLDS_MM, Clock
+from experiments.baselines.brax_compat import install
+from experiments.baselines.time_to_accuracy import Clock
+from experiments.common import (
+    HELD_OUT_SEED,
+    THRESHOLDS_MM,
+    at_least_one,
+    cli,
+    hardware,
+    parse,
+    report,
+)
 
 VARIANT_PRESET = {"paper": "paper", "departures": "gpu"}
 """The preset whose task (``EnvConfig``) each ``--task-variant`` trains on."""
@@ -105,7 +115,8 @@ class SACSettings(ReplaySettings):
 
 @dataclass(frozen=True)
 class DDPGSettings(ReplaySettings):
-    """DDPG's options (Table 2 where it gives them; experiments.ddpg); the targets of both the
+    """DDPG's options (Table 2 where it gives them; experiments.baselines.ddpg); the targets of
+    both the
     actor and the critic follow by ``tau``."""
 
     exploration_noise: float = 0.1
@@ -114,10 +125,10 @@ class DDPGSettings(ReplaySettings):
 
 @dataclass(frozen=True)
 class BaselinesArgs:
-    """Options of ``python -m experiments.baselines``."""
+    """Options of ``python -m experiments.baselines.run``."""
 
     algo: Literal["ppo", "sac", "ddpg"] = "ppo"
-    """Brax's PPO or SAC, or DDPG (experiments.ddpg, on Brax's building blocks)."""
+    """Brax's PPO or SAC, or DDPG (experiments.baselines.ddpg, on Brax's building blocks)."""
     task_variant: Literal["paper", "departures"] = "paper"
     """The task: the `paper` preset's (raw observations, bonus 1000) or the `gpu` preset's
     (env.obs_scaling on, bonus 10)."""
@@ -136,7 +147,8 @@ class BaselinesArgs:
     num_evals: int = 20
     """Evaluations on the held-out pairs over the run, the first before training."""
     pairs: int = 100
-    """Held-out pairs each evaluation scores (seed 777, as experiments.time_to_accuracy)."""
+    """Held-out pairs each evaluation scores (seed 777, as
+    experiments.baselines.time_to_accuracy)."""
     final_pairs: tuple[int, ...] = (20, 1000)
     """Protocols the final policy is scored on (pairs from bgcb_jax.eval's seed)."""
     ppo: PPOSettings = field(default_factory=PPOSettings)
@@ -203,7 +215,7 @@ def task_config(variant: str) -> EnvConfig:
 
 def brax_settings(a: BaselinesArgs) -> dict:
     """``train``'s keyword arguments (numbers and switches) for ``a.algo`` (Brax's, or
-    :func:`experiments.ddpg.train`'s)."""
+    :func:`experiments.baselines.ddpg.train`'s)."""
     common = {"num_timesteps": a.total_env_steps, "learning_rate": a.learning_rate,
               "discounting": a.gamma, "num_evals": a.num_evals, "num_eval_envs": a.pairs,
               "deterministic_eval": True, "reward_scaling": 1.0}
@@ -230,22 +242,10 @@ def _network_factory(a: BaselinesArgs):
         return functools.partial(networks.make_ppo_networks, policy_hidden_layer_sizes=sizes,
                                  value_hidden_layer_sizes=sizes)
     if a.algo == "ddpg":
-        from experiments import ddpg
+        from experiments.baselines import ddpg
         return functools.partial(ddpg.make_ddpg_networks, hidden_layer_sizes=sizes)
     from brax.training.agents.sac import networks
     return functools.partial(networks.make_sac_networks, hidden_layer_sizes=sizes)
-
-
-def brax_jax_compat() -> None:
-    """Brax 0.14.2 copies its train state to the devices with ``jax.device_put_replicated``,
-    which JAX 0.10 removed; where it is missing, give JAX flax's replacement
-    (``flax.jax_utils.replicate``: the same arguments, the same stacked, per-device result)."""
-    try:
-        jax.device_put_replicated  # noqa: B018
-    except AttributeError:
-        from flax import jax_utils
-
-        jax.device_put_replicated = jax_utils.replicate
 
 
 def _scalars(metrics: dict) -> dict:
@@ -259,13 +259,13 @@ def _scalars(metrics: dict) -> dict:
 
 def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
     """One training run and the final policy's scores on the held-out protocols."""
-    brax_jax_compat()
+    install()
     if a.algo == "ppo":
         from brax.training.agents.ppo.train import train
     elif a.algo == "sac":
         from brax.training.agents.sac.train import train
     else:
-        from experiments.ddpg import train
+        from experiments.baselines.ddpg import train
     held_out = eval_pairs(env, a.pairs, seed=HELD_OUT_SEED)
     clock = Clock(budget_s=float("inf"))
 
@@ -293,7 +293,7 @@ def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    a = validate(parse(BaselinesArgs, argv, "python -m experiments.baselines", __doc__))
+    a = validate(parse(BaselinesArgs, argv, "python -m experiments.baselines.run", __doc__))
     env_cfg = task_config(a.task_variant)
     env = make_env(env_cfg)
     runs = []

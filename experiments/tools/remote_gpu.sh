@@ -3,7 +3,7 @@
 # Python packages the project needs and the machine lacks (mujoco, mujoco-mjx, tyro,
 # tensorboardX and their own needs) are carried as wheels in .whl/ at the checkout's root.
 #
-#   experiments/remote_gpu.sh [-o DIR] [-n NAME] [-f PATH]... [-x PATTERN]... -- COMMAND [ARG]...
+#   experiments/tools/remote_gpu.sh [-o DIR] [-n NAME] [-f PATH]... [-x PATTERN]... -- COMMAND [ARG]...
 #
 #   -o DIR      where the outputs go (default: $OUT if set, else ./remote_out)
 #   -n NAME     base name of the two records below (default: run)
@@ -24,14 +24,14 @@
 # The wheels are fetched beforehand on a machine with network access (docs/results.md, "How
 # the experiments were run", gives the pip line). Example, the gpu preset's time to accuracy:
 #
-#   experiments/remote_gpu.sh -n tta_s1 -f /tmp/tta_s1.json -f /tmp/tta-run -x state -- \
-#     python3 -m experiments.time_to_accuracy --preset gpu --budget-s 300 --seed 1 \
+#   experiments/tools/remote_gpu.sh -n tta_s1 -f /tmp/tta_s1.json -f /tmp/tta-run -x state -- \
+#     python3 -m experiments.baselines.time_to_accuracy --preset gpu --budget-s 300 --seed 1 \
 #       --run-dir /tmp/tta-run --out /tmp/tta_s1.json
 set -uo pipefail
 
 usage() { sed -n '2,/^set /p' "$0" | sed '$d; s/^# \{0,1\}//' >&2; exit 2; }
 
-root=$(cd "$(dirname "$0")/.." && pwd)
+root=$(cd "$(dirname "$0")/../.." && pwd)
 dest=${OUT:-$root/remote_out}
 name=run
 keep=()

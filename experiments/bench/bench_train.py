@@ -27,8 +27,8 @@ In the same run, for reference:
   (``bgcb_jax/ArmReach-v0``, MuJoCo C, one environment): ``--sb3-starts`` random steps, then
   ``--sb3-steps`` learning steps, timed apart; torch on ``--sb3-threads`` threads (default 1).
 
-    python -m experiments.bench_train                  # CPU sizes, or GPU sizes on a GPU
-    python -m experiments.bench_train --sizes 1 16 --iters-per-chunk 20 --out bench_train.json
+    python -m experiments.bench.bench_train                  # CPU sizes, or GPU sizes on a GPU
+    python -m experiments.bench.bench_train --sizes 1 16 --iters-per-chunk 20 --out bench_train.json
 """
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
 from bgcb_jax.training.learner import init_state, make_chunk
 from bgcb_jax.training.runner import chunk_loop
+from experiments.bench.hlo_kernels import kernel_counts, loop_launches
 from experiments.common import Train, cli, hardware, parse, prepare_c, sb3_sac
-from experiments.hlo_kernels import kernel_counts, loop_launches
 
 CPU_SIZES = (1, 16, 256)
 GPU_SIZES = (256, 4096, 16384, 65536)
@@ -66,7 +66,7 @@ def bench_defaults(cfg: config_lib.TrainConfig) -> config_lib.TrainConfig:
 
 @dataclass(frozen=True)
 class BenchTrainArgs:
-    """Options of ``python -m experiments.bench_train``."""
+    """Options of ``python -m experiments.bench.bench_train``."""
 
     train: Train = field(default_factory=lambda: bench_defaults(config_lib.preset("paper")))
     """The learner timed (the train command's options; default the ``paper`` preset with
@@ -252,7 +252,7 @@ def table(rows: list[dict], hw: dict, note: str | None) -> str:
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
-    args = parse(BenchTrainArgs, argv, "python -m experiments.bench_train", __doc__,
+    args = parse(BenchTrainArgs, argv, "python -m experiments.bench.bench_train", __doc__,
                  preset="paper", adjust=bench_defaults)
     if args.reps < 1:
         raise ConfigError(f"reps: got {args.reps}; allowed: an integer ≥ 1")

@@ -1,10 +1,10 @@
 """Time-to-accuracy curves: mean final error on the held-out pairs against wall-clock.
 
-Reads ``experiments.time_to_accuracy``'s OUT.json files (a live run's curve, or the
+Reads ``experiments.baselines.time_to_accuracy``'s OUT.json files (a live run's curve, or the
 checkpoints of ``--score-run``) and draws them on one log-log axis with the 10, 5 and 3 mm
 thresholds; each file's label is its stem unless given as ``LABEL=PATH``.
 
-    python -m experiments.plot_tta "gpu H200=experiments/results/tta_gpu_h200_s0.json" \\
+    python -m experiments.figures.plot_tta "gpu H200=experiments/results/tta_gpu_h200_s0.json" \\
         "SB3 CPU=experiments/results/tta_sb3_cpu.json" --out docs/time_to_accuracy.png
 """
 
@@ -21,13 +21,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import tyro  # noqa: E402
 
 from bgcb_jax.config import ConfigError  # noqa: E402
-from experiments.common import at_least_one, cli, parse  # noqa: E402
-from experiments.time_to_accuracy import THRESHOLDS_MM  # noqa: E402
+from experiments.common import THRESHOLDS_MM, at_least_one, cli, parse  # noqa: E402
 
 
 @dataclass(frozen=True)
 class PlotTTAArgs:
-    """Options of ``python -m experiments.plot_tta``."""
+    """Options of ``python -m experiments.figures.plot_tta``."""
 
     files: tyro.conf.Positional[tuple[str, ...]]
     """``[LABEL=]PATH`` of each time_to_accuracy output drawn."""
@@ -69,7 +68,7 @@ def plot(specs: list[str], out: str, title: str | None = None) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    args = parse(PlotTTAArgs, argv, "python -m experiments.plot_tta", __doc__)
+    args = parse(PlotTTAArgs, argv, "python -m experiments.figures.plot_tta", __doc__)
     at_least_one("files", args.files)
     plot(list(args.files), args.out, args.title)
     print(f"wrote {args.out}")

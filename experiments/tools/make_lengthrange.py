@@ -3,7 +3,7 @@
 MuJoCo's own length-range computation simulates the model at compile time; explicit values
 keep compilation deterministic and identical in MuJoCo C and MJX. Run after editing paths:
 
-    python -m experiments.make_lengthrange assets/arm9.xml
+    python -m experiments.tools.make_lengthrange assets/arm9.xml
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from experiments.common import cli, parse
 
 @dataclass(frozen=True)
 class LengthRangeArgs:
-    """Options of ``python -m experiments.make_lengthrange``."""
+    """Options of ``python -m experiments.tools.make_lengthrange``."""
 
     path: tyro.conf.Positional[str] = "assets/arm9.xml"
     """The MJCF file whose muscles get ``lengthrange`` (rewritten in place)."""
@@ -57,5 +57,6 @@ def main(path: str) -> None:
 
 
 if __name__ == "__main__":
-    cli(lambda argv: main(parse(LengthRangeArgs, argv, "python -m experiments.make_lengthrange",
+    cli(lambda argv: main(parse(LengthRangeArgs, argv,
+                                "python -m experiments.tools.make_lengthrange",
                                 __doc__).path))

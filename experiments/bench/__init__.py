@@ -1,0 +1,1 @@
+"""Speed and memory benchmarks, each measuring its baseline in the same run."""

@@ -1,0 +1,1 @@
+"""Studies of the trainer: seed and variant sweeps, noise robustness, failure modes."""
