@@ -7,7 +7,7 @@ which one BG–CB update has about ten (minibatch and DAER indices, the policy n
 splits). Unrolled, each hash is a single elementwise fusion. The rounds are the same uint32
 arithmetic in the same order, so every random bit is unchanged: :func:`install` changes the
 program's launches, never its numbers (``tests/test_threefry_cpu.py`` compares the bits with
-and without it, and ``experiments/bench_update.py`` counts the launches).
+and without it, and ``experiments/bench/bench_update.py`` counts the launches).
 
 :func:`install` runs when :mod:`bgcb_jax` is imported and is a no-op if the JAX in use no
 longer has the primitive or the unrolled rule it reads (then the CPU keeps JAX's own).

@@ -163,7 +163,7 @@ def evaluate_policy(
     noise_window="random",
 ) -> EvalResult:
     """:func:`evaluate` for any deterministic policy, ``policy(obs) -> action`` on one
-    observation (a baseline's, ``experiments/baselines.py``)."""
+    observation (a baseline's, ``experiments/baselines/run.py``)."""
     noise_reading = _code(noise_reading, NOISE_READINGS, "reading")
     noise_window = _code(noise_window, BURST_WINDOWS, "window")
     steps = env.cfg.episode_steps
