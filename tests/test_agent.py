@@ -182,8 +182,7 @@ def test_optimizer_is_adam_then_the_injected_learning_rate():
     _, st_clip = ag._opt_step(p, g, ag.optimizer(0.0, 1.3).init(p), lr, 1.3)
     scaled = jax.tree.map(lambda x: x * 0.1, g)
     _, st_ref = ag._opt_step(p, scaled, ag.optimizer(0.0).init(p), lr)
-    for a, b in zip(jax.tree.leaves(st_clip), jax.tree.leaves(st_ref), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-5)
+    chex.assert_trees_all_close(st_clip, st_ref, rtol=1e-5)
 
 
 def test_actor_ema_and_lr_scale():
@@ -194,8 +193,7 @@ def test_actor_ema_and_lr_scale():
     # r = 0.5: half the old copy, half the new actor.
     new_h, _ = _update(s, batch, key, HP.replace(actor_ema=jnp.float32(0.5)))
     want = jax.tree.map(lambda e, p: 0.5 * e + 0.5 * p, s.actor_ema_params, new_h.actor_params)
-    for a, b in zip(jax.tree.leaves(new_h.policy), jax.tree.leaves(want), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-6)
+    chex.assert_trees_all_close(new_h.policy, want, rtol=1e-6)
     assert not _leaves_equal(new_h.policy, new_h.actor_params)
     # lr_scale 0 freezes critics, actor and cerebellum; the temperature still learns.
     frozen, _ = _update(s, batch, key, HP, 0.0)

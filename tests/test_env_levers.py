@@ -4,6 +4,7 @@ training pairs (env.failure_sampling) and a control interval of k physics steps
 
 import dataclasses
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -126,18 +127,14 @@ def test_failure_sampling_in_the_learner():
         fresh = reset(env, state.env_state.key[i])
         np.testing.assert_allclose(es.start[i], fresh.start, rtol=1e-6)  # jit against eager
         np.testing.assert_allclose(es.target[i], fresh.target, rtol=1e-6)
-    for a, b in zip(jax.tree.leaves((es, uniform.buffer)),
-                    jax.tree.leaves((remembered.env_state, remembered.buffer)), strict=True):
-        np.testing.assert_array_equal(a, b)
+    chex.assert_trees_all_equal((es, uniform.buffer), (remembered.env_state, remembered.buffer))
     # p = 1: each reset is to a remembered (here: known) pair, the others go on unchanged
     d = drawn.env_state
     for i in range(3):
         assert _is_known(np.asarray(d.start[i]), np.asarray(d.target[i]))
         assert not _is_known(np.asarray(es.start[i]), np.asarray(es.target[i]))
         np.testing.assert_array_equal(d.key[i], es.key[i])
-    for a, b in zip(jax.tree.leaves(jax.tree.map(lambda x: x[3], d)),
-                    jax.tree.leaves(jax.tree.map(lambda x: x[3], es)), strict=True):
-        np.testing.assert_array_equal(a, b)
+    chex.assert_trees_all_equal(jax.tree.map(lambda x: x[3], d), jax.tree.map(lambda x: x[3], es))
 
 
 # ------------------------------------------------------------------- action repeat

@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import chex
 import jax
 import numpy as np
 import pytest
@@ -47,8 +48,7 @@ def _leaves(run_dir, step=None):
 
 
 def _assert_same(a, b):
-    for x, y in zip(a, b, strict=True):
-        np.testing.assert_array_equal(x, y)
+    chex.assert_trees_all_equal(a, b)
 
 
 def _errors(stderr: str) -> list[str]:
