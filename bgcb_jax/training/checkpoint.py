@@ -13,6 +13,11 @@ tracebacks from its writer threads) goes to a log file instead of the terminal. 
 checks every leaf's shape and dtype against the structure asked for, before and after reading
 the data; a step that fails raises :class:`UnreadableCheckpoint`, and :func:`restore_newest` /
 :func:`load_policy` fall back to the newest step that restores.
+
+A published policy is one file (:func:`export_policy`): the actor's parameters and the step's
+meta item (step, env steps, version, config) in msgpack, written to a temporary file beside
+it and renamed, so the file is complete or absent. :func:`load_policy` and
+:func:`restore_policy` read such a file as they read a run directory's step.
 """
 
 from __future__ import annotations
@@ -481,6 +486,56 @@ def restore_newest(run_dir: str | Path, abstract_state, shardings=None,
     return state, meta, skipped
 
 
+POLICY_FORMAT = "bgcb_jax.policy/1"
+POLICY_SUFFIX = ".msgpack"
+
+
+def export_policy(ckpt_path: str | Path, path: str | Path) -> dict:
+    """Write the policy of a checkpoint (a run directory's newest step that restores, a
+    ``checkpoints/<step>`` folder or a policy file) to one file ``path``: the actor's
+    parameters and the meta item, msgpack. Written to a temporary file in the same folder
+    and renamed, so ``path`` is complete or absent. Returns the meta written."""
+    from flax import serialization
+
+    params, meta, _ = load_policy(ckpt_path)
+    blob = serialization.msgpack_serialize({
+        "format": POLICY_FORMAT, "meta": json.dumps(meta, sort_keys=True),
+        "params": jax.tree.map(np.asarray, params)})
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(blob)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return meta
+
+
+def _read_policy_file(path: Path, abstract_fn):
+    """(params, meta) of a policy file; :class:`ConfigError` when it is not one or its leaves
+    do not match ``abstract_fn(meta)``."""
+    from flax import serialization
+
+    try:
+        data = serialization.msgpack_restore(path.read_bytes())
+        if not isinstance(data, dict) or data.get("format") != POLICY_FORMAT:
+            raise ValueError(f"not a {POLICY_FORMAT} file")
+        meta, stored = json.loads(data["meta"]), data["params"]
+        if abstract_fn is not None:
+            _check_leaves(stored, abstract_fn(meta), "policy")
+    except (ValueError, KeyError, TypeError, OSError) as e:
+        raise ConfigError(f"checkpoint: {str(path)!r} is not a policy file that restores "
+                          f"({first_line(e)})") from e
+    dev = _one_device()
+    return jax.tree.map(lambda x: jax.device_put(np.asarray(x), dev), stored), meta
+
+
 def _policy_location(ckpt_path: str | Path) -> tuple[Path, int | None]:
     p = Path(ckpt_path)
     if (p / CKPT_DIR).is_dir():
@@ -516,11 +571,15 @@ def _restore_policy_step(run_dir: Path, step: int, abstract_fn):
 
 def load_policy(ckpt_path: str | Path, abstract_fn=None):
     """(actor params, meta, skipped) from a checkpoint step folder ``.../checkpoints/<step>``,
-    or from a run directory: its newest step that restores (``skipped``: the
-    :class:`UnreadableCheckpoint` of each newer step passed over). Reads only the policy and
-    meta items. ``abstract_fn(meta)``, when given, is the actor-parameter structure the
-    checkpoint's config implies (``jax.ShapeDtypeStruct`` leaves); the stored and restored
-    leaves must match it. ``ConfigError`` when nothing restores."""
+    from a run directory: its newest step that restores (``skipped``: the
+    :class:`UnreadableCheckpoint` of each newer step passed over), or from a policy file of
+    :func:`export_policy` (nothing skipped). Reads only the policy and meta items.
+    ``abstract_fn(meta)``, when given, is the actor-parameter structure the checkpoint's
+    config implies (``jax.ShapeDtypeStruct`` leaves); the stored and restored leaves must
+    match it. ``ConfigError`` when nothing restores."""
+    if Path(ckpt_path).is_file():
+        params, meta = _read_policy_file(Path(ckpt_path), abstract_fn)
+        return params, meta, []
     run_dir, step = _policy_location(ckpt_path)
     (params, meta), skipped = _first_that_reads(
         run_dir, step, "checkpoint", "checkpoint", ckpt_path,
