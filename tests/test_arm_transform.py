@@ -136,7 +136,7 @@ def _p7():
     from bgcb_jax import config as config_lib
     from bgcb_jax.training import checkpoint
 
-    params, meta = checkpoint.restore_policy(RESULTS / "p7_run")
+    params, meta = checkpoint.restore_policy(RESULTS / "policies" / "p7.msgpack")
     return params, config_lib.from_dict(meta["config"]).env
 
 

@@ -5,7 +5,6 @@ README.md and docs/*.md name are in the repository."""
 from __future__ import annotations
 
 import ast
-import fnmatch
 import itertools
 import re
 from pathlib import Path
@@ -14,13 +13,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGN = ROOT / "docs" / "design.md"
-RESULTS_DIR = ROOT / "experiments" / "results"
 MODULE_ALIASES = {"losses": "bgcb_jax/agent/losses.py", "update": "bgcb_jax/agent/update.py",
                   "task": "bgcb_jax/env/task.py"}
 PAPER_EQUATIONS = range(1, 35)
-# File names results.md uses for what every run directory or remote run holds, not data files.
-GENERIC = {"NAME.env.txt", "NAME.log", "metrics.jsonl", "timing.jsonl", "config.json",
-           "results.json", "*.eval.json"}
 
 
 def _defined(path: Path) -> set[str]:
@@ -104,21 +99,15 @@ def _expand(pattern: str) -> list[str]:
         for option in m.group(1).split(",")))
 
 
-def test_result_data_named_in_results_md_exists():
-    files = [p.relative_to(RESULTS_DIR).as_posix() for p in RESULTS_DIR.rglob("*") if p.is_file()]
-    text = _markdown(ROOT / "docs" / "results.md")
-    named = 0
-    for token in re.findall(r"`([^`\s]+)`", text):
-        token = token.replace("experiments/results/", "")
-        if not re.search(r"(_run/|\.(json|jsonl|csv|log|txt|\*)$|\})", token):
-            continue
-        if token.startswith(("experiments/", "bgcb_jax/", "runs/", "/")) or token in GENERIC:
-            continue
-        for pattern in _expand(token):
-            hit = [f for f in files if f.startswith(pattern) or fnmatch.fnmatch(f, pattern)]
-            assert hit, f"docs/results.md names {pattern}, not in experiments/results"
-            named += 1
-    assert named >= 40
+@pytest.mark.parametrize("doc", _docs(), ids=lambda p: p.name)
+def test_result_paths_named_in_the_docs_exist(doc):
+    """Every ``experiments/results/...`` path a doc names (a table's ``#filter`` aside, a
+    ``{a,b}`` pattern expanded) is in the repository."""
+    for token in re.findall(r"experiments/results/[^\s`'\")\]|,;]*(?:\{[^}]*\}[^\s`'\")\]|,;]*)*",
+                            _markdown(doc)):
+        token = token.split("#")[0].rstrip(".:")
+        for path in _expand(token):
+            assert (ROOT / path).exists(), f"{doc.name} names {path}"
 
 
 def test_readme_opens_with_the_two_commands_and_ci_runs_its_test_command():

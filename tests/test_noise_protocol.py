@@ -20,6 +20,8 @@ from bgcb_jax.eval import main as eval_main
 from bgcb_jax.training import evaluation as ev
 from experiments.studies import robustness, sweep
 
+P7 = "experiments/results/policies/p7.msgpack"
+
 STEPS = 500
 
 
@@ -147,14 +149,14 @@ def test_every_level_uses_the_same_pairs_and_bursts(setup):
 
 
 def test_the_options_are_checked_before_anything_compiles(capsys, tmp_path):
-    assert eval_main(["experiments/results/p7_run", "--noise", "-1"]) == 2
+    assert eval_main([P7, "--noise", "-1"]) == 2
     assert "noise: got [-1.0]" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        eval_main(["experiments/results/p7_run", "--noise", "1", "--noise-reading", "sigma"])
+        eval_main([P7, "--noise", "1", "--noise-reading", "sigma"])
     with pytest.raises(ValueError, match="noise reading"):
         ev.check_noise("sigma")
     with pytest.raises(ConfigError, match="sigmas"):
-        robustness.main(["experiments/results/p7_run", "--sigmas", "-0.5", "--out",
+        robustness.main([P7, "--sigmas", "-0.5", "--out",
                          str(tmp_path / "r.json")])
     with pytest.raises(ConfigError, match="runs"):
         robustness.main([str(tmp_path / "missing")])
@@ -172,13 +174,13 @@ def test_robustness_command_on_the_published_policy(tmp_path):
     """The command on P7 (2 pairs, x = 0 and 1, both readings): x = 0 is the eval command's
     noise-free score of the same pairs, and the readings agree at x = 1."""
     out = tmp_path / "r.json"
-    robustness.main(["experiments/results/p7_run", "--pairs", "2", "--sigmas", "0", "1",
+    robustness.main([P7, "--pairs", "2", "--sigmas", "0", "1",
                      "--out", str(out), "--plot", str(tmp_path / "t.png"), "--plot-pairs", "2"])
     res = json.loads(out.read_text())
     (pol,) = res["policies"]
     std, var = (p["levels"] for p in pol["protocols"])
     assert std["1"]["mean_mm"] == var["1"]["mean_mm"] and std["1"]["bursts"] == var["1"]["bursts"]
-    assert eval_main(["experiments/results/p7_run", "--pairs", "2", "--out",
+    assert eval_main([P7, "--pairs", "2", "--out",
                       str(tmp_path / "e")]) == 0
     clean = json.loads((tmp_path / "e" / "results.json").read_text())["pairs_2"]
     assert std["0"]["mean_mm"] == clean["mean_mm"] and std["0"]["std_mm"] == clean["std_mm"]

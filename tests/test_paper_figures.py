@@ -10,24 +10,31 @@ import numpy as np
 import pytest
 
 from experiments.figures import paper_figures as pf
+from experiments.tools import results_data
 
 ROOT = Path(__file__).resolve().parents[1]
 R = "experiments/results/"
+
+
+def _eval(name: str, pairs: int) -> dict:
+    (row,) = results_data.matching(results_data.read_csv(ROOT / R / "evals.csv"),
+                                   {"name": name, "protocol": "pairs", "pairs": pairs})
+    return row
 
 
 def test_figures_and_table_from_committed_results(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(ROOT)
     table = tmp_path / "t.md"
     res = pf.main(["--out-dir", str(tmp_path), "--table", str(table),
-                   "--baselines", "SB3=" + R + "tta_sb3_cpu_long.json", R + "missing.json",
-                   "--accuracy", "cpu=" + R + "cpu_lr_seed0.eval.json",
-                   "cpu=" + R + "cpu_lr_seed2.eval.json"])
+                   "--baselines", "SB3=" + R + "tta.csv#run=SB3-long", R + "missing.json",
+                   "--accuracy", "cpu=" + R + "evals.csv#name=cpu_lr_seed0",
+                   "cpu=" + R + "evals.csv#name=cpu_lr_seed2"])
     for n in (6, 7, 8, 9, 10, 11):
         assert (tmp_path / f"paper_fig{n}.png").stat().st_size > 20_000, n
     out = capsys.readouterr().out
     assert "note: experiments/results/missing.json is missing" in out
     # Fig. 8 ran the published G3 policy on the eval command's 20 pairs: its own score
-    g3 = json.loads((ROOT / R / "g3.eval.json").read_text())["pairs_20"]
+    g3 = _eval("g3", 20)
     assert f"20 pairs: {g3['mean_mm']:.3f} ± {g3['std_mm']:.3f} mm" in out
     text = table.read_text()
     assert text == res["table"]
@@ -36,26 +43,24 @@ def test_figures_and_table_from_committed_results(tmp_path, capsys, monkeypatch)
     assert ("| paper (Fig. 11) | | | | 2.372 ± 0.123 | 2.271 ± 0.014 | 3.148 ± 0.818 | "
             "2.368 ± 0.144 | 4.706 ± 2.295 | 5.547 ± 2.347 |") in text
     # ours: the mean ± std over the two seeds' 20-pair means
-    means = [json.loads((ROOT / R / f).read_text())["pairs_20"]["mean_mm"]
-             for f in ("cpu_lr_seed0.eval.json", "cpu_lr_seed2.eval.json")]
+    means = [_eval(n, 20)["mean_mm"] for n in ("cpu_lr_seed0", "cpu_lr_seed2")]
     assert f"| cpu | 2 | cpu | {np.mean(means):.3f} ± {np.std(means):.3f} |" in text
     # the noise table: P7, std reading, random window, pooled over the noise draws
-    rob = json.loads((ROOT / R / "robustness_cpu_2026-12-17.json").read_text())
-    (p7,) = [p for p in rob["policies"] if p["run"].endswith("p7_run")]
-    draws = [pr["levels"]["2"] for pr in p7["protocols"]
-             if (pr["reading"], pr["window"]) == ("std", "random")]
+    draws = results_data.matching(results_data.read_csv(ROOT / R / "robustness.csv"), {
+        "policy": "P7", "reading": "std", "window": "random", "sigma": 2.0})
+    assert len(draws) == 3
     m = np.mean([d["mean_mm"] for d in draws])
     row = next(line for line in text.splitlines()
-               if line.startswith("| p7_run (cpu) | std | random |"))
+               if line.startswith("| P7 (cpu) | std | random | 3 × 20 |"))
     assert row.split("|")[-2].strip().startswith(f"{m:.3f} ± ")
-    assert re.search(r"`experiments/results/robustness_cpu_2026-12-17\.json`", text)
+    assert re.search(r"`experiments/results/robustness\.csv`", text)
 
 
 def test_a_figure_without_inputs_is_skipped(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(ROOT)
     pf.main(["--out-dir", str(tmp_path), "--table", str(tmp_path / "t.md"),
              "--baselines", R + "baselines_absent.json", "--noise", R + "absent.json",
-             "--curves", "x=" + R + "study_cpu_bonus.json#bonus10",
+             "--curves", "x=" + R + "curves.csv.gz#run=S1,variant=bonus10",
              "--trajectories", R + "absent_run"])
     out = capsys.readouterr().out
     assert "no input for paper_fig9.png; skipped" in out
@@ -71,11 +76,13 @@ def test_fig11_pools_evaluations_of_one_label_over_seeds(tmp_path, monkeypatch):
     seeds' means ± their spread, level 0 the clean score of the same pairs; a file evaluated
     under another protocol is refused, not pooled."""
     monkeypatch.chdir(ROOT)
-    files = [R + "cpu_nstep3_2026-12-18/" + f for f in ("seed2.eval.json", "seed4.eval.json")]
+    names = [f"cpu_nstep3_2026-12-18/seed{s}" for s in (2, 4)]
+    files = [R + "evals.csv#name=" + n for n in names]
     res = pf.main(["--out-dir", str(tmp_path), "--table", str(tmp_path / "t.md"),
                    "--noise", *("two=" + f for f in files), "--trajectories", "-"])
     assert (tmp_path / "paper_fig11.png").stat().st_size > 20_000
-    data = [json.loads((ROOT / f).read_text()) for f in files]
+    rows = results_data.read_csv(ROOT / R / "evals.csv")
+    data = [pf._eval_results(results_data.matching(rows, {"name": n})) for n in names]
     row = next(line for line in res["table"].splitlines()
                if line.startswith("| two (2 seeds) | std | random | 1 × 200 |"))
     cells = [c.strip() for c in row.split("|")[5:-1]]
@@ -83,7 +90,7 @@ def test_fig11_pools_evaluations_of_one_label_over_seeds(tmp_path, monkeypatch):
         key = "pairs_200" if x == 0 else f"noise_{x:g}"
         means = [d[key]["mean_mm"] for d in data]
         assert cell == f"{np.mean(means):.3f} ± {np.std(means):.3f}", (x, cell)
-    other = json.loads((ROOT / files[0]).read_text())
+    other = data[0]
     other["noise_protocol"]["window"] = "fixed"
     (tmp_path / "fixed.json").write_text(json.dumps(other))
     with pytest.raises(ValueError, match="different protocols.*fixed"):

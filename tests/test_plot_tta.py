@@ -7,17 +7,16 @@ import pytest
 from bgcb_jax.config import ConfigError
 from experiments.figures import plot_tta
 
-RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
+TTA = Path(__file__).resolve().parents[1] / "experiments" / "results" / "tta.csv"
 
 
 def test_labels_and_curves_from_committed_runs(tmp_path):
-    label, curve = plot_tta.load(f"G2 H200={RESULTS / 'tta_gpu_h200_s0.json'}")
+    label, curve = plot_tta.load(f"G2 H200={TTA}#run=G2")
     assert label == "G2 H200" and len(curve) == 64
     assert curve[-1]["error_mm"] < 3.0 < min(c["error_mm"] for c in curve[:-1])
-    assert plot_tta.load(str(RESULTS / "tta_sb3_cpu.json"))[0] == "tta_sb3_cpu"
+    assert plot_tta.load(f"{TTA}#run=SB3-paper")[0] == "SB3-paper"
     out = tmp_path / "tta.png"
-    plot_tta.main([f"G2={RESULTS / 'tta_gpu_h200_s0.json'}", str(RESULTS / "tta_sb3_cpu.json"),
-                   "--out", str(out)])
+    plot_tta.main([f"G2={TTA}#run=G2", f"{TTA}#run=SB3-paper", "--out", str(out)])
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
 
 
@@ -26,5 +25,7 @@ def test_a_file_without_a_curve_is_refused(tmp_path):
     bad.write_text('{"info": {}}')
     with pytest.raises(ConfigError, match="has no curve"):
         plot_tta.load(str(bad))
+    with pytest.raises(ConfigError, match="has no curve"):
+        plot_tta.load(f"{TTA}#run=absent")
     with pytest.raises(ConfigError, match="files: none given"):
         plot_tta.main([])

@@ -1,15 +1,13 @@
 """The policies behind the README's accuracy claims still score them.
 
-``experiments/results/g1_run`` (G1, the ``gpu`` preset's agent at learning rates 3e-4, on an
-H100), ``p5_run`` (P5, the ``cpu`` preset at learning rates 3e-4 on the 2-core development CPU),
-``p7_run`` (P7, the ``cpu`` preset with its learning rates of 1e-3, the same CPU), ``p9_run``
-(P9, P7's command with 3-step returns, ``--agent.n-step 3``, the same CPU), ``p12_run`` (P12,
-the ``cpu`` preset with 3-step returns, seed 3, 30 minutes on a 2.0 GHz Xeon) and
-``g2_run``/``g3_run`` (G2/G3, ``time_to_accuracy --preset gpu`` on an H200, seeds 0 and 1,
-stopped below 3 mm) hold each run's last checkpoint (policy and meta; the train state is left
-out) with its config and logs; the ``*.eval.json`` files named below hold what ``python -m
-bgcb_jax.eval`` gave for them on that CPU (docs/results.md). This restores each as the CLI
-does and re-runs the paper's 20-pair protocol (and, marked slow, the 1000 pairs). The
+``experiments/results/policies/`` holds one file per published policy (the actor's parameters
+and the checkpoint's meta, ``checkpoint.export_policy``): ``p7.msgpack`` (P7, the ``cpu``
+preset with one-step targets, seed 0), ``p9.msgpack`` (P9, the ``cpu`` preset with 3-step
+returns, seed 0), ``p12.msgpack`` (P12, the same, seed 3, 30 minutes on a 2.0 GHz Xeon) and
+``g2.msgpack``/``g3.msgpack`` (G2/G3, ``time_to_accuracy --preset gpu`` on an H200, seeds 0
+and 1, stopped below 3 mm). ``experiments/results/evals.csv`` holds what ``python -m
+bgcb_jax.eval`` gave for each on the 2-core CPU (docs/results.md). This restores each as the
+CLI does and re-runs the paper's 20-pair protocol (and, marked slow, the 1000 pairs). The
 evaluation is deterministic, but a 500-step closed loop amplifies float differences between
 CPUs, so the comparison allows a little slack.
 """
@@ -17,29 +15,50 @@ CPUs, so the comparison allows a little slack.
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
-from bgcb_jax.eval import evaluate_checkpoint, main
+from bgcb_jax.eval import abstract_policy, evaluate_checkpoint, main
+from bgcb_jax.training import checkpoint
 from experiments.baselines import time_to_accuracy as tta
 from experiments.studies import failure_modes as fm
+from experiments.tools import results_data
 
 RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
-# run folder, its recorded evaluation, (step, env steps) of its checkpoint
+POLICIES = RESULTS / "policies"
+# policy file, its name in evals.csv, (step, env steps) of its checkpoint
 PUBLISHED = {
-    "G1": ("g1_run", "gpu_small.eval.json", (48, 1_536_000)),
-    "G2": ("g2_run", "g2.eval.json", (64, 2_048_000)),
-    "G3": ("g3_run", "g3.eval.json", (78, 2_496_000)),
-    "P5": ("p5_run", "p5.eval.json", (148, 2_368_000)),
-    "P7": ("p7_run", "cpu_lr_seed0.eval.json", (150, 2_400_000)),
-    "P9": ("p9_run", "p9.eval.json", (150, 2_400_000)),
-    "P12": ("p12_run", "cpu_nstep3_2026-12-18/seed3.eval.json", (71, 1_136_000)),
+    "G2": ("g2.msgpack", "g2", (64, 2_048_000)),
+    "G3": ("g3.msgpack", "g3", (78, 2_496_000)),
+    "P7": ("p7.msgpack", "cpu_lr_seed0", (150, 2_400_000)),
+    "P9": ("p9.msgpack", "p9", (150, 2_400_000)),
+    "P12": ("p12.msgpack", "cpu_nstep3_2026-12-18/seed3", (71, 1_136_000)),
 }
-RUN = RESULTS / PUBLISHED["G1"][0]
+POLICY = POLICIES / PUBLISHED["G3"][0]
+
+
+def _orbax_run(tmp_path: Path, policy: Path = POLICY, elapsed_s: float = 100.0) -> Path:
+    """A run directory with one policy-only orbax step holding ``policy``'s parameters, its
+    config.json and a timing.jsonl line for that step (``elapsed_s``)."""
+    params, meta, _ = checkpoint.load_policy(policy, abstract_policy)
+    cfg = config_lib.from_dict(meta["config"])
+    run = tmp_path / "run"
+    mngr = checkpoint.manager(run)
+    checkpoint.save_policy(mngr, meta["step"], params, meta["iteration"], cfg)
+    checkpoint.close(mngr)
+    config_lib.save(cfg, run / "config.json")
+    (run / "timing.jsonl").write_text(json.dumps(
+        {"chunk": meta["step"], "env_steps": meta["env_steps"], "elapsed_s": elapsed_s}) + "\n")
+    return run
 
 
 def _recorded(run: str, n: int) -> dict:
-    return json.loads((RESULTS / PUBLISHED[run][1]).read_text())[f"pairs_{n}"]
+    (row,) = [r for r in results_data.read_csv(RESULTS / "evals.csv")
+              if r["name"] == PUBLISHED[run][1] and r["protocol"] == "pairs"
+              and r["pairs"] == n]
+    return row
 
 
 def _check(got: dict, want: dict) -> None:
@@ -52,7 +71,7 @@ def _check(got: dict, want: dict) -> None:
 @pytest.mark.parametrize("run", sorted(PUBLISHED))
 def test_published_policy_scores_the_20_pair_protocol(run, tmp_path):
     folder, _, (step, env_steps) = PUBLISHED[run]
-    assert main([str(RESULTS / folder), "--pairs", "20", "--out", str(tmp_path)]) == 0
+    assert main([str(POLICIES / folder), "--pairs", "20", "--out", str(tmp_path)]) == 0
     got = json.loads((tmp_path / "results.json").read_text())
     assert got["step"] == step and got["env_steps"] == env_steps
     _check(got["pairs_20"], _recorded(run, 20))
@@ -62,16 +81,53 @@ def test_published_policy_scores_the_20_pair_protocol(run, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("run", sorted(PUBLISHED))
 def test_published_policy_scores_the_1000_pair_protocol(run):
-    results, _ = evaluate_checkpoint(RESULTS / PUBLISHED[run][0], pairs=(1000,))
+    results, _ = evaluate_checkpoint(POLICIES / PUBLISHED[run][0], pairs=(1000,))
     _check(results["pairs_1000"], _recorded(run, 1000))
 
 
-def test_time_to_accuracy_scores_a_finished_run():
+def test_exported_policy_evaluates_bit_identically_to_its_orbax_step(tmp_path):
+    """``export_policy`` of an orbax step writes one file that ``load_policy`` reads back to
+    the same leaves, and the eval protocol on the real arm gives bit-identical episodes."""
+    run = _orbax_run(tmp_path)
+    out = tmp_path / "pol" / "g3.msgpack"
+    meta = checkpoint.export_policy(run, out)
+    assert out.is_file() and not list(out.parent.glob("*.tmp"))
+    a, pa = evaluate_checkpoint(run, pairs=(20,))
+    b, pb = evaluate_checkpoint(out, pairs=(20,))
+    assert (a["step"], a["env_steps"]) == (b["step"], b["env_steps"]) == (
+        meta["step"], meta["env_steps"])
+    assert np.array_equal(pa["error"], pb["error"]) and np.array_equal(pa["wrist"], pb["wrist"])
+    assert a["pairs_20"] == b["pairs_20"]
+
+
+def test_export_policy_leaves_a_complete_file_or_none(tmp_path, monkeypatch):
+    """A write that fails before the rename leaves neither the file nor its temporary."""
+    import os
+
+    def fail(*_):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", fail)
+    with pytest.raises(OSError):
+        checkpoint.export_policy(POLICY, tmp_path / "p.msgpack")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_file_that_is_not_a_policy_is_refused(tmp_path):
+    bad = tmp_path / "x.msgpack"
+    bad.write_bytes(b"not msgpack")
+    with pytest.raises(ConfigError, match="not a policy file"):
+        checkpoint.load_policy(bad)
+    assert main([str(bad), "--pairs", "2", "--out", str(tmp_path / "o")]) == 2
+
+
+def test_time_to_accuracy_scores_a_finished_run(tmp_path):
     """``time_to_accuracy --score-run``: each checkpoint on held-out pairs, at the run's own
     wall-clock (its timing.jsonl), thresholds from those scores."""
-    res = tta.score_run(str(RUN), pairs=8)
+    run = _orbax_run(tmp_path, elapsed_s=172.02)
+    res = tta.score_run(str(run), pairs=8)
     (point,) = res["curve"]
-    assert point["env_steps"] == 1_536_000 and point["elapsed_s"] == pytest.approx(172.02)
+    assert point["env_steps"] == 2_496_000 and point["elapsed_s"] == pytest.approx(172.02)
     assert 0 < point["error_mm"] < 500 and res["best_mm"] == point["error_mm"]
     for t, when in res["reached_s"].items():
         if point["error_mm"] < float(t[:-2]):
@@ -80,14 +136,16 @@ def test_time_to_accuracy_scores_a_finished_run():
             assert when is None, t
 
 
-def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys, monkeypatch):
+def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys, monkeypatch,
+                                                                   tmp_path):
     """A ``--run-dir`` with checkpoints is refused before training (exit 2, the directory
     named), not after the budget, when the final save would collide with step 1."""
     import sys
 
     from experiments.common import cli
 
-    argv = ["--preset", "cpu", "--budget-s", "1", "--run-dir", str(RUN)]
+    run = _orbax_run(tmp_path)
+    argv = ["--preset", "cpu", "--budget-s", "1", "--run-dir", str(run)]
     with pytest.raises(ConfigError, match="already holds checkpoints"):
         tta.main(argv)
     monkeypatch.setattr(sys, "argv", ["time_to_accuracy", *argv])
@@ -95,7 +153,7 @@ def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys, monke
         cli(tta.main)
     err = capsys.readouterr().err
     assert e.value.code == 2
-    assert "run_dir" in err and str(RUN) in err and "already holds checkpoints" in err
+    assert "run_dir" in err and str(run) in err and "already holds checkpoints" in err
 
 
 def test_failure_modes_splits_the_pairs_of_a_real_policy():
@@ -103,11 +161,11 @@ def test_failure_modes_splits_the_pairs_of_a_real_policy():
     mean error, and the success share equals the evaluation's success rate on those pairs."""
     import numpy as np
 
-    out = fm.analyse(str(RUN), pairs=20, far_mm=20.0)
+    out = fm.analyse(str(POLICY), pairs=20, far_mm=20.0)
     classes = out["classes"]
     assert sum(c["share"] for c in classes.values()) == pytest.approx(1.0)
     assert sum(c["part_of_mean_mm"] for c in classes.values()) == pytest.approx(out["mean_mm"])
-    want = _recorded("G1", 20)
+    want = _recorded("G3", 20)
     assert classes["success"]["share"] == pytest.approx(want["success_rate"], abs=0.051)
     assert out["mean_mm"] == pytest.approx(want["mean_mm"], rel=0.25)
     for key in ("by_start_sector", "by_target_sector"):

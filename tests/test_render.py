@@ -15,7 +15,7 @@ from bgcb_jax.config import RenderConfig
 from bgcb_jax.env import render
 from bgcb_jax.eval import evaluate_checkpoint, main
 
-RUN = Path(__file__).resolve().parents[1] / "experiments" / "results" / "g3_run"
+RUN = Path(__file__).resolve().parents[1] / "experiments" / "results" / "policies" / "g3.msgpack"
 RCFG = RenderConfig(frame_ms=50, hold_frames=2)
 
 

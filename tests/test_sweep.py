@@ -73,12 +73,32 @@ def test_batched_hparams_variant_major_with_config_defaults():
     assert all(np.asarray(leaf).shape == (4,) for leaf in vars(hp).values())
 
 
-def test_plot_sweep_overlays_committed_sweeps_against_updates(tmp_path):
-    """Two recorded sweeps of different N on one updates axis (docs/results.md, replay ratio)."""
+def _sweep_json(results: Path, name: str, run: str, out: Path) -> Path:
+    """A sweep's OUT.json rebuilt from the committed tables: its info from throughput.csv, its
+    agents' curves from curves.csv.gz."""
     import json
 
+    from experiments.tools import results_data
+
+    tp = results_data.matching(results_data.read_csv(results / "throughput.csv"),
+                               {"study": "sweep", "name": name})
+    info = {r["quantity"]: r["value"] for r in tp}
+    info.update(preset="cpu", hardware={"jax_device": tp[0]["device"]})
+    chunks = results_data.matching(results_data.read_csv(results / "curves.csv.gz"), {"run": run})
+    rows = [{"variant": variant, "seed": seed,
+             "curves": {k: [r[k] for r in items] for k in ("eval_error_mm", "eval_median_mm",
+                                                           "eval_success_rate", "critic_loss",
+                                                           "alpha_state", "policy_entropy")}}
+            for (variant, seed), items in results_data.groups(chunks, ("variant", "seed")).items()]
+    out.write_text(json.dumps({"info": info, "rows": rows}))
+    return out
+
+
+def test_plot_sweep_overlays_committed_sweeps_against_updates(tmp_path):
+    """Two recorded sweeps of different N on one updates axis (docs/results.md, replay ratio)."""
     results = Path(__file__).resolve().parents[1] / "experiments" / "results"
-    files = [results / "study_cpu_n128.json", results / "study_cpu_n128_lr1e-3.json"]
+    files = [_sweep_json(results, name, run, tmp_path / f"{name}.json") for name, run in (
+        ("study_cpu_n128", "N128"), ("study_cpu_n128_lr1e-3", "N128-lr"))]
     info = json.loads(files[0].read_text())["info"]
     assert plot_sweep._x_per_chunk(info, "updates") == 1000 * 2
     assert plot_sweep._x_per_chunk(info, "env_steps") == 1000 * 128

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PUBLISHED_CONFIG = ROOT / "experiments" / "results" / "p7_run" / "config.json"
+PUBLISHED_POLICY = ROOT / "experiments" / "results" / "policies" / "p7.msgpack"
 
 
 def _source_packages() -> set[str]:
@@ -79,8 +79,9 @@ import json, sys
 import bgcb_jax
 from bgcb_jax import config
 from bgcb_jax.env.arm import check_arm
+from bgcb_jax.training import checkpoint
 
-published = config.load(sys.argv[1])
+published = config.from_dict(checkpoint.load_policy(sys.argv[1])[1]["config"])
 model = check_arm(config.EnvConfig()).model
 model_old = check_arm(published.env).model
 print(json.dumps({
@@ -99,7 +100,7 @@ def test_unpacked_wheel_loads_the_arm_from_another_directory(wheel, tmp_path):
     cwd = tmp_path / "elsewhere"
     cwd.mkdir()
     env = {**os.environ, "PYTHONPATH": str(site)}
-    done = subprocess.run([sys.executable, "-c", _PROBE, str(PUBLISHED_CONFIG)], cwd=cwd,
+    done = subprocess.run([sys.executable, "-c", _PROBE, str(PUBLISHED_POLICY)], cwd=cwd,
                           env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     got = json.loads(done.stdout.strip().splitlines()[-1])

@@ -5,7 +5,7 @@ bgcb_jax.eval --video`` does), then renders the first one at 10 ms per frame sev
 and reports min and median ms per frame: whole frames (MuJoCo scene, markers, text) with and
 without MuJoCo's shadow pass, and the text overlay alone.
 
-    python -m experiments.bench.bench_render                       # 320x240, g3_run
+    python -m experiments.bench.bench_render                       # 320x240, the G3 policy
     MUJOCO_GL=egl python -m experiments.bench.bench_render --width 640 --height 480 --out r.json
 """
 
@@ -37,7 +37,7 @@ def _per_frame(fn, n: int, repeats: int) -> list[float]:
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    run: str = str(REPO / "experiments" / "results" / "g3_run")
+    run: str = str(REPO / "experiments" / "results" / "policies" / "g3.msgpack")
     """Run directory whose policy is rendered."""
     width: int = RenderConfig.width
     """Frame width in pixels."""

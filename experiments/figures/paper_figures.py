@@ -5,29 +5,31 @@ paper's.
     python -m experiments.figures.paper_figures --out-dir /tmp/figs --table /tmp/figs/table.md
 
 Nothing is trained, and only Fig. 8 evaluates: it draws the 20-pair episodes of a published
-policy (``--trajectories RUN_DIR``, default the G3 policy), run here on the eval command's 20
-pairs. Every other figure is drawn from result files, named by options whose defaults are the
-committed results in ``experiments/results/``. A curve source is
-``LABEL=PATH`` or ``LABEL=PATH#VARIANT``, PATH one of
+policy (``--trajectories POLICY``, default the G3 policy file), run here on the eval command's
+20 pairs. Every other figure is drawn from the tidy tables of ``experiments/results/``
+(``experiments.tools.results_data``), named by options whose defaults are the committed ones.
+A source is ``LABEL=PATH#FILTER``: PATH a table, FILTER ``key=value,...`` selecting its rows
+(a bare word is ``variant=WORD``):
 
-- a sweep's OUT.json (``python -m experiments.studies.sweep``): every row of VARIANT (every row
-  without
-  ``#``) is one seed; x is the sweep's environment steps per agent;
-- a run directory or its ``metrics.jsonl`` (``python -m bgcb_jax.train``): one seed;
-- a ``python -m experiments.baselines.time_to_accuracy`` output: its held-out-pair error against
-  environment steps, one seed;
-- a baselines file: JSON whose ``rows`` each carry ``method`` (or ``variant``), ``seed`` and
-  ``curves`` with ``env_steps`` and any of ``episode_return`` and ``eval_error_mm``; without
-  ``LABEL=`` each method is its own label.
+- ``curves.csv.gz``: per-chunk logs; each (study, run, agent) is one seed, x its environment
+  steps;
+- ``tta.csv``: time-to-accuracy runs; each run is one seed, its held-out-pair error against
+  environment steps;
+- ``evals.csv``: evaluations (Fig. 11 and the accuracy table): each ``name`` (one evaluation of
+  one checkpoint) is one seed;
+- ``robustness.csv``: ``python -m experiments.studies.robustness`` rows;
+
+and, as before, the JSON outputs themselves: a sweep's OUT.json (``PATH#VARIANT``), a run
+directory or ``metrics.jsonl``, a ``time_to_accuracy`` output, a baselines file (JSON whose
+``rows`` each carry ``method`` or ``variant``, ``seed`` and ``curves``), a ``python -m
+bgcb_jax.eval`` results.json or a robustness output.
 
 Sources with the same label pool their seeds: the figure draws their mean with a ± one
 standard deviation band over seeds (each seed interpolated onto the first one's steps, up to
 the shortest), or the one line of a single seed; the legend gives the count. A source whose
-file is missing is skipped with a printed note, and a figure with no source left is skipped
-the same way (exit status 0): the baselines figure waits for ``experiments/baselines/run.py``'s
-output. Fig. 11's bars read ``python -m experiments.studies.robustness`` outputs and ``python -m
-bgcb_jax.eval --noise`` results, the accuracy table ``python -m bgcb_jax.eval`` results; an
-evaluation is given as ``LABEL=PATH``, and files of the same label are pooled over seeds.
+file is missing, or whose filter selects nothing, is skipped with a printed note, and a figure
+with no source left is skipped the same way (exit status 0): the baselines figure waits for
+``experiments/baselines/run.py``'s output.
 
 Outputs: ``OUT_DIR/paper_fig{6,7,8,9,10,11}.png`` and the markdown ``--table`` with the inputs
 used, the 20-pair accuracy and the noise table beside the paper's numbers. Fig. 11's paths
@@ -51,8 +53,10 @@ from matplotlib.ticker import FuncFormatter  # noqa: E402
 
 from experiments.common import cli, parse  # noqa: E402
 from experiments.figures.plot_curves import _steps_fmt, load_run  # noqa: E402
+from experiments.tools import results_data  # noqa: E402
 
 R = "experiments/results/"
+CURVES, TTA, EVALS = R + "curves.csv.gz", R + "tta.csv", R + "evals.csv"
 PAPER_20_PAIRS = (2.147, 0.176)  # mean ± std final error in mm, 20 pairs (section 4.2, Fig. 8)
 # Fig. 11 and section 4.4: the levels and the mean ± std final error in mm at each, its pairs.
 PAPER_SIGMAS = (0.0, 0.5, 0.75, 1.0, 1.5, 2.0)
@@ -65,51 +69,43 @@ H_ACTIONS = 9  # |A| of the arm: H* = |A| ln 2 − ρ(|A| ln 2 + |A|) (eq 26)
 class PaperFiguresArgs:
     """Options of ``python -m experiments.figures.paper_figures``."""
 
-    curves: tuple[str, ...] = (
-        "full model, S4-GPU=" + R + "study_gpu_cpushape.json#base",)
+    curves: tuple[str, ...] = ("full model, S4-GPU=" + CURVES + "#run=S4-GPU,variant=base",)
     """Figs. 6 and 7: reward, final error, H(π) with H*, ρ against environment steps."""
     ablation: tuple[str, ...] = (
-        "full, S2 + S3-CPU=" + R + "study_cpu_components.json#base",
-        "full, S2 + S3-CPU=" + R + "study_cpu_components_seed2.json#base",
-        "no CB (λ_ν = 0), S2 + S3-CPU=" + R + "study_cpu_components.json#noCB",
-        "no CB (λ_ν = 0), S2 + S3-CPU=" + R + "study_cpu_components_seed2.json#noCB",
-        "fixed H* (ρ = 1), S2 + S3-CPU=" + R + "study_cpu_components.json#fixedH",
-        "fixed H* (ρ = 1), S2 + S3-CPU=" + R + "study_cpu_components_seed2.json#fixedH",
-        "full, P5 run=" + R + "p5_run",
-        "no DAER, L2 run=" + R + "cpu_noDAER.metrics.jsonl")
+        *(f"{label}, S2 + S3-CPU={CURVES}#run={run},variant={variant}"
+          for label, variant in (("full", "base"), ("no CB (λ_ν = 0)", "noCB"),
+                                 ("fixed H* (ρ = 1)", "fixedH"))
+          for run in ("S2", "S3-CPU")),
+        "full, P5 run=" + CURVES + "#run=P5",
+        "no DAER, L2 run=" + CURVES + "#run=L2")
     """Fig. 10: the ablation variants."""
     baselines: tuple[str, ...] = (
-        "BG-CB gpu preset, G2 + G3 (H200)=" + R + "tta_gpu_h200_s0.json",
-        "BG-CB gpu preset, G2 + G3 (H200)=" + R + "tta_gpu_h200_s1.json",
-        "BG-CB old cpu preset, T1 (CPU)=" + R + "tta_cpu.json",
-        "SB3 SAC, paper settings (CPU)=" + R + "tta_sb3_cpu_long.json",
-        "BG-CB cpu preset, T2 + T3 (Xeon)=" + R + "tta_cpu_xeon_2026-12-18.json",
-        "BG-CB cpu preset, T2 + T3 (Xeon)=" + R + "tta_cpu_xeon_2026-12-18_s1.json",
-        "SB3 SAC, cpu settings (Xeon)=" + R + "tta_sb3_cpu_settings_2026-12-18.json",
-        "SB3 SAC, cpu settings (Xeon)=" + R + "tta_sb3_cpu_settings_2026-12-18_s1.json",
+        "BG-CB gpu preset, G2 + G3 (H200)=" + TTA + "#run=G2",
+        "BG-CB gpu preset, G2 + G3 (H200)=" + TTA + "#run=G3",
+        "BG-CB old cpu preset, T1 (CPU)=" + TTA + "#run=T1",
+        "SB3 SAC, paper settings (CPU)=" + TTA + "#run=SB3-long",
+        "BG-CB cpu preset, T2 + T3 (Xeon)=" + TTA + "#run=T2",
+        "BG-CB cpu preset, T2 + T3 (Xeon)=" + TTA + "#run=T3",
+        "SB3 SAC, cpu settings (Xeon)=" + TTA + "#run=SB3-cpu-s0",
+        "SB3 SAC, cpu settings (Xeon)=" + TTA + "#run=SB3-cpu-s1",
         R + "baselines.json")
     """Fig. 9: our model against the baselines."""
     noise: tuple[str, ...] = (
-        R + "robustness_cpu_2026-12-17.json",
-        *("cpu preset, P9-P13=" + R + "cpu_nstep3_2026-12-18/" + f for f in (
-            "p9_noise200.eval.json", "p10_noise200.eval.json", "seed2.eval.json",
-            "seed3.eval.json", "seed4.eval.json")))
-    """Fig. 11's bars and the noise table: ``python -m experiments.studies.robustness`` outputs, and
-    ``LABEL=PATH`` to ``python -m bgcb_jax.eval --noise`` results (one a seed)."""
+        R + "robustness.csv",
+        "cpu preset, P9-P13=" + EVALS + "#study=presets,pairs=200")
+    """Fig. 11's bars and the noise table: ``python -m experiments.studies.robustness`` rows, and
+    ``LABEL=PATH`` to ``python -m bgcb_jax.eval --noise`` results (one ``name`` a seed)."""
     accuracy: tuple[str, ...] = (
-        *("cpu preset, P9-P13=" + R + f for f in (
-            "p9.eval.json", "cpu_nstep3_2026-12-18/seed1.eval.json",
-            "cpu_nstep3_2026-12-18/seed2.eval.json", "cpu_nstep3_2026-12-18/seed3.eval.json",
-            "cpu_nstep3_2026-12-18/seed4.eval.json")),
-        "cpu preset one-step, P7/P6/P8=" + R + "cpu_lr_seed0.eval.json",
-        "cpu preset one-step, P7/P6/P8=" + R + "cpu_lr_seed1.eval.json",
-        "cpu preset one-step, P7/P6/P8=" + R + "cpu_lr_seed2.eval.json",
-        "gpu preset, G2/G3=" + R + "g2.eval.json",
-        "gpu preset, G2/G3=" + R + "g3.eval.json")
-    """The accuracy table: ``python -m bgcb_jax.eval`` results.json files."""
-    trajectories: str = R + "g3_run"
-    """Fig. 8: a run directory (or a checkpoint step) whose policy's 20-pair episodes are drawn;
-    left out with a note when missing."""
+        *("cpu preset, P9-P13=" + EVALS + "#name=" + n for n in (
+            "p9", *(f"cpu_nstep3_2026-12-18/seed{s}" for s in (1, 2, 3, 4)))),
+        *("cpu preset one-step, P7/P6/P8=" + EVALS + "#name=" + n
+          for n in ("cpu_lr_seed0", "cpu_lr_seed1", "cpu_lr_seed2")),
+        "gpu preset, G2/G3=" + EVALS + "#name=g2",
+        "gpu preset, G2/G3=" + EVALS + "#name=g3")
+    """The accuracy table: ``python -m bgcb_jax.eval`` results (one ``name`` a seed)."""
+    trajectories: str = R + "policies/g3.msgpack"
+    """Fig. 8: a published policy file, a run directory or a checkpoint step whose policy's
+    20-pair episodes are drawn; left out with a note when missing."""
     paths_figure: str = "docs/robustness_trajectories.png"
     """Fig. 11's wrist paths (``python -m experiments.studies.robustness --plot``), linked when
     present."""
@@ -122,20 +118,79 @@ class PaperFiguresArgs:
 
 
 def _spec(spec: str) -> tuple[str | None, Path, str | None]:
-    label, sep, rest = spec.rpartition("=")
-    path, _, variant = rest.partition("#")
+    """(label, path, filter or variant) of ``[LABEL=]PATH[#FILTER]`` (a label may hold ``=``,
+    a path does not)."""
+    head, _, variant = spec.partition("#")
+    label, sep, path = head.rpartition("=")
     return (label if sep else None), Path(path), (variant or None)
 
 
+def _is_table(path: Path) -> bool:
+    return path.name.endswith((".csv", ".csv.gz"))
+
+
+def _table(path: Path, where: str | None) -> list[dict]:
+    return results_data.matching(results_data.read_csv(path), results_data.parse_filter(where))
+
+
+def _eval_results(rows: list[dict]) -> dict:
+    """The rows of one evaluation in ``evals.csv`` as the ``bgcb_jax.eval`` results.json
+    they came from (``pairs_N`` and ``noise_X`` entries, the noise protocol, the device)."""
+    keys = ("mean_mm", "std_mm", "median_mm", "success_rate", "pairs")
+    out = {"step": rows[0]["chunk"], "env_steps": rows[0]["env_steps"],
+           "device": rows[0]["eval_device"]}
+    for r in rows:
+        res = {k: r[k] for k in keys}
+        if r["protocol"] == "pairs":
+            out[f"pairs_{r['pairs']}"] = res
+        else:
+            out[f"noise_{float(r['protocol'].removeprefix('burst sigma ')):g}"] = res
+            out["noise_protocol"] = {"reading": r["noise_reading"], "window": r["noise_window"],
+                                     "pairs": r["pairs"]}
+    return out
+
+
+def _robustness_results(rows: list[dict]) -> dict:
+    """``robustness.csv`` rows as the ``experiments.studies.robustness`` output they came from."""
+    policies = {}
+    for r in rows:
+        pol = policies.setdefault(r["policy"], {"run": r["policy"], "preset": r["preset"],
+                                                "protocols": {}})
+        prot = pol["protocols"].setdefault((r["reading"], r["window"], r["noise_seed"]), {
+            "reading": r["reading"], "window": r["window"], "levels": {}})
+        prot["levels"][f"{r['sigma']:g}"] = {k: r[k] for k in ("mean_mm", "std_mm",
+                                                               "success_rate")}
+    r0 = rows[0]
+    return {"pairs": r0["pairs"], "wall_s": r0["wall_s"],
+            "hardware": {"jax_platform": r0["device"], "jax_device": r0["device"],
+                         "cores": r0["cpu"].split(", ")[-1].split()[0],
+                         "cpu": r0["cpu"].split(", ")[0], "loadavg_start": r0["loadavg_start"],
+                         "date": r0["date"]},
+            "policies": [{**p, "protocols": list(p["protocols"].values())}
+                         for p in policies.values()]}
+
+
 def _read(specs, left_out_of: str):
-    """(label, path, JSON) of each ``[LABEL=]PATH`` whose file exists; a missing one is left
-    out with a printed note naming what it is left out of."""
+    """(label, path, JSON) of each ``[LABEL=]PATH`` whose file exists, one a seed (each
+    evaluation ``name`` of ``evals.csv``; a robustness table whole); a missing one, or a
+    filter that selects nothing, is left out with a printed note naming what it is left out
+    of."""
     for spec in specs:
-        label, path, _ = _spec(spec)
+        label, path, where = _spec(spec)
         if not path.exists():
             print(f"note: {path} is missing; left out of {left_out_of}")
             continue
-        yield label, path, json.loads(path.read_text())
+        if not _is_table(path):
+            yield label, path, json.loads(path.read_text())
+            continue
+        rows = _table(path, where)
+        if not rows:
+            print(f"note: {path} has no rows of {where!r}; left out of {left_out_of}")
+        elif "policy" in rows[0]:
+            yield label, path, _robustness_results(rows)
+        else:
+            for (name,), items in results_data.groups(rows, ("name",)).items():
+                yield label or name, path, _eval_results(items)
 
 
 def _series(steps, **curves) -> dict:
@@ -168,12 +223,55 @@ def _from_rows(data: dict, variant: str | None, label: str | None) -> list[tuple
     return out
 
 
+def _from_table(path: Path, where: str | None, label: str | None) -> list[tuple[str, dict]]:
+    """Seeds of ``curves.csv.gz`` (one a study, run and agent) or ``tta.csv`` (one a run)."""
+    rows = _table(path, where)
+    if not rows:
+        print(f"note: {path} has no rows of {where!r}; left out")
+        return []
+    out = []
+    if "error_mm" in rows[0]:  # tta.csv
+        for (run,), items in results_data.groups(rows, ("run",)).items():
+            out.append((label or run, {**_series([r["env_steps"] for r in items],
+                                                 eval_error_mm=[r["error_mm"] for r in items]),
+                                       "device": str(items[0]["hardware"])}))
+        return out
+    def col(items, key, keep=lambda r: True):
+        got = [r.get(key) for r in items]
+        if all(v is None for v in got):
+            return None
+        return [v if v is not None and keep(r) else math.nan
+                for v, r in zip(got, items, strict=True)]
+
+    def ended(r):  # chunks in which no training episode ended log a return of 0
+        return r.get("train_episodes") is None or r["train_episodes"] > 0
+
+    for (_, run, agent), items in results_data.groups(rows, ("study", "run", "agent")).items():
+        rho = col(items, "rho_state")
+        h_star = col(items, "target_entropy")
+        from_rho = h_star is None or any(v is None for v in (r.get("target_entropy")
+                                                             for r in items))
+        if from_rho and rho is not None:
+            h_max = H_ACTIONS * math.log(2.0)
+            h_star = [h_max - p * (h_max + H_ACTIONS) for p in rho]
+        name = run if agent is None else f"{run} agent {agent}"
+        out.append((label or name, {**_series(
+            [r["env_steps"] for r in items], episode_return=col(items, "episode_return", ended),
+            eval_error_mm=col(items, "eval_error_mm"),
+            policy_entropy=col(items, "policy_entropy"),
+            target_entropy=h_star, rho=rho),
+            "device": items[0].get("device") or "?", "h_star_from_rho": from_rho}))
+    return out
+
+
 def load_source(spec: str) -> list[tuple[str, dict]]:
     """[(label, series)] of one source; [] with a printed note when its file is missing."""
     label, path, variant = _spec(spec)
     if not path.exists():
         print(f"note: {path} is missing; {label or path.name} left out")
         return []
+    if _is_table(path):
+        return _from_table(path, variant, label)
     if path.is_dir() or path.suffix == ".jsonl":
         r = load_run(str(path))
         return [(label or r["label"], {**_series(
@@ -493,7 +591,8 @@ def trajectories_figure(run: str, out: Path) -> bool:
     results, paths = evaluate_checkpoint(run, pairs=(20,))
     r = results["pairs_20"]
     print(f"Fig. 8: {run}, 20 pairs: {r['mean_mm']:.3f} ± {r['std_mm']:.3f} mm")
-    plot_trajectories(paths, out, f"Fig. 8: {Path(run).name}, 20 pairs, {r['mean_mm']:.2f} ± "
+    name = Path(run).name.removesuffix(".msgpack")
+    plot_trajectories(paths, out, f"Fig. 8: {name}, 20 pairs, {r['mean_mm']:.2f} ± "
                                   f"{r['std_mm']:.2f} mm (paper {PAPER_20_PAIRS[0]:.2f} ± "
                                   f"{PAPER_20_PAIRS[1]:.2f})")
     return True

@@ -4,7 +4,7 @@ Five panels against environment steps per agent: mean and median final error on 
 evaluation pairs (log scale, 3 mm line), success rate, critic loss (log scale), α. One colour
 per variant (and file, when several sweeps are given), one line style per seed.
 
-    python -m experiments.figures.plot_sweep experiments/results/study_cpu_bonus.json \\
+    python -m experiments.figures.plot_sweep sweep_results.json \\
         --out curves.png
     python -m experiments.figures.plot_sweep A.json B.json --x updates --out curves.png
 """

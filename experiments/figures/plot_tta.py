@@ -1,11 +1,12 @@
 """Time-to-accuracy curves: mean final error on the held-out pairs against wall-clock.
 
 Reads ``experiments.baselines.time_to_accuracy``'s OUT.json files (a live run's curve, or the
-checkpoints of ``--score-run``) and draws them on one log-log axis with the 10, 5 and 3 mm
-thresholds; each file's label is its stem unless given as ``LABEL=PATH``.
+checkpoints of ``--score-run``), or the runs of the committed table ``tta.csv`` as
+``PATH#run=RUN``, and draws them on one log-log axis with the 10, 5 and 3 mm thresholds; each
+curve's label is the file's stem (the table's run) unless given as ``LABEL=PATH``.
 
-    python -m experiments.figures.plot_tta "gpu H200=experiments/results/tta_gpu_h200_s0.json" \\
-        "SB3 CPU=experiments/results/tta_sb3_cpu.json" --out docs/time_to_accuracy.png
+    python -m experiments.figures.plot_tta "gpu H200=experiments/results/tta.csv#run=G2" \\
+        "SB3 CPU=experiments/results/tta.csv#run=SB3-paper" --out docs/time_to_accuracy.png
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import tyro  # noqa: E402
 
 from bgcb_jax.config import ConfigError  # noqa: E402
 from experiments.common import THRESHOLDS_MM, at_least_one, cli, parse  # noqa: E402
+from experiments.tools import results_data  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -38,10 +40,18 @@ class PlotTTAArgs:
 
 def load(spec: str) -> tuple[str, list[dict]]:
     """``LABEL=PATH`` or ``PATH`` → (label, curve); refuses a file with no curve."""
-    label, sep, path = spec.partition("=")
+    head, _, where = spec.partition("#")
+    label, sep, path = head.partition("=")
     if not sep:
-        label, path = Path(spec).stem, spec
-    curve = json.loads(Path(path).read_text()).get("curve") or []
+        label, path = Path(head).stem, head
+    if path.endswith((".csv", ".csv.gz")):
+        rows = results_data.matching(results_data.read_csv(path),
+                                     results_data.parse_filter(where))
+        if not sep and rows:
+            label = str(rows[0]["run"])
+        curve = [{k: r[k] for k in ("elapsed_s", "env_steps", "error_mm")} for r in rows]
+    else:
+        curve = json.loads(Path(path).read_text()).get("curve") or []
     if not curve:
         raise ConfigError(f"files: {path!r} has no curve; allowed: a time_to_accuracy output")
     return label, curve

@@ -1,7 +1,8 @@
 """The paper's noise-robustness protocol (Fig. 11) for one or more policies, every reading.
 
 Each RUN is a run directory of ``python -m bgcb_jax.train`` (its newest checkpoint that
-restores), a policy directory of ``python -m experiments.studies.sweep --save-policies DIR``
+restores), a policy file (``checkpoint.export_policy``), a policy directory of ``python -m
+experiments.studies.sweep --save-policies DIR``
 (``DIR/agentNNN``) or a step folder ``RUN/checkpoints/STEP``. Every policy is scored on the
 eval command's ``--pairs`` pairs (the fixed evaluation seed) at every level x of ``--sigmas``,
 under every reading of the paper's N(0, x) in ``--readings`` and every burst placement in
@@ -19,8 +20,8 @@ seed, one panel per x, the part of each path under the burst in red. Two program
 compiled per task and number of pairs: the noise-free one and one for every level, reading
 and window.
 
-    python -m experiments.studies.robustness experiments/results/p7_run \\
-        experiments/results/g3_run \\
+    python -m experiments.studies.robustness experiments/results/policies/p7.msgpack \\
+        experiments/results/policies/g3.msgpack \\
         --pairs 20 --out robustness.json --plot docs/robustness_trajectories.png
 """
 
