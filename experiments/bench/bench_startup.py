@@ -10,7 +10,7 @@ compile or cache read, one chunk, evaluation and checkpoint):
 - "second" starts: each with the cache the first starts filled.
 
     python -m experiments.bench.bench_startup                      # 3 starts of each
-    python -m experiments.bench.bench_startup --starts 5 --out experiments/results/startup_cpu.json
+    python -m experiments.bench.bench_startup --starts 5 --out startup_cpu.json
 
 Prints a table and writes JSON (min and median of each, every start, hardware, load).
 """
