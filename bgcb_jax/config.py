@@ -265,6 +265,9 @@ class TrainConfig:
     (``python -m bgcb_jax.eval --checkpoint RUN/checkpoints/STEP``)."""
     eval_pairs: int = 32
     """(start, target) pairs evaluated deterministically after each chunk for the log."""
+    select_pairs: int = 0
+    """Validation pairs scoring each kept checkpoint; the best so far is kept beside the newest
+    as ``RUN/best.msgpack`` (``bgcb_jax.training.selection``). 0: no selection."""
     seed: int = 0
     """PRNG seed of the whole run."""
     preset: str = "cpu"
@@ -474,6 +477,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(cfg.checkpoint_every >= 1, "checkpoint_every", cfg.checkpoint_every, "≥ 1")
     _require(cfg.keep_checkpoints >= 1, "keep_checkpoints", cfg.keep_checkpoints, "≥ 1")
     _require(cfg.eval_pairs >= 0, "eval_pairs", cfg.eval_pairs, "≥ 0")
+    _require(cfg.select_pairs >= 0, "select_pairs", cfg.select_pairs, "≥ 0")
     _require(e.episode_steps >= 1, "env.episode_steps", e.episode_steps, "≥ 1")
     _require(e.obs_time or not e.deadline_terminal, "env.deadline_terminal",
              e.deadline_terminal, "False unless env.obs_time is True (a terminal deadline "

@@ -493,14 +493,27 @@ POLICY_SUFFIX = ".msgpack"
 def export_policy(ckpt_path: str | Path, path: str | Path) -> dict:
     """Write the policy of a checkpoint (a run directory's newest step that restores, a
     ``checkpoints/<step>`` folder or a policy file) to one file ``path``: the actor's
-    parameters and the meta item, msgpack. Written to a temporary file in the same folder
-    and renamed, so ``path`` is complete or absent. Returns the meta written."""
+    parameters and the meta item, msgpack (:func:`write_policy_file`). Returns the meta
+    written."""
+    params, meta, _ = load_policy(ckpt_path)
+    write_policy_file(path, params, meta)
+    return meta
+
+
+def policy_meta(step: int, iteration, cfg: TrainConfig, extra: dict | None = None) -> dict:
+    """The meta item a checkpoint of ``step`` carries (what :func:`load_policy` returns)."""
+    return _meta(step, iteration, cfg, extra)
+
+
+def write_policy_file(path: str | Path, params, meta: dict) -> None:
+    """One policy file: ``params`` (the actor's) and ``meta`` (:func:`policy_meta`), msgpack.
+    Written to a temporary file in the same folder and renamed, so ``path`` is complete or
+    absent."""
     from flax import serialization
 
-    params, meta, _ = load_policy(ckpt_path)
     blob = serialization.msgpack_serialize({
         "format": POLICY_FORMAT, "meta": json.dumps(meta, sort_keys=True),
-        "params": jax.tree.map(np.asarray, params)})
+        "params": jax.tree.map(np.asarray, jax.device_get(params))})
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -514,7 +527,6 @@ def export_policy(ckpt_path: str | Path, path: str | Path) -> dict:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return meta
 
 
 def _read_policy_file(path: Path, abstract_fn):
