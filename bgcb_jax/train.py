@@ -135,11 +135,12 @@ def main(argv: list[str] | None = None) -> int:
 
         from bgcb_jax.training import runner
 
-        cfg, run_dir = runner.prepare(launch.cfg, launch.run_dir, launch.resume,
-                                      resume_step=launch.resume_step)
+        started, run_dir = runner.prepare(launch.cfg, launch.run_dir, launch.resume,
+                                          resume_step=launch.resume_step)
+        cfg = started.cfg
         if jax.process_index() == 0 and (not launch.resume or deterministic):
             (run_dir / LAUNCH).write_text(json.dumps({"deterministic": bool(deterministic)}))
-        runner.execute(cfg, run_dir, launch.resume, max_seconds=launch.max_seconds,
+        runner.execute(started, run_dir, launch.resume, max_seconds=launch.max_seconds,
                        resume_step=launch.resume_step)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)

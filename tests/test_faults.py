@@ -23,7 +23,7 @@ from bgcb_jax import config as config_lib
 from bgcb_jax import train
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint, runner, sharding
+from bgcb_jax.training import checkpoint, memory, runner, sharding
 from bgcb_jax.training.learner import init_state
 
 
@@ -308,7 +308,7 @@ def test_memory_estimate_parts_and_refusal(monkeypatch):
     mesh = sharding.make_mesh()
     a = _abstract()
     sh = sharding.state_shardings(a, mesh, TINY.num_envs)
-    parts = runner.memory_estimate(a, sh, TINY)
+    parts = memory.estimate(a, sh, TINY)
     rows = TINY.agent.buffer_size
     row = sum(x.dtype.itemsize * int(np.prod(x.shape[1:])) for x in jax.tree.leaves(a.buffer)
               if x.ndim)
@@ -316,16 +316,16 @@ def test_memory_estimate_parts_and_refusal(monkeypatch):
     big = dataclasses.replace(TINY, num_envs=8,
                               agent=dataclasses.replace(TINY.agent, batch_size=64))
     a8 = jax.eval_shape(lambda: init_state(big, make_env(big.env), jax.random.PRNGKey(0)))
-    p8 = runner.memory_estimate(a8, sharding.state_shardings(a8, mesh, 8), big)
+    p8 = memory.estimate(a8, sharding.state_shardings(a8, mesh, 8), big)
     assert p8["environment states"] == 4 * parts["environment states"]
     assert p8["minibatch update"] == 8 * parts["minibatch update"]
     # a device with less free memory than the estimate: refused, naming the fields
     need = sum(parts.values())
-    monkeypatch.setattr(runner, "_free_memory", lambda dev: (need, "free on the test device"))
+    monkeypatch.setattr(memory, "free_memory", lambda dev: (need, "free on the test device"))
     with pytest.raises(ConfigError, match="agent.buffer_size"):
-        runner._check_memory(a, sh, TINY)
-    monkeypatch.setattr(runner, "_free_memory", lambda dev: (2 * need, "free"))
-    runner._check_memory(a, sh, TINY)
+        memory.check(a, sh, TINY)
+    monkeypatch.setattr(memory, "free_memory", lambda dev: (2 * need, "free"))
+    memory.check(a, sh, TINY)
 
 
 def test_xla_out_of_memory_is_reported_in_a_few_lines(tmp_path, monkeypatch, capsys):

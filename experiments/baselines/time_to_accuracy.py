@@ -50,7 +50,7 @@ import numpy as np
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint, runner
+from bgcb_jax.training import checkpoint, runner, startup
 from bgcb_jax.training.evaluation import eval_pairs, evaluate
 from bgcb_jax.training.learner import init_state, make_chunk
 from experiments.common import (
@@ -132,8 +132,8 @@ class Clock:
 
 def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
         run_dir: str | None = None) -> dict:
+    env = startup.start(cfg, jax.devices()[:1]).env  # checks, before the clock starts
     clock = Clock(budget_s)
-    env = make_env(cfg.env)
     starts, targets = eval_pairs(env, pairs, seed=HELD_OUT_SEED)
     chunk = jax.jit(make_chunk(cfg, env, with_eval=False), donate_argnums=0)
     score = jax.jit(lambda p: evaluate(env, p, starts, targets).final_error)
@@ -206,8 +206,8 @@ def run_sb3(preset: str, budget_s: float, pairs: int, eval_every: int, seed: int
     from bgcb_jax.env.gym import ENV_ID
 
     cfg = config_lib.preset(preset)
+    env = startup.start(cfg, jax.devices()[:1]).env  # checks, before the clock starts
     clock = Clock(budget_s)
-    env = make_env(cfg.env)
     starts, targets = (np.asarray(a) for a in eval_pairs(env, pairs, seed=HELD_OUT_SEED))
     model = sb3_sac(cfg, seed=seed, threads=1)
     eval_envs = [gymnasium.make(ENV_ID, cfg=cfg.env) for _ in range(pairs)]

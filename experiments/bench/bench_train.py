@@ -48,6 +48,7 @@ from bgcb_jax import config as config_lib
 from bgcb_jax.agent import replay
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
+from bgcb_jax.training import startup
 from bgcb_jax.training.learner import init_state, make_chunk
 from bgcb_jax.training.runner import chunk_loop
 from experiments.bench.hlo_kernels import kernel_counts, loop_launches
@@ -120,10 +121,10 @@ def prefill(state, rows: int, obs_dim: int, act_dim: int, seed: int = 1):
     return state.replace(buffer=buf, inserted=state.inserted + rows)
 
 
-def bench_learner(base: config_lib.TrainConfig, n: int, reps: int, seed: int = 0) -> dict:
-    cfg = learner_config(base, n)
+def bench_learner(started: startup.Startup, reps: int, seed: int = 0) -> dict:
+    """One N's row: ``started`` is the start-up of its :func:`learner_config`, on one device."""
+    cfg, env, n = started.cfg, started.env, started.cfg.num_envs
     iters, n_g, a = cfg.iters_per_chunk, cfg.updates_per_iter, cfg.agent
-    env = make_env(cfg.env)
     state = jax.jit(lambda k: init_state(cfg, env, k))(jax.random.PRNGKey(seed))
     state = jax.jit(lambda s: prefill(s, 4 * cfg.agent.batch_size, env.obs_dim,
                                       env.action_dim))(state)
@@ -261,8 +262,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
     sizes = args.sizes or (GPU_SIZES if gpu else CPU_SIZES)
     rows: list[dict] = []
     note = None
-    for n in sizes:
-        r = bench_learner(args.train, n, args.reps)
+    # every size started up (checked, shaped, memory counted) before the first compile
+    starts = [startup.start(learner_config(args.train, n), jax.devices()[:1]) for n in sizes]
+    for started in starts:
+        r = bench_learner(started, args.reps)
+        n = started.cfg.num_envs
         rows.append(r)
         print(f"{r['system']:36s} N={n:6d}  {r['steps_per_s']:12,.0f} steps/s "
               f"{r['updates_per_s']:10,.1f} updates/s  (compile {r['compile_s']:.1f} s)",

@@ -51,8 +51,7 @@ from bgcb_jax import config as config_lib
 from bgcb_jax.agent.hparams import ENV_FIELDS, HParams
 from bgcb_jax.agent.hparams import FIELDS as HP_FIELDS
 from bgcb_jax.config import ConfigError
-from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint
+from bgcb_jax.training import checkpoint, startup
 from bgcb_jax.training.evaluation import (
     BurstWindow,
     NoiseReading,
@@ -369,7 +368,8 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
     hps = batched_hparams(cfg, variants, n_seeds)
 
-    env = make_env(cfg.env)
+    # the start-up of train.py, once: arm, memory of every agent on the one device they share
+    env = startup.start(cfg, jax.devices()[:1], agents=len(seeds)).env
     init = jax.jit(jax.vmap(lambda k, h: init_state(cfg, env, k, h)))
     chunk = jax.jit(jax.vmap(make_chunk(cfg, env)), donate_argnums=0)
     print(f"sweep: {len(seeds)} agents ({[v['name'] for v in variants]} × seeds "
