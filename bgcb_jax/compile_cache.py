@@ -5,7 +5,8 @@ the same XLA programs every time they start; with this cache a second start of t
 program (a resume after a stop, the eval of the next checkpoint) reads the executable from disk
 instead (docs/startup.md has the measured difference). Where the cache lives, first match wins:
 
-1. ``--no-compile-cache``: off; ``--compile-cache DIR``: DIR.
+1. ``--no-compile-cache``: off; ``--compile-cache DIR``: DIR (:class:`CacheOptions`, fields of
+   the commands' typed options).
 2. ``BGCB_COMPILE_CACHE``: ``off`` (or ``0``, ``false``, ``no``, ``none``) turns it off; any
    other non-empty value is the directory.
 3. JAX's own ``JAX_COMPILATION_CACHE_DIR``, if set, is kept as it is.
@@ -19,10 +20,15 @@ is chosen once per process, before the first compile: JAX reads the setting then
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from bgcb_jax.config import ConfigError
 
 ENV_VAR = "BGCB_COMPILE_CACHE"
 OFF_VALUES = ("off", "0", "false", "no", "none")
@@ -75,21 +81,20 @@ def configure(flag_dir: str | None = None, disabled: bool = False,
     return path
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """``--compile-cache DIR`` and ``--no-compile-cache``."""
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--compile-cache", metavar="DIR", default=None,
-                   help=f"JAX persistent compilation cache directory (default: ${ENV_VAR}, "
-                        f"else {default_dir()})")
-    g.add_argument("--no-compile-cache", action="store_true",
-                   help=f"compile everything afresh (also: {ENV_VAR}=off)")
+@dataclass(frozen=True)
+class CacheOptions:
+    """The compilation cache options of ``python -m bgcb_jax.train`` and ``bgcb_jax.eval``."""
 
+    compile_cache: str | None = None
+    """JAX persistent compilation cache directory (default: $BGCB_COMPILE_CACHE, else
+    $XDG_CACHE_HOME/bgcb_jax/jax or ~/.cache/bgcb_jax/jax)."""
+    no_compile_cache: Annotated[bool, tyro.conf.FlagCreatePairsOff] = False
+    """Compile everything afresh, with no cache (also: BGCB_COMPILE_CACHE=off)."""
 
-def setup(argv: list[str]) -> list[str]:
-    """Take ``--compile-cache DIR`` / ``--no-compile-cache`` out of ``argv``, configure the
-    cache from them and the environment, and return the other arguments."""
-    p = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
-    add_arguments(p)
-    known, rest = p.parse_known_args(argv)
-    configure(known.compile_cache, known.no_compile_cache)
-    return rest
+    def configure(self) -> Path | None:
+        """:func:`configure` from these options and the environment; both options at once
+        are refused (``ConfigError``)."""
+        if self.no_compile_cache and self.compile_cache is not None:
+            raise ConfigError(f"compile_cache: got {self.compile_cache!r} with "
+                              "--no-compile-cache; allowed: one of the two")
+        return configure(self.compile_cache, self.no_compile_cache)

@@ -16,7 +16,9 @@ import importlib.resources
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
+
+import tyro
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 """The source tree's root when the package runs from a checkout (an editable install too)."""
@@ -267,8 +269,9 @@ class TrainConfig:
     """(start, target) pairs evaluated deterministically after each chunk for the log."""
     seed: int = 0
     """PRNG seed of the whole run."""
-    preset: str = "cpu"
-    """Name of the preset this config came from (recorded in config.json)."""
+    preset: Annotated[str, tyro.conf.Suppress] = "cpu"
+    """Name of the preset this config came from (recorded in config.json). Not an option: a
+    command line chooses the preset itself, as its first argument (``bgcb_jax.cli``)."""
 
     @property
     def env_steps_per_iter(self) -> int:

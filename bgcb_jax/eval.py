@@ -8,7 +8,9 @@ directory is only read, never written, so this works while training still writes
 
 ``--video out.mp4`` (or ``.gif``) also renders the first ``--episodes`` episodes of the first
 protocol (of the first ``--noise`` protocol when given, the burst shown on screen) with MuJoCo's
-renderer (``bgcb_jax.env.render``; GL backend ``MUJOCO_GL``, OSMesa by default; docs/video.md).
+renderer (``bgcb_jax.env.render``; GL backend ``MUJOCO_GL``, OSMesa by default; docs/video.md),
+its frames set by ``--video.width``, ``--video.fps``, ... (``config.RenderConfig``). The options are
+:class:`EvalArgs`, parsed by tyro as the train command's are (``bgcb_jax.cli``).
 
 What it restores is checked: every leaf of the policy must have the shape and dtype the
 checkpoint's config implies. Given a run directory, a newest step that does not restore is
@@ -19,18 +21,21 @@ with 3, running out of device memory with 4.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import jax
 import numpy as np
+import tyro
 
-from bgcb_jax import compile_cache, video
+from bgcb_jax import cli, video
 from bgcb_jax import config as config_lib
-from bgcb_jax.config import ConfigError
-from bgcb_jax.training.evaluation import BURST_WINDOWS, NOISE_READINGS
+from bgcb_jax.compile_cache import CacheOptions
+from bgcb_jax.config import ConfigError, RenderConfig
+from bgcb_jax.training.evaluation import BurstWindow, NoiseReading
 
 
 def abstract_policy(meta: dict):
@@ -140,38 +145,55 @@ def plot_trajectories(paths: dict, out_png: str | Path, title: str = "") -> None
     plt.close(fig)
 
 
+@dataclass(frozen=True)
+class EvalArgs:
+    """Options of ``python -m bgcb_jax.eval``."""
+
+    run_dir: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="RUN_DIR")] = None
+    """A run directory: its newest checkpoint step that restores."""
+    checkpoint: str | None = None
+    """A checkpoint step folder RUN_DIR/checkpoints/STEP (instead of RUN_DIR)."""
+    pairs: tuple[int, ...] = (20, 1000)
+    """Protocol sizes: pairs from a fixed evaluation seed, one protocol per size."""
+    noise: tuple[float, ...] = ()
+    """Robustness protocol (paper Fig. 11): the level x of one command-noise burst on each of
+    the first --pairs protocol's pairs, one protocol per level."""
+    noise_reading: NoiseReading = "std"
+    """x of the paper's N(0, x): std N(0, x^2), variance N(0, x), uniform U(-x, x);
+    docs/design.md section 11."""
+    noise_window: BurstWindow = "random"
+    """The burst: random (10-100 ms at a random time) or fixed (from 10 to 100 ms of every
+    episode)."""
+    out: str | None = None
+    """Output folder (default eval-<run>-<step> in the working directory)."""
+    video: str | None = None
+    """Also render evaluation episodes to this .mp4 or .gif file (docs/video.md)."""
+    episodes: int | None = None
+    """Episodes in the video: the first K pairs of the first --pairs protocol (of the first
+    --noise protocol when given); default 4, or all its pairs if fewer."""
+    render: Annotated[RenderConfig, tyro.conf.arg(name="video")] = RenderConfig()
+    """How the video is drawn (--video.width, --video.fps, ...)."""
+    cache: Annotated[CacheOptions, tyro.conf.arg(name="")] = CacheOptions()
+    """The persistent compilation cache."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m bgcb_jax.eval", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run_dir", nargs="?", help="a run directory (its newest checkpoint)")
-    p.add_argument("--checkpoint", help="a checkpoint step folder RUN_DIR/checkpoints/STEP")
-    p.add_argument("--pairs", type=int, nargs="+", default=[20, 1000],
-                   help="protocol sizes (pairs from a fixed evaluation seed)")
-    p.add_argument("--noise", type=float, nargs="*", default=[],
-                   help="robustness protocol (paper Fig. 11): the level x of one "
-                        "command-noise burst on each of the first --pairs protocol's pairs")
-    p.add_argument("--noise-reading", choices=NOISE_READINGS, default="std",
-                   help="x of the paper's N(0, x): std N(0, x^2) (default), variance "
-                        "N(0, x), uniform U(-x, x); docs/design.md section 11")
-    p.add_argument("--noise-window", choices=BURST_WINDOWS, default="random",
-                   help="the burst: random (10-100 ms at a random time, default) or fixed "
-                        "(from 10 to 100 ms of every episode)")
-    p.add_argument("--out", help="output folder (default eval-<run>-<step> in the cwd)")
-    video.add_arguments(p)
-    compile_cache.add_arguments(p)
-    args = p.parse_args(argv)
+    args = cli.parse(EvalArgs, sys.argv[1:] if argv is None else argv,
+                     "python -m bgcb_jax.eval", __doc__)
     ckpt = args.checkpoint or args.run_dir
     try:
-        compile_cache.configure(args.compile_cache, args.no_compile_cache)
+        args.cache.configure()
         if ckpt is None:
             raise ConfigError("checkpoint: give RUN_DIR or --checkpoint PATH")
         if not Path(ckpt).exists():
             raise ConfigError(f"checkpoint: {ckpt!r} does not exist")
-        if any(n < 1 for n in args.pairs):
-            raise ConfigError(f"pairs: got {args.pairs}; allowed: integers ≥ 1")
+        if not args.pairs or any(n < 1 for n in args.pairs):
+            raise ConfigError(f"pairs: got {list(args.pairs)}; allowed: integers ≥ 1")
         if any(not x >= 0 for x in args.noise):
-            raise ConfigError(f"noise: got {args.noise}; allowed: levels ≥ 0")
-        rcfg = video.check(args)  # None without --video; before anything compiles
+            raise ConfigError(f"noise: got {list(args.noise)}; allowed: levels ≥ 0")
+        checked = video.check(args.video, args.episodes, args.pairs[0] if args.pairs else 0,
+                              args.render)  # None without --video; before anything compiles
+        rcfg, episodes = checked if checked is not None else (None, 0)
         results, paths = evaluate_checkpoint(ckpt, tuple(args.pairs), tuple(args.noise),
                                              record_states=rcfg is not None,
                                              noise_reading=args.noise_reading,
@@ -207,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"(median {v['median_mm']:.3f}), success ≤ 3 mm {100 * v['success_rate']:.1f}%")
     print(f"wrote {out / 'results.json'} and {out / 'trajectories.png'}")
     if rcfg is not None:
-        video.write(paths["states"], args.video, args.episodes, rcfg, run_name)
+        video.write(paths["states"], args.video, episodes, rcfg, run_name)
     return 0
 
 

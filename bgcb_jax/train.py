@@ -1,16 +1,18 @@
 """``python -m bgcb_jax.train``: train the BG–CB model on the arm.
 
     python -m bgcb_jax.train                          # `cpu` preset, run dir runs/cpu-<time>
-    python -m bgcb_jax.train --preset gpu --num-envs 8192 --agent.batch-size 2048
+    python -m bgcb_jax.train gpu --num-envs 8192 --agent.batch-size 2048
     python -m bgcb_jax.train --resume runs/cpu-20261214-101500
     python -m bgcb_jax.train --resume runs/cpu-20261214-101500 --resume-step 40
-    python -m bgcb_jax.train --preset gpu --max-seconds 600   # stop (with a checkpoint) at 10 min
-    python -m bgcb_jax.train --preset gpu --deterministic     # bit-reproducible GPU ops
+    python -m bgcb_jax.train gpu --max-seconds 600    # stop (with a checkpoint) at 10 min
+    python -m bgcb_jax.train gpu --deterministic      # bit-reproducible GPU ops
 
-``--preset`` (paper | cpu | gpu) picks the defaults; every TrainConfig field can then be
-overridden (``--help`` lists them with their docstrings). ``--resume`` takes no overrides: a
-run's config is fixed when it starts. It continues from the newest checkpoint step that
-restores (``--resume-step N``: from step N; newer steps are set aside, not deleted).
+The first argument, the preset (paper | cpu | gpu; default cpu), picks the defaults; every
+TrainConfig field can then be overridden (``--help`` lists them with their docstrings;
+``python -m bgcb_jax.train gpu --help`` shows the gpu preset's values). The options are
+:class:`TrainArgs`, parsed by tyro (``bgcb_jax.cli``). ``--resume`` takes no preset and no
+overrides: a run's config is fixed when it starts. It continues from the newest checkpoint
+step that restores (``--resume-step N``: from step N; newer steps are set aside, not deleted).
 ``--deterministic`` sets ``XLA_FLAGS=--xla_gpu_deterministic_ops=true`` (appended to any
 ``XLA_FLAGS`` given) before JAX starts; the run directory records it (``launch.json``) and a
 resume uses it again.
@@ -32,59 +34,101 @@ so a ``--resume`` starts without compiling again: ``--compile-cache DIR`` moves 
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import shlex
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import Annotated
 
 import tyro
 
-from bgcb_jax import compile_cache
-from bgcb_jax import config as config_lib
+from bgcb_jax import cli
+from bgcb_jax.compile_cache import CacheOptions
 from bgcb_jax.config import ConfigError, TrainConfig
+
+PROG = "python -m bgcb_jax.train"
 
 LAUNCH = "launch.json"
 """Run-directory record of the launch settings that are not part of the config (they change
 how the numbers are computed, not what): ``{"deterministic": bool}``."""
 
 
-class Launch(NamedTuple):
-    cfg: TrainConfig | None  # None when resuming (the run's config.json holds it)
+@dataclass(frozen=True)
+class TrainArgs:
+    """The train command's options: the config (a preset and its overrides) and the launch."""
+
+    train: cli.Presets = cli.default("cpu")
+    """The training config: a preset, then any field overridden."""
+    run_dir: str | None = None
+    """Run directory of a new run (default runs/<preset>-<date>-<time>); it must not hold a
+    run already."""
+    resume: str | None = None
+    """Continue the run in this directory from its newest checkpoint step that restores;
+    takes no preset and no overrides (the run's config.json holds its config)."""
+    resume_step: int | None = None
+    """With --resume: continue from this checkpoint step; newer steps are set aside."""
+    max_seconds: float | None = None
+    """Wall-clock budget: stop after the chunk that passes it, with a checkpoint."""
+    deterministic: bool = False
+    """Bit-reproducible GPU ops (XLA_FLAGS=--xla_gpu_deterministic_ops=true); recorded in
+    the run directory and used again on resume."""
+    cache: Annotated[CacheOptions, tyro.conf.arg(name="")] = CacheOptions()
+    """The persistent compilation cache."""
+
+
+@dataclass(frozen=True)
+class Launch:
+    """What :func:`parse` makes of the options."""
+
+    cfg: TrainConfig | None
+    """The config; None when resuming (the run's config.json holds it)."""
     run_dir: Path
     resume: bool
-    max_seconds: float | None  # wall-clock budget
+    max_seconds: float | None
+    """Wall-clock budget."""
     resume_step: int | None
     deterministic: bool
+    cache: CacheOptions
+
+
+def _changed(cfg: TrainConfig, base: TrainConfig) -> list[str]:
+    """The dotted names of the fields in which ``cfg`` differs from ``base``."""
+    out = []
+    for f in dataclasses.fields(cfg):
+        a, b = getattr(cfg, f.name), getattr(base, f.name)
+        if dataclasses.is_dataclass(a):
+            out += [f"{f.name}.{n}" for n in _changed(a, b)]
+        elif a != b:
+            out.append(f.name)
+    return out
 
 
 def parse(argv: list[str]) -> Launch:
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--preset", default="cpu")
-    pre.add_argument("--run-dir", default=None)
-    pre.add_argument("--resume", default=None)
-    pre.add_argument("--resume-step", type=int, default=None)
-    pre.add_argument("--max-seconds", type=float, default=None)
-    pre.add_argument("--deterministic", action="store_true")
-    known, rest = pre.parse_known_args(argv)
-    if known.max_seconds is not None and known.max_seconds <= 0:
-        raise ConfigError(f"max_seconds: got {known.max_seconds}; allowed: a number > 0")
-    if known.resume_step is not None and known.resume is None:
-        raise ConfigError(f"resume_step: got {known.resume_step}; allowed only with --resume")
-    if known.resume is not None:
-        if rest:
-            raise ConfigError(f"resume: overrides {rest} are not allowed; a run's config is "
-                              "fixed when it starts (start a new run instead)")
-        return Launch(None, Path(known.resume), True, known.max_seconds, known.resume_step,
-                      known.deterministic)
-    base = config_lib.preset(known.preset)
-    cfg = tyro.cli(TrainConfig, default=base, args=rest, prog="python -m bgcb_jax.train",
-                   description=__doc__)
-    cfg = config_lib.validate(cfg)
-    run_dir = known.run_dir or f"runs/{cfg.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
-    return Launch(cfg, Path(run_dir), False, known.max_seconds, None, known.deterministic)
+    """The launch from ``argv``; ``ConfigError`` for bad input (tyro exits 2 on its own for
+    an unknown option or a value of the wrong type)."""
+    a = cli.parse(TrainArgs, argv, PROG, __doc__)
+    if a.max_seconds is not None and a.max_seconds <= 0:
+        raise ConfigError(f"max_seconds: got {a.max_seconds}; allowed: a number > 0")
+    if a.resume_step is not None and a.resume is None:
+        raise ConfigError(f"resume_step: got {a.resume_step}; allowed only with --resume")
+    if a.resume is not None:
+        if a.run_dir is not None:
+            raise ConfigError(f"run_dir: got {a.run_dir!r} with --resume; allowed: one of "
+                              "the two (a resumed run stays in its own directory)")
+        changed = _changed(a.train, cli.default("cpu"))
+        if changed:
+            what = (f"the preset {a.train.preset!r}" if "preset" in changed
+                    else f"overrides of {changed}")
+            raise ConfigError(f"resume: {what} not allowed; a run's config is fixed when it "
+                              "starts (start a new run instead)")
+        return Launch(None, Path(a.resume), True, a.max_seconds, a.resume_step,
+                      a.deterministic, a.cache)
+    cfg = a.train
+    run_dir = a.run_dir or f"runs/{cfg.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+    return Launch(cfg, Path(run_dir), False, a.max_seconds, None, a.deterministic, a.cache)
 
 
 def _recorded_deterministic(run_dir: Path) -> bool:
@@ -109,7 +153,7 @@ def _report_io_error(e: OSError, run_dir: Path | None) -> None:
     if steps:
         print(f"the newest complete checkpoint is step {steps[-1]} "
               f"({run_dir / checkpoint.CKPT_DIR / str(steps[-1])}); once there is room, resume "
-              f"with: python -m bgcb_jax.train --resume {shlex.quote(str(run_dir))}",
+              f"with: {PROG} --resume {shlex.quote(str(run_dir))}",
               file=sys.stderr)
     else:
         print(f"{run_dir} holds no complete checkpoint yet; once there is room, start again "
@@ -121,8 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     launch = None
     cfg = None
     try:
-        argv = compile_cache.setup(argv)  # --compile-cache DIR / --no-compile-cache
         launch = parse(argv)
+        launch.cache.configure()  # before anything compiles
         from bgcb_jax.training import sharding  # heavy imports only once the arguments parse
 
         deterministic = launch.deterministic or (launch.resume

@@ -48,12 +48,13 @@ def test_resolve_precedence(flag, disabled, environ, want):
     assert got == want
 
 
-def test_setup_takes_its_flags_out_of_argv():
-    """The train command hands the rest to its own parser (and tyro) unchanged."""
-    code = ("import json, sys, jax; from bgcb_jax import compile_cache as cc; "
-            "rest = cc.setup(sys.argv[1:]); "
-            "print(json.dumps([rest, jax.config.jax_enable_compilation_cache, "
-            "jax.config.jax_compilation_cache_dir]))")
+def test_the_options_are_fields_of_the_commands():
+    """``--compile-cache DIR`` / ``--no-compile-cache`` are fields of the train and eval
+    options (CacheOptions), anywhere among the others; ``configure()`` applies them."""
+    code = ("import json, sys, jax; from bgcb_jax import train; "
+            "launch = train.parse(sys.argv[1:]); launch.cache.configure(); "
+            "print(json.dumps([None if launch.cfg is None else launch.cfg.num_envs, "
+            "jax.config.jax_enable_compilation_cache, jax.config.jax_compilation_cache_dir]))")
 
     def run(*argv, **env):
         r = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
@@ -61,12 +62,21 @@ def test_setup_takes_its_flags_out_of_argv():
         assert r.returncode == 0, r.stderr[-2000:]
         return json.loads(r.stdout.strip().splitlines()[-1])
 
-    rest, on, where = run("--preset", "cpu", "--compile-cache", "/tmp/x", "--num-envs", "4")
-    assert rest == ["--preset", "cpu", "--num-envs", "4"] and on and where == "/tmp/x"
-    rest, on, _ = run("--resume", "r", "--no-compile-cache", BGCB_COMPILE_CACHE="/tmp/y")
-    assert rest == ["--resume", "r"] and not on
+    n, on, where = run("cpu", "--compile-cache", "/tmp/x", "--num-envs", "4")
+    assert n == 4 and on and where == "/tmp/x"
+    n, on, _ = run("--resume", "r", "--no-compile-cache", BGCB_COMPILE_CACHE="/tmp/y")
+    assert n is None and not on
     _, on, _ = run(BGCB_COMPILE_CACHE="off", JAX_COMPILATION_CACHE_DIR="/tmp/z")
     assert not on
+
+    from bgcb_jax import cli
+    from bgcb_jax.config import ConfigError
+    from bgcb_jax.eval import EvalArgs
+
+    args = cli.parse(EvalArgs, ["runs/x", "--no-compile-cache"], "eval", None)
+    assert args.cache == cc.CacheOptions(no_compile_cache=True)
+    with pytest.raises(ConfigError, match="compile_cache"):
+        cc.CacheOptions("/tmp/x", True).configure()
 
 
 # ≈ 40 s: a whole train run; the flags and variable are tested without one

@@ -382,13 +382,13 @@ def test_deterministic_flag_appends_and_is_kept_on_resume(tmp_path):
     want = f"XLA_FLAGS seen: --xla_force_host_platform_device_count=1 " \
            f"{sharding.DETERMINISTIC_FLAG}"
     run = tmp_path / "new"
-    r = _no_execute("--preset", "paper", "--num-envs", "2", "--agent.batch-size", "8",
+    r = _no_execute("paper", "--num-envs", "2", "--agent.batch-size", "8",
                     "--agent.buffer-size", "256",
                     "--run-dir", str(run), "--deterministic")
     assert r.returncode == 0, r.stderr[-3000:]
     assert want in r.stderr.splitlines()
     assert json.loads((run / train.LAUNCH).read_text()) == {"deterministic": True}
-    r = _no_execute("--preset", "paper", "--num-envs", "2", "--agent.batch-size", "8",
+    r = _no_execute("paper", "--num-envs", "2", "--agent.batch-size", "8",
                     "--agent.buffer-size", "256",
                     "--run-dir", str(tmp_path / "plain"))
     assert r.returncode == 0 and "XLA_FLAGS seen: --xla_force_host_platform_device_count=1\n" \

@@ -5,7 +5,7 @@ H100), ``p5_run`` (P5, the ``cpu`` preset at learning rates 3e-4 on the 2-core d
 ``p7_run`` (P7, the ``cpu`` preset with its learning rates of 1e-3, the same CPU), ``p9_run``
 (P9, P7's command with 3-step returns, ``--agent.n-step 3``, the same CPU), ``p12_run`` (P12,
 the ``cpu`` preset with 3-step returns, seed 3, 30 minutes on a 2.0 GHz Xeon) and
-``g2_run``/``g3_run`` (G2/G3, ``time_to_accuracy --preset gpu`` on an H200, seeds 0 and 1,
+``g2_run``/``g3_run`` (G2/G3, ``time_to_accuracy gpu`` on an H200, seeds 0 and 1,
 stopped below 3 mm) hold each run's last checkpoint (policy and meta; the train state is left
 out) with its config and logs; the ``*.eval.json`` files named below hold what ``python -m
 bgcb_jax.eval`` gave for them on that CPU (docs/results.md). This restores each as the CLI
@@ -87,7 +87,7 @@ def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys, monke
 
     from experiments.common import cli
 
-    argv = ["--preset", "cpu", "--budget-s", "1", "--run-dir", str(RUN)]
+    argv = ["cpu", "--budget-s", "1", "--run-dir", str(RUN)]
     with pytest.raises(ConfigError, match="already holds checkpoints"):
         tta.main(argv)
     monkeypatch.setattr(sys, "argv", ["time_to_accuracy", *argv])

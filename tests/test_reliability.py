@@ -34,7 +34,7 @@ def _cli(*args, timeout=120):
         (["--num-envs", "0"], "num_envs"),
         (["--keep-checkpoints", "0"], "keep_checkpoints"),
         (["--agent.batch-size", "4096", "--agent.buffer-size", "1000"], "agent.batch_size"),
-        (["--preset", "laptop"], "preset"),
+        (["laptop"], "preset"),
         (["--env.model-path", "/nonexistent/arm.xml"], "env.model_path"),
         (["--env.wrist-site", "hand"], "env.wrist_site"),
         (["--env.elbow-joint", "knee"], "env.elbow_joint"),

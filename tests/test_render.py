@@ -99,8 +99,8 @@ def test_eval_cli_writes_a_video_that_reads_back(tmp_path, episodes):
 
     out = tmp_path / "ep.mp4"
     r = subprocess.run([sys.executable, "-m", "bgcb_jax.eval", str(RUN), "--pairs", "2",
-                        "--video", str(out), "--episodes", "1", "--video-frame-ms", "100",
-                        "--video-hold-frames", "3", "--out", str(tmp_path / "eval")],
+                        "--video", str(out), "--episodes", "1", "--video.frame-ms", "100",
+                        "--video.hold-frames", "3", "--out", str(tmp_path / "eval")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     frames = np.stack(list(iio.imiter(out, plugin="FFMPEG")))
@@ -125,8 +125,8 @@ def test_gif_output(tmp_path, episodes):
 @pytest.mark.parametrize("args, field", [
     (["--video", "x.avi"], "video"),
     (["--video", "x.mp4", "--episodes", "3", "--pairs", "2"], "episodes"),
-    (["--video", "x.mp4", "--video-width", "321"], "render.width"),
-    (["--video", "x.gif", "--video-fps", "0"], "render.fps"),
+    (["--video", "x.mp4", "--video.width", "321"], "render.width"),
+    (["--video", "x.gif", "--video.fps", "0"], "render.fps"),
 ])
 def test_bad_video_options_exit_2(tmp_path, capsys, args, field):
     assert main([str(RUN), *args, "--out", str(tmp_path)]) == 2

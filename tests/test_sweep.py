@@ -34,12 +34,13 @@ def test_bad_variant_names_the_problem(bad):
 
 
 def test_options_are_the_train_commands_over_the_preset():
-    """``--preset`` picks the defaults, TrainConfig options keep the train command's names,
-    repeated --variant / --grid collect, and a bad value is refused before any compile."""
+    """The preset (first argument) picks the defaults, TrainConfig options keep the train
+    command's names, repeated --variant / --grid collect, and a bad value is refused before
+    any compile."""
     args = parse(sweep.SweepArgs, [
-        "--preset", "gpu", "--num-envs", "4", "--agent.hidden", "32", "--env.no-obs-scaling",
+        "gpu", "--num-envs", "4", "--agent.hidden", "32", "--env.no-obs-scaling",
         "--variant", "base", "--variant", "b:bonus=1", "--grid", "gamma=0.9",
-        "--seeds", "3", "4", "--max-seconds", "5"], "sweep", None, preset="cpu")
+        "--seeds", "3", "4", "--max-seconds", "5"], "sweep", None)
     gpu = preset("gpu")
     assert args.train.preset == "gpu" and args.train.total_env_steps == gpu.total_env_steps
     assert (args.train.num_envs, args.train.agent.hidden) == (4, 32)
@@ -51,7 +52,7 @@ def test_options_are_the_train_commands_over_the_preset():
     with pytest.raises(ConfigError, match="seed: got 2"):
         sweep.main(["--seed", "2"])
     with pytest.raises(ConfigError, match="preset: unknown value 'nosuch'"):
-        sweep.main(["--preset", "nosuch"])
+        sweep.main(["nosuch"])
 
 
 def test_config_diff_names_what_differs_from_the_preset():
@@ -98,7 +99,7 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
 
     out = tmp_path / "sw"
     rows, info = sweep.main([
-        "--preset", "cpu", "--seeds", "3", "--variant", "base", "--variant", "fast:lr_actor=0.01",
+        "cpu", "--seeds", "3", "--variant", "base", "--variant", "fast:lr_actor=0.01",
         "--num-envs", "2", "--agent.hidden", "16", "--agent.batch-size", "8",
         "--agent.buffer-size", "256", "--agent.recent-size", "256", "--total-env-steps", "80",
         "--iters-per-chunk", "20", "--learning-starts", "16", "--eval-pairs", "2",
@@ -121,7 +122,7 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     with open(str(out) + ".tidy.csv") as f:
         tidy = list(csv.DictReader(f))
     assert [(int(r["agent"]), int(r["chunk"])) for r in tidy] == [(0, 1), (0, 2), (1, 1), (1, 2)]
-    cmd = "python -m experiments.studies.sweep --preset cpu"
+    cmd = "python -m experiments.studies.sweep cpu"
     assert all(r["command"].startswith(cmd) for r in tidy)
     assert json.loads(tidy[2]["config_diff"])["lr_actor"] == 0.01
     assert float(tidy[1]["mean_mm"]) == pytest.approx(rows[0]["held_out_chunk2"]["mean_mm"])

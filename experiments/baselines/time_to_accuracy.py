@@ -24,12 +24,12 @@ together (:func:`score_sb3`); each curve point also records the evaluations' sec
 infinite error (needs the ``baselines`` extra).
 
 Both systems run through :func:`bgcb_jax.training.runner.chunk_loop`, the stop rule being the
-budget or the last threshold. Every option of ``python -m bgcb_jax.train`` sets the config
-(``--preset``, ``--num-envs``, ``--agent.lr-actor``, ...); ``--total-env-steps`` does not
-bound the run, the budget does.
+budget or the last threshold. Every option of ``python -m bgcb_jax.train`` sets the config (the
+preset as the first argument, ``--num-envs``, ``--agent.lr-actor``, ...); ``--total-env-steps``
+does not bound the run, the budget does.
 
-    python -m experiments.baselines.time_to_accuracy --preset gpu --budget-s 600 --run-dir runs/gpu
-    python -m experiments.baselines.time_to_accuracy --preset cpu --budget-s 1800 --out tta_cpu.json
+    python -m experiments.baselines.time_to_accuracy gpu --budget-s 600 --run-dir runs/gpu
+    python -m experiments.baselines.time_to_accuracy cpu --budget-s 1800 --out tta_cpu.json
     python -m experiments.baselines.time_to_accuracy --system sb3 --budget-s 1800 --out tta_sb3.json
     python -m experiments.baselines.time_to_accuracy --system sb3 --sb3-preset cpu --budget-s 2400 \
         --sb3-eval-every 100000 --out tta_sb3_cpu_settings.json
@@ -237,8 +237,7 @@ def run_sb3(preset: str, budget_s: float, pairs: int, eval_every: int, seed: int
 
 def main(argv: list[str] | None = None) -> dict:
     args = parse(TimeToAccuracyArgs, argv, "python -m experiments.baselines.time_to_accuracy",
-                 __doc__,
-                 preset="cpu")
+                 __doc__)
     taken = checkpoint.all_steps(args.run_dir) if args.run_dir is not None else []
     if taken:
         # Checked before training: the final save would otherwise fail after the whole budget.

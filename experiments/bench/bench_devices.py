@@ -9,13 +9,13 @@ first (the first holds the compile): env steps/s, updates/s and the scaling effi
 evaluation pairs) are compared at equal env steps, against the seed-to-seed spread of a second
 1-device run with seed + 1 (``--no-spread`` skips it).
 
-Every option of ``python -m bgcb_jax.train`` sets the config (``--preset``, ``--num-envs``,
-``--iters-per-chunk``, ``--seed``, ...) but its budget: ``--chunks`` sets ``total_env_steps``
-and ``checkpoint_every``.
+Every option of ``python -m bgcb_jax.train`` sets the config (the preset as the first argument,
+``--num-envs``, ``--iters-per-chunk``, ``--seed``, ...) but its budget: ``--chunks`` sets
+``total_env_steps`` and ``checkpoint_every``.
 
-    python -m experiments.bench.bench_devices --preset gpu --chunks 30 --out bench_devices
+    python -m experiments.bench.bench_devices gpu --chunks 30 --out bench_devices
     XLA_FLAGS=--xla_force_host_platform_device_count=2 JAX_PLATFORMS=cpu \\
-        python -m experiments.bench.bench_devices --preset cpu --num-envs 16 --chunks 3 \\
+        python -m experiments.bench.bench_devices cpu --num-envs 16 --chunks 3 \\
         --iters-per-chunk 100 --learning-starts 64
 """
 
@@ -81,8 +81,7 @@ def curve_gap(a: list, b: list) -> float:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    a = parse(BenchDevicesArgs, argv, "python -m experiments.bench.bench_devices", __doc__,
-              preset="gpu")
+    a = parse(BenchDevicesArgs, argv, "python -m experiments.bench.bench_devices", __doc__)
     cfg = a.train
     cfg = dataclasses.replace(cfg, total_env_steps=a.chunks * cfg.iters_per_chunk
                               * cfg.env_steps_per_iter,

@@ -31,7 +31,7 @@ from pathlib import Path
 from experiments import common
 
 REPO = Path(__file__).resolve().parents[2]
-RUN_ARGS = ["--preset", "cpu", "--iters-per-chunk", "50", "--total-env-steps", "1600",
+RUN_ARGS = ["cpu", "--iters-per-chunk", "50", "--total-env-steps", "1600",
             "--learning-starts", "200", "--checkpoint-every", "1",
             "--agent.buffer-size", "50000", "--agent.recent-size", "10000"]
 

@@ -52,7 +52,15 @@ from bgcb_jax.training import startup
 from bgcb_jax.training.learner import init_state, make_chunk
 from bgcb_jax.training.runner import chunk_loop
 from experiments.bench.hlo_kernels import kernel_counts, loop_launches
-from experiments.common import Train, cli, hardware, parse, prepare_c, sb3_sac
+from experiments.common import (
+    cli,
+    hardware,
+    parse,
+    prepare_c,
+    sb3_sac,
+    train_default,
+    train_presets,
+)
 
 CPU_SIZES = (1, 16, 256)
 GPU_SIZES = (256, 4096, 16384, 65536)
@@ -65,11 +73,15 @@ def bench_defaults(cfg: config_lib.TrainConfig) -> config_lib.TrainConfig:
                                iters_per_chunk=200 if jax.default_backend() == "gpu" else 30)
 
 
+BenchTrain = train_presets(bench_defaults)
+"""The presets through :func:`bench_defaults`: ``python -m experiments.bench.bench_train gpu``."""
+
+
 @dataclass(frozen=True)
 class BenchTrainArgs:
     """Options of ``python -m experiments.bench.bench_train``."""
 
-    train: Train = field(default_factory=lambda: bench_defaults(config_lib.preset("paper")))
+    train: BenchTrain = train_default("paper", bench_defaults)
     """The learner timed (the train command's options; default the ``paper`` preset with
     ``learning_starts = 0`` and 30 iterations per chunk, 200 on a GPU)."""
     sizes: tuple[int, ...] | None = None
@@ -253,8 +265,7 @@ def table(rows: list[dict], hw: dict, note: str | None) -> str:
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
-    args = parse(BenchTrainArgs, argv, "python -m experiments.bench.bench_train", __doc__,
-                 preset="paper", adjust=bench_defaults)
+    args = parse(BenchTrainArgs, argv, "python -m experiments.bench.bench_train", __doc__)
     if args.reps < 1:
         raise ConfigError(f"reps: got {args.reps}; allowed: an integer ≥ 1")
     hw = hardware()

@@ -107,7 +107,7 @@ def run_case(name: str, args: BenchUpdateArgs, root: Path = ROOT) -> dict:
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(root), env.get("PYTHONPATH")) if p)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "row.json"
-        cmd = [sys.executable, "-m", "experiments.bench.bench_train", "--preset", args.preset,
+        cmd = [sys.executable, "-m", "experiments.bench.bench_train", args.preset,
                "--sizes", str(args.num_envs), "--iters-per-chunk", str(args.iters),
                "--reps", str(args.reps), "--no-c", "--no-sb3", "--out", str(out), *opts]
         try:

@@ -2,18 +2,19 @@
 reference rollout and Stable-Baselines3 SAC at the paper's settings or a preset's.
 
 Every script is a module of this package, run from the repository root as
-``python -m experiments.NAME`` (``--help`` lists its options with their docstrings). Its
+``python -m experiments.GROUP.NAME`` (``--help`` lists its options with their docstrings). Its
 options are one frozen dataclass parsed by :func:`parse` with tyro, as
-``python -m bgcb_jax.train`` parses :class:`~bgcb_jax.config.TrainConfig`: a script that trains
-nests the whole TrainConfig in a field ``train`` of type :data:`Train`, whose options keep the
-train command's names (``--num-envs``, ``--agent.batch-size``, ``--env.bonus``, ...), over the
-defaults of ``--preset NAME``. Bad input raises :class:`~bgcb_jax.config.ConfigError`, which
-:func:`cli` turns into a message and exit code 2, before anything compiles.
+``python -m bgcb_jax.train`` parses its own (``bgcb_jax.cli``): a script that trains nests the
+whole TrainConfig in a field ``train`` of type :data:`Train`; the preset is then the script's
+first argument (``python -m experiments.studies.sweep gpu --seeds 0 1``; left out, the field's
+default), and the options keep the train command's names (``--num-envs``,
+``--agent.batch-size``, ``--env.bonus``, ...). Bad input raises
+:class:`~bgcb_jax.config.ConfigError`, which :func:`cli` turns into a message and exit code 2,
+before anything compiles.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -21,10 +22,9 @@ import sys
 from collections.abc import Callable
 from datetime import date
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import TypeVar
 
-import tyro
-
+from bgcb_jax import cli as cli_lib
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError, TrainConfig
 
@@ -36,31 +36,30 @@ seed nor ``evaluation.EVAL_SEED``."""
 THRESHOLDS_MM = (10.0, 5.0, 3.0)
 """Errors at which time to accuracy is read."""
 
-Train = Annotated[TrainConfig, tyro.conf.arg(name="")]
-"""A script's training config: its options are TrainConfig's own, without a prefix."""
+Train = cli_lib.Presets
+"""A script's training config: the preset as the script's first argument (default: the field's
+default), then TrainConfig's own options, without a prefix (``bgcb_jax.cli``)."""
 
 
-def parse(cls: type[T], argv: list[str] | None, prog: str, description: str | None,
-          preset: str | None = None,
-          adjust: Callable[[TrainConfig], TrainConfig] | None = None) -> T:
-    """``cls`` (a frozen dataclass whose fields all have defaults) from ``argv``.
+def train_presets(adjust: Callable[[TrainConfig], TrainConfig]) -> object:
+    """:data:`Train` over presets that ``adjust`` changes first (a script's own defaults,
+    which the command line may still override); the field's default is
+    ``train_default(NAME, adjust)``."""
+    return cli_lib.presets(adjust)
 
-    With ``preset`` (the script's default preset) ``cls`` has a field ``train: Train``:
-    ``--preset NAME`` picks its defaults (``adjust`` then changes those a script needs, before
-    the command line can override them) and the result is validated
-    (:func:`bgcb_jax.config.validate`)."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    kw = {}
-    if preset is not None:
-        pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
-        pre.add_argument("--preset", default=preset)
-        known, argv = pre.parse_known_args(argv)
-        train = config_lib.preset(known.preset)
-        kw["default"] = cls(train=adjust(train) if adjust else train)
-    args = tyro.cli(cls, args=argv, prog=prog, description=description, **kw)
-    if preset is not None:
-        config_lib.validate(args.train)
-    return args
+
+def train_default(name: str, adjust: Callable[[TrainConfig], TrainConfig] | None = None
+                  ) -> TrainConfig:
+    """Preset ``name`` (through ``adjust``): a script's default for its ``train`` field."""
+    return cli_lib.default(name, adjust)
+
+
+def parse(cls: type[T], argv: list[str] | None, prog: str, description: str | None) -> T:
+    """``cls`` (a frozen dataclass whose fields all have defaults) from ``argv`` (default
+    ``sys.argv[1:]``) with tyro, as the train command parses its options
+    (:func:`bgcb_jax.cli.parse`): with a field ``train: Train`` the preset is the first
+    argument and the chosen config is validated (:func:`bgcb_jax.config.validate`)."""
+    return cli_lib.parse(cls, sys.argv[1:] if argv is None else argv, prog, description)
 
 
 def at_least_one(name: str, values: tuple) -> None:

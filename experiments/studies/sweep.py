@@ -9,21 +9,21 @@ H* = −|A| from the start), ``bonus`` and ``reward_scale`` (the task's reward).
 ordered variant-major (all seeds of the first variant, then the next).
 
 Variants come from ``--grid FIELD=v1,v2,...`` (the product of all grids; default: the λ_ν
-example grid) or from ``--variant NAME:FIELD=v,FIELD=v`` (listed one by one; ``NAME`` alone
-is the config); both repeat. Every other option of ``python -m bgcb_jax.train`` sets the config
-all agents share (``--preset``, ``--num-envs``, ``--agent.hidden``, ``--env.obs-scaling``, ...;
-``--help`` lists them), except ``--seed``: the agents' seeds are ``--seeds``. The chunks run
-through :func:`bgcb_jax.training.runner.chunk_loop`: after every chunk the per-agent metrics
-are appended and OUT.json rewritten, so a run stopped by ``--max-seconds`` (checked between
-chunks) or by a crash keeps what it measured.
+example grid) or from ``--variant NAME:FIELD=v,FIELD=v`` (listed one by one; ``NAME`` alone is
+the config); both repeat. Every other option of ``python -m bgcb_jax.train`` sets the config
+all agents share (the preset as the first argument, ``--num-envs``, ``--agent.hidden``,
+``--env.obs-scaling``, ...; ``--help`` lists them), except ``--seed``: the agents' seeds are
+``--seeds``. The chunks run through :func:`bgcb_jax.training.runner.chunk_loop`: after every
+chunk the per-agent metrics are appended and OUT.json rewritten, so a run stopped by
+``--max-seconds`` (checked between chunks) or by a crash keeps what it measured.
 
 The table gives, per agent, the last chunk's deterministic evaluation on the fixed pairs
 (``eval_error_mm`` mean and median, ``eval_success_rate``), ρ, α and H(π), and for the whole
 program the compile time, the run time and the throughput: environment steps and updates per
 second over all agents and per agent.
 
-    python -m experiments.studies.sweep --preset gpu --total-env-steps 20_000_000
-    python -m experiments.studies.sweep --preset gpu --seeds 0 1 --max-seconds 400 \
+    python -m experiments.studies.sweep gpu --total-env-steps 20_000_000
+    python -m experiments.studies.sweep gpu --seeds 0 1 --max-seconds 400 \
         --variant base --variant "bonus10:bonus=10" --variant "fixedH:rho_init=1"
     python -m experiments.studies.sweep --num-envs 4 --agent.hidden 32 --agent.batch-size 64 \
         --agent.buffer-size 20000 --total-env-steps 4000 --iters-per-chunk 250 \
@@ -347,7 +347,7 @@ def write(out: str, rows: list[dict], info: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
-    args = parse(SweepArgs, argv, "python -m experiments.studies.sweep", __doc__, preset="cpu")
+    args = parse(SweepArgs, argv, "python -m experiments.studies.sweep", __doc__)
     cfg = args.train
     if cfg.eval_pairs < 1:
         raise ConfigError(f"eval_pairs: got {cfg.eval_pairs}; allowed: ≥ 1 (the table is the "

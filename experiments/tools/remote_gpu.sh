@@ -25,7 +25,7 @@
 # the experiments were run", gives the pip line). Example, the gpu preset's time to accuracy:
 #
 #   experiments/tools/remote_gpu.sh -n tta_s1 -f /tmp/tta_s1.json -f /tmp/tta-run -x state -- \
-#     python3 -m experiments.baselines.time_to_accuracy --preset gpu --budget-s 300 --seed 1 \
+#     python3 -m experiments.baselines.time_to_accuracy gpu --budget-s 300 --seed 1 \
 #       --run-dir /tmp/tta-run --out /tmp/tta_s1.json
 set -uo pipefail
 

@@ -1,0 +1,99 @@
+"""The one command-line style of the commands and the experiment scripts: tyro over a frozen
+dataclass, a preset chosen as a subcommand.
+
+A command's options are the fields of one frozen dataclass (each with its docstring, which
+``--help`` shows), parsed by :func:`parse`. A command that trains has a field of type
+:data:`Presets` (or :func:`presets` of its own defaults): the preset is its first argument,
+``paper``, ``cpu`` or ``gpu``, and may be left out for the field's default; every TrainConfig
+field can then be overridden under the train command's names::
+
+    python -m bgcb_jax.train                      # the cpu preset
+    python -m bgcb_jax.train gpu --num-envs 8192  # the gpu preset, N = 8192
+    python -m bgcb_jax.train --num-envs 32        # the cpu preset, N = 32
+
+Options of the command itself (``--run-dir``, ``--resume``, ...) may come before or after the
+preset (tyro's ``CascadeSubcommandArgs``). Bad input exits with code 2 before anything
+compiles: tyro's own message for a value of the wrong type, a ``ConfigError`` naming the
+field, the value and what is allowed for everything :func:`bgcb_jax.config.validate` checks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import Annotated, TypeVar, Union
+
+import tyro
+
+from bgcb_jax import config as config_lib
+from bgcb_jax.config import ConfigError, TrainConfig
+
+T = TypeVar("T")
+
+DESCRIPTIONS = {
+    "paper": "the paper's settings (Tables 1-4): N = 1, one update per step, 1 M steps",
+    "cpu": "N = 16, a 64-unit agent, 3-step returns, 2.4 M steps: 30-80 min on 2 CPU cores",
+    "gpu": "the cpu preset's agent with one-step targets and 4 M steps",
+}
+"""One line per preset (``config.PRESETS``) for ``--help``; design.md §10 has the details."""
+
+CONFIG = (tyro.conf.CascadeSubcommandArgs,)
+"""tyro's settings for every command: options may come before or after the preset, and
+options of the default preset select it without naming it."""
+
+
+def presets(adjust: Callable[[TrainConfig], TrainConfig] | None = None) -> object:
+    """The type of a training config chosen by preset: a union of TrainConfig, one tyro
+    subcommand per preset named as in ``config.PRESETS``, whose defaults are that preset's
+    (passed through ``adjust`` first, for a script that changes some before the command line
+    may override them). Its options carry no prefix (``--num-envs``, ``--agent.batch-size``).
+    A field of this type takes ``default(name, adjust)`` as its default."""
+    members = tuple(
+        Annotated[TrainConfig, tyro.conf.subcommand(
+            name, default=default(name, adjust), description=DESCRIPTIONS.get(name, ""))]
+        for name in config_lib.PRESETS)
+    return Annotated[Union[members], tyro.conf.arg(name="")]  # noqa: UP007 (built at run time)
+
+
+def default(name: str, adjust: Callable[[TrainConfig], TrainConfig] | None = None
+            ) -> TrainConfig:
+    """Preset ``name`` (through ``adjust``): the default of a :func:`presets` field."""
+    cfg = config_lib.preset(name)
+    return adjust(cfg) if adjust is not None else cfg
+
+
+Presets = presets()
+"""A training config chosen by preset, at the presets' own defaults."""
+
+
+def check_preset(argv: Sequence[str], prog: str = "python -m bgcb_jax.train") -> None:
+    """Refuse, naming what is allowed, a first argument that looks like a preset but is none,
+    and the ``--preset NAME`` option (the preset is the first argument)."""
+    if "--preset" in argv or any(a.startswith("--preset=") for a in argv):
+        raise ConfigError("preset: the option --preset NAME is gone; allowed: the preset as "
+                          f"the first argument, one of {sorted(config_lib.PRESETS)} (e.g. "
+                          f"{prog} gpu --num-envs 8192)")
+    if argv and not argv[0].startswith("-") and argv[0] not in config_lib.PRESETS:
+        raise ConfigError(f"preset: unknown value {argv[0]!r}; allowed: "
+                          f"{sorted(config_lib.PRESETS)}")
+
+
+def has_presets(cls: type) -> bool:
+    """Whether the dataclass ``cls`` has a field ``train`` (a :func:`presets` field)."""
+    return any(f.name == "train" for f in dataclasses.fields(cls))
+
+
+def parse(cls: type[T], argv: Sequence[str], prog: str, description: str | None) -> T:
+    """``cls`` (a frozen dataclass whose fields all have defaults) from ``argv`` with tyro
+    (:data:`CONFIG`). With a field ``train`` (:func:`presets`), the preset is checked first
+    (:func:`check_preset`) and the chosen config validated after (``config.validate``):
+    a ``ConfigError`` either way. tyro itself exits with code 2 on an option it does not
+    know or a value of the wrong type."""
+    argv = list(argv)
+    train = has_presets(cls)
+    if train:
+        check_preset(argv, prog)
+    args = tyro.cli(cls, args=argv, prog=prog, description=description, config=CONFIG)
+    if train:
+        config_lib.validate(args.train)
+    return args
