@@ -4,7 +4,7 @@
 and the checkpoint's meta, ``checkpoint.export_policy``): ``p7.msgpack`` (P7, the ``cpu``
 preset with one-step targets, seed 0), ``p9.msgpack`` (P9, the ``cpu`` preset with 3-step
 returns, seed 0), ``p12.msgpack`` (P12, the same, seed 3, 30 minutes on a 2.0 GHz Xeon) and
-``g2.msgpack``/``g3.msgpack`` (G2/G3, ``time_to_accuracy --preset gpu`` on an H200, seeds 0
+``g2.msgpack``/``g3.msgpack`` (G2/G3, ``time_to_accuracy gpu`` on an H200, seeds 0
 and 1, stopped below 3 mm). ``experiments/results/evals.csv`` holds what ``python -m
 bgcb_jax.eval`` gave for each on the 2-core CPU (docs/results.md). This restores each as the
 CLI does and re-runs the paper's 20-pair protocol (and, marked slow, the 1000 pairs). The
@@ -145,7 +145,7 @@ def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys, monke
     from experiments.common import cli
 
     run = _orbax_run(tmp_path)
-    argv = ["--preset", "cpu", "--budget-s", "1", "--run-dir", str(run)]
+    argv = ["cpu", "--budget-s", "1", "--run-dir", str(run)]
     with pytest.raises(ConfigError, match="already holds checkpoints"):
         tta.main(argv)
     monkeypatch.setattr(sys, "argv", ["time_to_accuracy", *argv])

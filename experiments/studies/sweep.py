@@ -9,21 +9,21 @@ H* = −|A| from the start), ``bonus`` and ``reward_scale`` (the task's reward).
 ordered variant-major (all seeds of the first variant, then the next).
 
 Variants come from ``--grid FIELD=v1,v2,...`` (the product of all grids; default: the λ_ν
-example grid) or from ``--variant NAME:FIELD=v,FIELD=v`` (listed one by one; ``NAME`` alone
-is the config); both repeat. Every other option of ``python -m bgcb_jax.train`` sets the config
-all agents share (``--preset``, ``--num-envs``, ``--agent.hidden``, ``--env.obs-scaling``, ...;
-``--help`` lists them), except ``--seed``: the agents' seeds are ``--seeds``. The chunks run
-through :func:`bgcb_jax.training.runner.chunk_loop`: after every chunk the per-agent metrics
-are appended and OUT.json rewritten, so a run stopped by ``--max-seconds`` (checked between
-chunks) or by a crash keeps what it measured.
+example grid) or from ``--variant NAME:FIELD=v,FIELD=v`` (listed one by one; ``NAME`` alone is
+the config); both repeat. Every other option of ``python -m bgcb_jax.train`` sets the config
+all agents share (the preset as the first argument, ``--num-envs``, ``--agent.hidden``,
+``--env.obs-scaling``, ...; ``--help`` lists them), except ``--seed``: the agents' seeds are
+``--seeds``. The chunks run through :func:`bgcb_jax.training.runner.chunk_loop`: after every
+chunk the per-agent metrics are appended and OUT.json rewritten, so a run stopped by
+``--max-seconds`` (checked between chunks) or by a crash keeps what it measured.
 
 The table gives, per agent, the last chunk's deterministic evaluation on the fixed pairs
 (``eval_error_mm`` mean and median, ``eval_success_rate``), ρ, α and H(π), and for the whole
 program the compile time, the run time and the throughput: environment steps and updates per
 second over all agents and per agent.
 
-    python -m experiments.studies.sweep --preset gpu --total-env-steps 20_000_000
-    python -m experiments.studies.sweep --preset gpu --seeds 0 1 --max-seconds 400 \
+    python -m experiments.studies.sweep gpu --total-env-steps 20_000_000
+    python -m experiments.studies.sweep gpu --seeds 0 1 --max-seconds 400 \
         --variant base --variant "bonus10:bonus=10" --variant "fixedH:rho_init=1"
     python -m experiments.studies.sweep --num-envs 4 --agent.hidden 32 --agent.batch-size 64 \
         --agent.buffer-size 20000 --total-env-steps 4000 --iters-per-chunk 250 \
@@ -51,8 +51,7 @@ from bgcb_jax import config as config_lib
 from bgcb_jax.agent.hparams import ENV_FIELDS, HParams
 from bgcb_jax.agent.hparams import FIELDS as HP_FIELDS
 from bgcb_jax.config import ConfigError
-from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint
+from bgcb_jax.training import checkpoint, startup
 from bgcb_jax.training.evaluation import (
     BurstWindow,
     NoiseReading,
@@ -348,7 +347,7 @@ def write(out: str, rows: list[dict], info: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
-    args = parse(SweepArgs, argv, "python -m experiments.studies.sweep", __doc__, preset="cpu")
+    args = parse(SweepArgs, argv, "python -m experiments.studies.sweep", __doc__)
     cfg = args.train
     if cfg.eval_pairs < 1:
         raise ConfigError(f"eval_pairs: got {cfg.eval_pairs}; allowed: ≥ 1 (the table is the "
@@ -369,7 +368,8 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
     hps = batched_hparams(cfg, variants, n_seeds)
 
-    env = make_env(cfg.env)
+    # the start-up of train.py, once: arm, memory of every agent on the one device they share
+    env = startup.start(cfg, jax.devices()[:1], agents=len(seeds)).env
     init = jax.jit(jax.vmap(lambda k, h: init_state(cfg, env, k, h)))
     chunk = jax.jit(jax.vmap(make_chunk(cfg, env)), donate_argnums=0)
     print(f"sweep: {len(seeds)} agents ({[v['name'] for v in variants]} × seeds "
