@@ -41,7 +41,7 @@ import numpy as np
 from tqdm import tqdm
 
 from bgcb_jax.config import TrainConfig
-from bgcb_jax.training import saving
+from bgcb_jax.training import saving, selection
 from bgcb_jax.training.learner import make_chunk, make_eval, num_chunks
 from bgcb_jax.training.memory import is_out_of_memory, report_out_of_memory
 from bgcb_jax.training.rundir import METRICS, TIMING, Logger, prepare, read_jsonl
@@ -136,6 +136,8 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
                        donate_argnums=0)
     eval_fn = (jax.jit(make_eval(cfg, env), in_shardings=(rep,), out_shardings=rep)
                if cfg.eval_pairs else None)
+    selector = (selection.Selector(cfg, env, run_dir, write=primary)
+                if cfg.select_pairs else None)
     logger = Logger(run_dir, tensorboard, enabled=primary)
     logger.pending.update(note)
     bar = tqdm(total=total * steps_per_chunk, initial=done_chunks * steps_per_chunk,
@@ -158,11 +160,14 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
                 "updates": int(jax.device_get(state.agent.num_updates)), **m}
 
     def log(c, state, row, elapsed) -> None:
+        kept = (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or flag.stop
+        if kept and selector is not None:
+            row.update(selector(c + 1, state))
         logger.log(row, elapsed)
         bar.update(steps_per_chunk)
         bar.set_postfix(err=f"{row.get('eval_error_mm', float('nan')):.1f}mm",
                         rho=f"{row['rho_state']:.3f}", alpha=f"{row['alpha_state']:.3g}")
-        if (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or flag.stop:
+        if kept:
             mngr.save(c + 1, state)
         if on_chunk is not None:
             on_chunk(c, state, row, elapsed)
@@ -182,6 +187,8 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
             state, last, row = chunk_loop(step, state, end, start=done_chunks, to_row=to_row,
                                           on_chunk=log, should_stop=stop, t0=t0)
         if last > done_chunks and mngr.latest_step() != last:
+            if selector is not None:  # stopped between kept steps: its line is written, unscored
+                selector(last, state)
             mngr.save(last, state)
     finally:
         bar.close()
