@@ -14,6 +14,8 @@ Each file is one table, one row per observation (CSV; ``.csv.gz`` for the per-ch
   ``experiments.studies.robustness`` outputs, one row per run × group (× level).
 
 A cell that is empty reads as None, a number as int or float, anything else as the string.
+:func:`write_csv` writes such a table (None as an empty cell); a ``.gz`` one is compressed with
+mtime 0 and no file name in its header, so the same rows always give the same bytes.
 """
 
 from __future__ import annotations
@@ -43,6 +45,30 @@ def open_text(path: str | Path) -> io.TextIOBase:
     if path.suffix == ".gz":
         return gzip.open(path, "rt", newline="")
     return open(path, newline="")
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path``, gzip-compressed when its name ends in ``.gz``: with mtime 0
+    and no file name in the header, so the same text always gives the same bytes."""
+    path = Path(path)
+    data = text.encode()
+    if path.suffix == ".gz":
+        buf = io.BytesIO()
+        with gzip.GzipFile(filename="", mode="wb", fileobj=buf, compresslevel=9, mtime=0) as f:
+            f.write(data)
+        data = buf.getvalue()
+    path.write_bytes(data)
+
+
+def write_csv(path: str | Path, rows: list[dict], fields: list[str] | None = None) -> None:
+    """A tidy CSV (or ``.csv.gz``, byte-reproducible) of ``rows``: a cell that is None is
+    written empty; the columns are ``fields`` or every key in first-seen order."""
+    fields = fields or list(dict.fromkeys(k for r in rows for k in r))
+    out = io.StringIO(newline="")
+    w = csv.DictWriter(out, fields)
+    w.writeheader()
+    w.writerows({k: ("" if r.get(k) is None else r[k]) for k in fields} for r in rows)
+    write_text(path, out.getvalue())
 
 
 def read_csv(path: str | Path) -> list[dict]:

@@ -1,0 +1,32 @@
+"""The tidy-table helpers: typed cells, filters, and byte-reproducible gzip."""
+
+from __future__ import annotations
+
+import gzip
+from pathlib import Path
+
+from experiments.tools import results_data
+
+CURVES = Path(__file__).resolve().parents[1] / "experiments" / "results" / "curves.csv.gz"
+
+
+def test_written_tables_read_back_typed_and_gzip_bytes_do_not_depend_on_time(tmp_path):
+    rows = [{"run": "P9", "chunk": 1, "eval_error_mm": 12.5, "note": None},
+            {"run": "P9", "chunk": 2, "eval_error_mm": 3.25, "note": "alone"}]
+    a, b = tmp_path / "a.csv.gz", tmp_path / "b" / "c.csv.gz"
+    b.parent.mkdir()
+    results_data.write_csv(a, rows)
+    results_data.write_csv(b, rows)  # another name, another moment: the same bytes
+    assert a.read_bytes() == b.read_bytes()
+    assert a.read_bytes()[4:8] == b"\0\0\0\0"  # gzip header mtime
+    assert results_data.read_csv(a) == rows
+    assert results_data.matching(results_data.read_csv(a),
+                                 results_data.parse_filter("run=P9,chunk=2")) == rows[1:]
+
+
+def test_committed_curves_are_written_reproducibly(tmp_path):
+    """curves.csv.gz is what write_text makes of its own text: rewriting it changes no byte."""
+    data = CURVES.read_bytes()
+    assert data[3] & 0x08 == 0 and data[4:8] == b"\0\0\0\0"  # no file name, mtime 0
+    results_data.write_text(tmp_path / "curves.csv.gz", gzip.decompress(data).decode())
+    assert (tmp_path / "curves.csv.gz").read_bytes() == data
