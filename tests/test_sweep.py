@@ -107,6 +107,28 @@ def test_plot_sweep_overlays_committed_sweeps_against_updates(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
 
 
+def test_plot_sweep_reads_the_tidy_table_as_the_sweep_json(tmp_path):
+    """``curves.csv.gz#run=RUN`` gives the same agents and x as the sweep's OUT.json: env steps
+    from the table, updates from throughput.csv's iterations per chunk and updates per
+    iteration."""
+    results = Path(__file__).resolve().parents[1] / "experiments" / "results"
+    table = plot_sweep.load(f"N = 128={results / 'curves.csv.gz'}#run=N128")
+    from_json = plot_sweep.load(str(_sweep_json(results, "study_cpu_n128", "N128",
+                                                tmp_path / "n128.json")))
+    assert table["name"] == "N = 128" and table["device"] == "cpu"
+    assert len(table["agents"]) == len(from_json["agents"]) == 1
+    a, b = table["agents"][0], from_json["agents"][0]
+    assert (a["variant"], a["seed"]) == (b["variant"], b["seed"]) == ("base", 0)
+    np.testing.assert_array_equal(a["env_steps"], b["env_steps"])
+    np.testing.assert_array_equal(a["updates"], b["updates"])
+    np.testing.assert_array_equal(a["curves"]["eval_error_mm"], b["curves"]["eval_error_mm"])
+    out = tmp_path / "table.png"
+    plot_sweep.main([f"{results / 'curves.csv.gz'}#run=S2", "--out", str(out)])
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit, match="selects no row"):
+        plot_sweep.load(f"{results / 'curves.csv.gz'}#run=nosuch")
+
+
 # ≈ 70 s: a sweep, its saved policies and their evaluation; the sweep table itself is tested above
 @pytest.mark.slow
 def test_saved_policies_reproduce_the_sweep_table(tmp_path):

@@ -1,19 +1,26 @@
 """Learning curves of one or more runs, like the paper's Figs. 6, 7, 9 and 10.
 
 Five panels against environment steps, read from each run's ``metrics.jsonl`` (one line per
-chunk): episode return (mean over the training episodes that ended in the chunk; chunks where
-none ended are left out; the mean reward per step on a twin axis for a run with no finished
-episode); final distance error in
-mm on the fixed evaluation pairs (``eval_error_mm``, log scale) with the 3 mm success line and
-the training episodes' error dotted; policy entropy H(π) solid with the target entropy H*
-dashed; the dopamine proportion ρ; the temperature α. Several runs overlay, one colour each.
-If ``timing.jsonl`` sits beside the metrics, the legend gives each run's wall-clock.
+chunk) or from the committed per-chunk table ``experiments/results/curves.csv.gz``: episode
+return (mean over the training episodes that ended in the chunk; chunks where none ended are
+left out; the mean reward per step on a twin axis for a run with no finished episode); final
+distance error in mm on the fixed evaluation pairs (``eval_error_mm``, log scale) with the
+3 mm success line and the training episodes' error dotted; policy entropy H(π) solid with the
+target entropy H* dashed; the dopamine proportion ρ; the temperature α. Several runs overlay,
+one colour each. The legend gives each run's wall-clock where it was recorded.
 
-A RUN is a run directory (holding ``metrics.jsonl``) or a metrics file itself; for a file
-named ``metricsX.jsonl`` the timing is read from ``timingX.jsonl`` beside it.
+A RUN is
+
+- a run directory (holding ``metrics.jsonl``; the wall-clock from ``timing.jsonl`` beside it),
+- a metrics file itself (for ``metricsX.jsonl`` the timing is read from ``timingX.jsonl``), or
+- ``[LABEL=]TABLE#key=value,...``: TABLE a per-chunk table (``curves.csv.gz``), the filter
+  selecting its rows (``experiments.tools.results_data``); each (study, run, agent) it selects
+  is one curve, the wall-clock its ``elapsed_s`` column.
 
     python -m experiments.figures.plot_curves runs/probe2 runs/cpu-probe --out curves.png
     python -m experiments.figures.plot_curves A/metrics.jsonl B/metrics.jsonl --labels paper scaled
+    python -m experiments.figures.plot_curves "experiments/results/curves.csv.gz#run=P9" \\
+        "experiments/results/curves.csv.gz#run=P13" runs/mine --out curves.png
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ from matplotlib.ticker import FuncFormatter  # noqa: E402
 from bgcb_jax.config import ConfigError  # noqa: E402
 from bgcb_jax.training.runner import read_jsonl  # noqa: E402
 from experiments.common import at_least_one, cli, parse  # noqa: E402
+from experiments.tools import results_data  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -40,9 +48,9 @@ class PlotCurvesArgs:
     """Options of ``python -m experiments.figures.plot_curves``."""
 
     runs: tyro.conf.Positional[tuple[str, ...]]
-    """Run directories or metrics .jsonl files."""
+    """Run directories, metrics .jsonl files or ``[LABEL=]curves.csv.gz#key=value,...``."""
     labels: tuple[str, ...] | None = None
-    """One legend label per run (default: each run's name)."""
+    """One legend label per RUN (default: each run's name; a table's curves add theirs)."""
     out: str = "curves.png"
     """Output image (png, pdf, svg)."""
     title: str | None = None
@@ -74,24 +82,22 @@ def resolve(run: str) -> tuple[Path, Path | None, str]:
 
 
 def column(rows: list[dict], key: str, mask: np.ndarray | None = None) -> np.ndarray:
-    v = np.array([float(r.get(key, math.nan)) for r in rows], dtype=float)
+    """``key`` of every row as floats (NaN where a row lacks it or holds None)."""
+    v = np.array([math.nan if r.get(key) is None else float(r[key]) for r in rows], dtype=float)
     if mask is not None:
         v = np.where(mask, v, math.nan)
     return v
 
 
-def load_run(run: str, label: str | None = None) -> dict:
-    mpath, tpath, default = resolve(run)
-    rows = read_jsonl(mpath)
-    if not rows:
-        raise SystemExit(f"plot_curves: {mpath} is empty")
-    rows.sort(key=lambda r: r["env_steps"])
-    x = column(rows, "env_steps")
+def _series(rows: list[dict], label: str) -> dict:
+    """The panels' series of one run's chunks (metrics lines or table rows)."""
+    rows = sorted(rows, key=lambda r: r["env_steps"])
     # Chunks in which no training episode ended log episode_return = 0: leave them out.
-    ended = column(rows, "train_episodes") > 0 if "train_episodes" in rows[0] else None
-    run_d = {
-        "label": label or default,
-        "steps": x,
+    episodes = column(rows, "train_episodes")
+    ended = episodes > 0 if np.isfinite(episodes).any() else None
+    return {
+        "label": label,
+        "steps": column(rows, "env_steps"),
         "episode_return": column(rows, "episode_return", ended),
         "reward_mean": column(rows, "reward_mean"),
         "eval_error_mm": column(rows, "eval_error_mm"),
@@ -103,11 +109,55 @@ def load_run(run: str, label: str | None = None) -> dict:
         "alpha": column(rows, "alpha_state"),
         "elapsed_s": None,
     }
+
+
+def load_run(run: str, label: str | None = None) -> dict:
+    """The series of a run directory or metrics file."""
+    mpath, tpath, default = resolve(run)
+    rows = read_jsonl(mpath)
+    if not rows:
+        raise SystemExit(f"plot_curves: {mpath} is empty")
+    run_d = _series(rows, label or default)
     if tpath is not None:
         t = read_jsonl(tpath)
         if t:
             run_d["elapsed_s"] = float(t[-1]["elapsed_s"])
     return run_d
+
+
+def is_table(spec: str) -> bool:
+    """Whether ``spec`` names a tidy table (``[LABEL=]PATH.csv[.gz][#FILTER]``)."""
+    return spec.partition("#")[0].endswith((".csv", ".csv.gz"))
+
+
+def load_table(spec: str, label: str | None = None) -> list[dict]:
+    """The series of each (study, run, agent) that ``[LABEL=]TABLE#key=value,...`` selects;
+    labelled by LABEL (or ``label``), else by the run (a sweep agent's variant and seed
+    added), with a suffix where one label covers several curves."""
+    head, _, where = spec.partition("#")
+    given, sep, path = head.rpartition("=")
+    label = label or (given if sep else None)
+    if not Path(path).is_file():
+        raise SystemExit(f"plot_curves: {spec!r}: no table at {path}")
+    rows = results_data.matching(results_data.read_csv(path), results_data.parse_filter(where))
+    if not rows:
+        raise SystemExit(f"plot_curves: {spec!r}: the filter {where!r} selects no row")
+    runs = results_data.groups(rows, ("study", "run", "agent"))
+    out = []
+    for (_, run, agent), items in runs.items():
+        name = str(run) if agent is None else (
+            f"{run}: {items[0].get('variant')} (seed {items[0].get('seed')})")
+        name = name if label is None else label if len(runs) == 1 else f"{label}, {name}"
+        r = _series(items, name)
+        elapsed = [x["elapsed_s"] for x in items if x.get("elapsed_s") is not None]
+        r["elapsed_s"] = float(max(elapsed)) if elapsed else None
+        out.append(r)
+    return out
+
+
+def load(spec: str, label: str | None = None) -> list[dict]:
+    """The curves of one RUN: a run directory, a metrics file or a table with a filter."""
+    return load_table(spec, label) if is_table(spec) else [load_run(spec, label)]
 
 
 def _steps_fmt(v, _pos) -> str:
@@ -213,7 +263,7 @@ def main(argv: list[str] | None = None) -> None:
         raise ConfigError(f"labels: got {len(args.labels)} labels; allowed: one per run "
                           f"({len(args.runs)})")
     labels = args.labels or [None] * len(args.runs)
-    runs = [load_run(r, lab) for r, lab in zip(args.runs, labels, strict=True)]
+    runs = [c for r, lab in zip(args.runs, labels, strict=True) for c in load(r, lab)]
     plot(runs, args.out, args.title, args.threshold_mm, args.dpi, args.smooth)
     for r in runs:
         last = np.flatnonzero(np.isfinite(r["eval_error_mm"]))
