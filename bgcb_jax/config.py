@@ -337,12 +337,11 @@ def _paper() -> TrainConfig:
 
 # Departures from the paper in `cpu` and `gpu` (design.md §10); why each value, with its
 # numbers, is in docs/results.md:
-# - observation scaling, critic LayerNorm: §2, "How the presets were found" (B, C), and §3,
-#   "The component runs" (L1);
+# - observation scaling, critic LayerNorm: §2, "How the presets were found", and §3, "The
+#   component runs";
 # - κ = 10 (ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M): §2, "How the presets were found";
-# - bonus 10 instead of 1000: §3, "The component runs" (S1);
-# - learning rates 1e-3: §3, "The component runs" (N128-lr, N16-lr);
-# - 3-step returns in `cpu` only: §2, "Where the presets stand" (P9–P11 against P6–P8).
+# - bonus 10 instead of 1000, learning rates 1e-3: §3, "The component runs";
+# - 3-step returns in `cpu` only: §2, "Where the presets stand".
 _FAST_ENV = EnvConfig(obs_scaling=True, bonus=10.0)
 
 
