@@ -168,6 +168,24 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     assert all(r["command"].startswith(cmd) for r in tidy)
     assert json.loads(tidy[2]["config_diff"])["lr_actor"] == 0.01
     assert float(tidy[1]["mean_mm"]) == pytest.approx(rows[0]["held_out_chunk2"]["mean_mm"])
+    # added to copies of the committed tables: its rows once, the other studies' unchanged
+    import shutil
+
+    from experiments.tools import results_data as rd
+    tables = tmp_path / "tables"
+    tables.mkdir()
+    for t in ("evals.csv", "curves.csv.gz"):
+        shutil.copy(rd.RESULTS / t, tables / t)
+    before = len(rd.read_csv(tables / "evals.csv"))
+    for _ in range(2):  # a second add replaces the first
+        assert rd.add_sweep(out, "probe", "two agents", "sw", tables) == (4, 4)
+    ev = rd.read_csv(tables / "evals.csv")
+    assert len(ev) == before + 4
+    mine = rd.matching(ev, {"study": "probe"})
+    assert [r["mean_mm"] for r in mine] == pytest.approx([float(r["mean_mm"]) for r in tidy])
+    curves = rd.matching(rd.read_csv(tables / "curves.csv.gz"), {"study": "probe"})
+    assert [(r["agent"], r["chunk"]) for r in curves] == [(0, 1), (0, 2), (1, 1), (1, 2)]
+    assert curves[1]["eval_error_mm"] == pytest.approx(rows[0]["eval_error_mm"])
     for row in rows:
         run_dir = tmp_path / "pol" / f"agent{row['agent']:03d}"
         params, meta = checkpoint.restore_policy(run_dir)

@@ -97,3 +97,76 @@ def groups(rows: list[dict], keys: tuple[str, ...]) -> dict[tuple, list[dict]]:
     for r in rows:
         out.setdefault(tuple(r.get(k) for k in keys), []).append(r)
     return out
+
+
+EVAL_NOTE = "sweep held-out evaluation on the eval command's pairs"
+
+
+def sweep_rows(prefix: str | Path, study: str, run: str, name: str) -> tuple[list, list]:
+    """(evals rows, curves rows) of one ``experiments.studies.sweep --out PREFIX``: its
+    ``PREFIX.tidy.csv`` with the study, the run's label and the evaluation's name in front
+    (and the burst protocol's reading and window from ``PREFIX.json``), and each agent's
+    per-chunk curves with the chunk's wall-clock (its run totals of skipped updates and
+    diverged resets on its last chunk)."""
+    import json
+
+    prefix = Path(prefix)
+    info_rows = json.loads(Path(f"{prefix}.json").read_text())
+    info, agents = info_rows["info"], info_rows["rows"]
+    noise = info.get("noise_protocol") or {}
+    evals = []
+    for r in read_csv(f"{prefix}.tidy.csv"):
+        burst = str(r["protocol"]).startswith("burst")
+        evals.append({"study": study, "run": run, "name": name, **r,
+                      "noise_reading": noise.get("reading") if burst else None,
+                      "noise_window": noise.get("window") if burst else None,
+                      "eval_device": r.get("device"), "note": EVAL_NOTE})
+    ends = info.get("chunk_end_s") or []
+    per_chunk = info["iters_per_chunk"] * info["num_envs"]
+    curves = []
+    for a in agents:
+        c = a["curves"]
+        for i in range(len(next(iter(c.values())))):
+            curves.append({"study": study, "run": run, "agent": a["agent"],
+                           "variant": a["variant"], "seed": a["seed"], "device": a["device"],
+                           "chunk": i + 1, "env_steps": (i + 1) * per_chunk,
+                           "elapsed_s": round(ends[i], 3) if i < len(ends) else None,
+                           **{k: v[i] for k, v in c.items()}})
+        for k in ("skipped_updates", "diverged_resets"):  # run totals, on the last chunk
+            if k in a and curves:
+                curves[-1][k] = a[k]
+    return evals, curves
+
+
+def add_sweep(prefix: str | Path, study: str, run: str, name: str,
+              results: str | Path = RESULTS) -> tuple[int, int]:
+    """Append a sweep's rows (:func:`sweep_rows`) to ``evals.csv`` and ``curves.csv.gz``,
+    replacing any earlier rows of the same study and run; returns the rows added to each."""
+    evals, curves = sweep_rows(prefix, study, run, name)
+    results = Path(results)
+    for table, new in (("evals.csv", evals), ("curves.csv.gz", curves)):
+        path = results / table
+        with open_text(path) as f:
+            fields = next(csv.reader(f))
+        old = [r for r in read_csv(path) if (r["study"], r["run"]) != (study, run)]
+        extra = [k for k in dict.fromkeys(k for r in new for k in r) if k not in fields]
+        write_csv(path, old + new, fields + extra)
+    return len(evals), len(curves)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m experiments.tools.results_data PREFIX --study S --run LABEL --name NAME``:
+    add a sweep's outputs to the tables (:func:`add_sweep`)."""
+    import tyro
+
+    def add(prefix: str, study: str, run: str, name: str) -> None:
+        """Add the sweep ``--out PREFIX``'s held-out rows and curves to evals.csv and
+        curves.csv.gz as study STUDY, run RUN, evaluation NAME."""
+        n_e, n_c = add_sweep(prefix, study, run, name)
+        print(f"{n_e} evals rows and {n_c} curves rows for {study}/{run}")
+
+    tyro.cli(add, args=argv)
+
+
+if __name__ == "__main__":
+    main()
