@@ -18,8 +18,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from bgcb_jax.env import render
+from tiny import gl_ok
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -80,13 +79,6 @@ def _params() -> list:
         out.append(pytest.param(c, marks=marks))
     return out
 
-
-def _gl_ok() -> bool:
-    try:
-        render.probe()
-    except render.NoGLError:
-        return False
-    return True
 
 
 def _env() -> dict:
@@ -154,7 +146,7 @@ def test_readme_command_runs(cmd, tiny_run, tmp_path):
     if cmd == FIRST_TRAIN:  # the fixture ran it
         assert (tiny_run / "checkpoints" / "1").is_dir() and (tiny_run / "metrics.jsonl").is_file()
         return
-    if "--video" in shlex.split(cmd) and not _gl_ok() and not os.environ.get("CI"):
+    if "--video" in shlex.split(cmd) and not gl_ok() and not os.environ.get("CI"):
         pytest.skip("no GL backend for MuJoCo (apt-get install libosmesa6); CI installs it")
     run = tiny_run
     if "--resume" in shlex.split(cmd):  # on a copy: the other commands read the run as it is

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tiny import gl_ok
 
 from bgcb_jax.config import RenderConfig
 from bgcb_jax.env import render
@@ -19,16 +20,9 @@ RUN = Path(__file__).resolve().parents[1] / "experiments" / "results" / "policie
 RCFG = RenderConfig(frame_ms=50, hold_frames=2)
 
 
-def _gl_ok() -> bool:
-    try:
-        render.probe()
-    except render.NoGLError:
-        return False
-    return True
-
 
 pytestmark = pytest.mark.skipif(
-    not _gl_ok() and not os.environ.get("CI"),
+    not gl_ok() and not os.environ.get("CI"),
     reason="no GL backend for MuJoCo (apt-get install libosmesa6); CI installs it, and fails")
 
 

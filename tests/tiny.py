@@ -64,3 +64,14 @@ def mjx_rollout(env, start, target, actions):
     obs0 = E.observe(env, state.data, state.target)
     _, (obs, rew, done) = roll(state, actions)
     return np.asarray(obs0), np.asarray(obs), np.asarray(rew), np.asarray(done)
+
+
+def gl_ok() -> bool:
+    """Whether MuJoCo's renderer has a GL backend here (the video tests need one)."""
+    from bgcb_jax.env import render
+
+    try:
+        render.probe()
+    except render.NoGLError:
+        return False
+    return True
