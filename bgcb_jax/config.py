@@ -124,7 +124,7 @@ class EnvConfig:
     obs_activations: bool = False
     """Departure from the paper: append the muscles' activations (MuJoCo's ``act``, one per
     muscle, in [0, 1]) to s_t. They are state of the arm's dynamics that s_t otherwise lacks
-    (design.md §17). Off = the paper's 11 numbers."""
+    (design.md §17). Off = the paper's 11 numbers; on in the `cpu` and `gpu` presets."""
     obs_time: bool = False
     """Departure from the paper: append the time left in the episode, 1 − t/T (1 at the start,
     0 at the deadline), to s_t (design.md §17)."""
@@ -135,7 +135,8 @@ class EnvConfig:
     graded_bonus: float = hparam(0.0)
     """Departure from the paper: extra reward per step inside the threshold δ, graded from
     this value at the target down to 0 at δ: graded_bonus·(1 − ‖x* − x‖/δ), so a wrist nearer
-    the centre earns more (design.md §17). 0 = the paper's flat bonus only."""
+    the centre earns more (design.md §17). 0 = the paper's flat bonus only; 10 in the `cpu`
+    and `gpu` presets."""
 
 
 CEREBELLUM_STEPS = ("sgd", "adam")
@@ -341,8 +342,10 @@ def _paper() -> TrainConfig:
 #   component runs";
 # - κ = 10 (ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M): §2, "How the presets were found";
 # - bonus 10 instead of 1000, learning rates 1e-3: §3, "The component runs";
-# - 3-step returns in `cpu` only: §2, "Where the presets stand".
-_FAST_ENV = EnvConfig(obs_scaling=True, bonus=10.0)
+# - 3-step returns in `cpu` only: §2, "Where the presets stand";
+# - the muscles' activations in s_t and a bonus graded inside 3 mm: §2, "Activations in s_t and
+#   a graded bonus at full budget".
+_FAST_ENV = EnvConfig(obs_scaling=True, bonus=10.0, obs_activations=True, graded_bonus=10.0)
 
 
 def _cpu() -> TrainConfig:

@@ -2,12 +2,12 @@
 budget (a minute or two on 2 cores, compile included).
 
 The problem is small but real: the same arm, task and agent as the preset (16 environments,
-2 updates per iteration, learning from the 5,000th step), with the muscles' activations in s_t
-and the bonus graded inside 3 mm (``env.obs_activations``, ``env.graded_bonus`` 10), on a budget
-of 48 k env steps (≈ 5,400 updates): the preset's first three chunks. The untrained actor's
-error on the same 16 evaluation pairs is the baseline (465 mm); training must cut it by more
-than a third. Without the two switches, seed 0 is still at 413 mm after these chunks, so the
-test would need several times the budget.
+2 updates per iteration, learning from the 5,000th step, the muscles' activations in s_t and
+the bonus graded inside 3 mm), on a budget of 48 k env steps (≈ 5,400 updates): the preset's
+first three chunks. The untrained actor's error on the same 16 evaluation pairs is the
+baseline (465 mm); training must cut it by more than a third. Without the activations and the
+graded bonus, seed 0 is still at 413 mm after these chunks, so the test would need several
+times the budget.
 """
 
 import dataclasses
@@ -20,9 +20,7 @@ from bgcb_jax.env import make_env
 from bgcb_jax.training.learner import init_state, make_eval, make_train
 
 _CPU = preset("cpu")
-CFG = dataclasses.replace(_CPU, total_env_steps=3 * 1_000 * 16, eval_pairs=16,
-                          env=dataclasses.replace(_CPU.env, obs_activations=True,
-                                                  graded_bonus=10.0))
+CFG = dataclasses.replace(_CPU, total_env_steps=3 * 1_000 * 16, eval_pairs=16)
 
 
 def test_training_cuts_the_error_of_the_untrained_actor():

@@ -23,7 +23,12 @@ from __future__ import annotations
 import csv
 import gzip
 import io
+from dataclasses import dataclass
 from pathlib import Path
+
+import tyro
+
+from experiments.common import cli, parse
 
 RESULTS = Path("experiments") / "results"
 
@@ -154,19 +159,27 @@ def add_sweep(prefix: str | Path, study: str, run: str, name: str,
     return len(evals), len(curves)
 
 
-def main(argv: list[str] | None = None) -> None:
-    """``python -m experiments.tools.results_data PREFIX --study S --run LABEL --name NAME``:
-    add a sweep's outputs to the tables (:func:`add_sweep`)."""
-    import tyro
+@dataclass(frozen=True)
+class AddSweepArgs:
+    """Add a sweep's held-out rows and curves to evals.csv and curves.csv.gz."""
 
-    def add(prefix: str, study: str, run: str, name: str) -> None:
-        """Add the sweep ``--out PREFIX``'s held-out rows and curves to evals.csv and
-        curves.csv.gz as study STUDY, run RUN, evaluation NAME."""
-        n_e, n_c = add_sweep(prefix, study, run, name)
-        print(f"{n_e} evals rows and {n_c} curves rows for {study}/{run}")
+    prefix: tyro.conf.Positional[str]
+    """The sweep's ``--out PREFIX`` (PREFIX.json and PREFIX.tidy.csv)."""
+    study: str
+    """The study its rows belong to."""
+    run: str
+    """The run's label in the tables."""
+    name: str
+    """The evaluation's name in evals.csv."""
 
-    tyro.cli(add, args=argv)
+
+def main(argv: list[str] | None = None) -> tuple[int, int]:
+    """``python -m experiments.tools.results_data PREFIX --study S --run LABEL --name NAME``."""
+    a = parse(AddSweepArgs, argv, "python -m experiments.tools.results_data", __doc__)
+    n_e, n_c = add_sweep(a.prefix, a.study, a.run, a.name)
+    print(f"{n_e} evals rows and {n_c} curves rows for {a.study} / {a.run}")
+    return n_e, n_c
 
 
 if __name__ == "__main__":
-    main()
+    cli(main)
