@@ -41,12 +41,13 @@ def _close(a, b):
 
 def test_adapter_steps_as_the_task_and_episodes_restart_fresh(short_env):
     """Two environments of wrap() against the task's own step_batch from the same states and
-    actions, over two episodes (the `gpu` preset's task: scaled observations, bonus 10): the
+    actions, over two episodes (the `gpu` preset's task: scaled observations with the nine
+    activations, bonus 10 and the graded bonus): the
     same physics states, observations and rewards; done and truncation at the task's episode
     length and nowhere else; a new target after each episode (Brax's AutoResetWrapper would
     return to the first); the episode sum of final_distance the task's final error."""
     brax_env = BraxArmReach(short_env)
-    assert (brax_env.observation_size, brax_env.action_size) == (11, 9)
+    assert (brax_env.observation_size, brax_env.action_size) == (11 + 9, 9)
     assert brax_env.backend == "mjx"
     env = wrap(brax_env, SHORT)
     steps = 2 * SHORT

@@ -42,10 +42,13 @@ def _episode(env, action):
 def test_switches_default_off_and_deadline_needs_the_time():
     e = EnvConfig()
     assert not (e.obs_activations or e.obs_time or e.deadline_terminal) and e.graded_bonus == 0
-    for name in ("paper", "cpu", "gpu"):
-        assert config_lib.preset(name).env == dataclasses.replace(
-            config_lib.preset(name).env, obs_activations=False, obs_time=False,
-            deadline_terminal=False, graded_bonus=0.0)
+    paper = config_lib.preset("paper").env
+    assert paper == dataclasses.replace(paper, obs_activations=False, obs_time=False,
+                                        deadline_terminal=False, graded_bonus=0.0)
+    for name in ("cpu", "gpu"):  # the two the presets adopted; the other two stay off
+        env = config_lib.preset(name).env
+        assert env.obs_activations and env.graded_bonus == 10.0
+        assert not (env.obs_time or env.deadline_terminal)
     bad = dataclasses.replace(TINY, env=EnvConfig(deadline_terminal=True))
     with pytest.raises(ConfigError, match="env.deadline_terminal"):
         config_lib.validate(bad)
