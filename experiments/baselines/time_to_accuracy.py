@@ -38,7 +38,6 @@ does not bound the run, the budget does.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +60,7 @@ from experiments.common import (
     cpu_name,
     hardware,
     parse,
+    report,
     sb3_sac,
     sb3_settings,
 )
@@ -257,10 +257,7 @@ def main(argv: list[str] | None = None) -> dict:
                        for v in res["reached_s"].values())
     best = "n/a" if res["best_mm"] is None else f"{res['best_mm']:.1f}"
     print(f"| {res['preset']} | {res['hardware']} | {res['budget_s']:.0f} | {best} | {cells} |")
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(res, f, indent=2)
-    return res
+    return report(res, args.out)
 
 
 if __name__ == "__main__":
