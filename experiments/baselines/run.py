@@ -4,7 +4,8 @@ paper's Tables 2–4 settings.
 The task runs through :mod:`bgcb_jax.env.brax_env` (the task's own step, observation and
 reward; fresh start and target every episode). ``--task-variant paper`` is the ``paper``
 preset's task (raw observations, bonus 1000); ``departures`` the ``gpu`` preset's (scaled
-observations, bonus 10; docs/design.md §10). Each seed is one call of Brax's ``train``
+observations with the muscles' activations, bonus 10 and the graded bonus; docs/design.md
+§10). Each seed is one call of Brax's ``train``
 (:func:`experiments.baselines.ddpg.train` for DDPG, called the same way):
 
 - PPO (Table 3): 2 × 256 policy and value networks, Adam 3e-4, γ 0.99, GAE λ 0.95, 10 epochs
@@ -131,7 +132,7 @@ class BaselinesArgs:
     """Brax's PPO or SAC, or DDPG (experiments.baselines.ddpg, on Brax's building blocks)."""
     task_variant: Literal["paper", "departures"] = "paper"
     """The task: the `paper` preset's (raw observations, bonus 1000) or the `gpu` preset's
-    (env.obs_scaling on, bonus 10)."""
+    (env.obs_scaling and env.obs_activations on, bonus 10, graded bonus 10)."""
     total_env_steps: int = 2_000_000
     """Training budget in environment steps (Brax rounds it up to whole epochs)."""
     seeds: tuple[int, ...] = (0,)
