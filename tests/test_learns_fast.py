@@ -5,9 +5,9 @@ The problem is small but real: the same arm, task and agent as the preset (16 en
 2 updates per iteration, learning from the 5,000th step, the muscles' activations in s_t and
 the bonus graded inside 3 mm), on a budget of 48 k env steps (≈ 5,400 updates): the preset's
 first three chunks. The untrained actor's error on the same 16 evaluation pairs is the
-baseline (465 mm); training must cut it by more than a third. Without the activations and the
-graded bonus, seed 0 is still at 413 mm after these chunks, so the test would need several
-times the budget.
+baseline (479 mm; 203 mm after training); training must cut it by more than a third. Without
+the activations and the graded bonus, seed 0 is still at 413 mm after these chunks, so the
+test would need several times the budget.
 """
 
 import dataclasses
@@ -32,4 +32,3 @@ def test_training_cuts_the_error_of_the_untrained_actor():
     after = np.asarray(metrics["eval_error_mm"])
     assert np.all(np.isfinite(after)) and after.shape == (3,)
     assert after[-1] < 0.66 * before, (before, after.tolist())
-    print("untrained", before, "trained", after.tolist())
