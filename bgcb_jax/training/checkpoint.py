@@ -487,7 +487,6 @@ def restore_newest(run_dir: str | Path, abstract_state, shardings=None,
 
 
 POLICY_FORMAT = "bgcb_jax.policy/1"
-POLICY_SUFFIX = ".msgpack"
 
 
 def export_policy(ckpt_path: str | Path, path: str | Path) -> dict:
@@ -511,15 +510,20 @@ def write_policy_file(path: str | Path, params, meta: dict) -> None:
     absent."""
     from flax import serialization
 
-    blob = serialization.msgpack_serialize({
+    write_atomic(path, serialization.msgpack_serialize({
         "format": POLICY_FORMAT, "meta": json.dumps(meta, sort_keys=True),
-        "params": jax.tree.map(np.asarray, jax.device_get(params))})
+        "params": jax.tree.map(np.asarray, jax.device_get(params))}))
+
+
+def write_atomic(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder, synced and
+    renamed, so ``path`` is complete or absent."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(blob)
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644)

@@ -237,10 +237,10 @@ def summarise_chunk(per_iter: dict) -> dict:
     return out
 
 
-def make_eval(cfg: TrainConfig, env: Env) -> Callable:
+def make_eval(cfg: TrainConfig, env: Env, pairs=None) -> Callable:
     """``eval(actor_params) -> metrics``: the deterministic policy on ``cfg.eval_pairs`` fixed
-    pairs (the learning curves' accuracy)."""
-    starts, targets = eval_pairs(env, max(cfg.eval_pairs, 1))
+    pairs (the learning curves' accuracy), or on ``pairs`` = (starts, targets) when given."""
+    starts, targets = eval_pairs(env, max(cfg.eval_pairs, 1)) if pairs is None else pairs
 
     def run_eval(actor_params) -> dict:
         e = evaluate(env, actor_params, starts, targets).final_error * 1e3

@@ -14,17 +14,15 @@ reported beside it, labelled.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import jax
-import numpy as np
 
 from bgcb_jax.config import TrainConfig
 from bgcb_jax.env import Env
 from bgcb_jax.training import checkpoint
-from bgcb_jax.training.evaluation import eval_pairs, evaluate
+from bgcb_jax.training.evaluation import eval_pairs
+from bgcb_jax.training.learner import make_eval
 
 VALIDATION_SEED = 5_550_123
 """Seed of the validation pairs: neither ``evaluation.EVAL_SEED`` nor the held-out seed 777."""
@@ -55,34 +53,23 @@ class Selector:
 
     def __init__(self, cfg: TrainConfig, env: Env, run_dir: str | Path, write: bool = True):
         self.cfg, self.run_dir, self.write = cfg, Path(run_dir), write
-        starts, targets = validation_pairs(env, cfg.select_pairs)
-        self._errors = jax.jit(lambda p: evaluate(env, p, starts, targets).final_error)
-        self.threshold_mm = 1e3 * env.cfg.threshold
+        self._eval = jax.jit(make_eval(cfg, env, validation_pairs(env, cfg.select_pairs)))
         info = self.run_dir / BEST_INFO
         self.best = json.loads(info.read_text()) if info.exists() else None
 
     def __call__(self, step: int, state) -> dict:
         policy = state.agent.policy
-        e = 1e3 * np.asarray(jax.device_get(self._errors(policy)), np.float64)
-        score = {"select_error_mm": float(e.mean()),
-                 "select_success_rate": float(np.mean(e <= self.threshold_mm))}
+        m = jax.device_get(self._eval(policy))
+        score = {"select_error_mm": float(m["eval_error_mm"]),
+                 "select_success_rate": float(m["eval_success_rate"])}
         if better(score, self.best):
-            self.best = {"step": int(step), **score, "pairs": int(e.size),
+            self.best = {"step": int(step), **score, "pairs": self.cfg.select_pairs,
                          "seed": VALIDATION_SEED}
             if self.write:
                 meta = checkpoint.policy_meta(step, state.iteration, self.cfg,
                                               {"selected_on": self.best})
                 checkpoint.write_policy_file(self.run_dir / BEST_POLICY, policy, meta)
-                _write_json(self.run_dir / BEST_INFO, self.best)
+                checkpoint.write_atomic(self.run_dir / BEST_INFO,
+                                        json.dumps(self.best, indent=1).encode())
         return {**score, "select_best_step": self.best["step"]}
 
-
-def _write_json(path: Path, obj: dict) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
