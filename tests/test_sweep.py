@@ -145,8 +145,8 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
         "--num-envs", "2", "--agent.hidden", "16", "--agent.batch-size", "8",
         "--agent.buffer-size", "256", "--agent.recent-size", "256", "--total-env-steps", "80",
         "--iters-per-chunk", "20", "--learning-starts", "16", "--eval-pairs", "2",
-        "--final-pairs", "6", "--final-chunks", "2", "--pair-detail",
-        "--out", str(out), "--save-policies", str(tmp_path / "pol")])
+        "--final-pairs", "6", "--final-chunks", "2", "--pair-detail", "--select-pairs", "4",
+        "--checkpoint-every", "1", "--out", str(out), "--save-policies", str(tmp_path / "pol")])
     assert info["chunks_done"] == 2
     # --pair-detail: per-pair results of both held-out chunks, and the flips read from them
     pairs = np.load(str(out) + ".pairs.npz")
@@ -163,11 +163,30 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     import csv
     with open(str(out) + ".tidy.csv") as f:
         tidy = list(csv.DictReader(f))
-    assert [(int(r["agent"]), int(r["chunk"])) for r in tidy] == [(0, 1), (0, 2), (1, 1), (1, 2)]
+    pairs_rows = [r for r in tidy if r["protocol"] == "pairs"]
+    assert [(int(r["agent"]), int(r["chunk"])) for r in pairs_rows] == [(0, 1), (0, 2), (1, 1),
+                                                                        (1, 2)]
+    # --select-pairs: each agent's best of its two kept steps on the validation pairs, scored on
+    # the held-out pairs beside the last; it is the held-out result of the chunk it names
+    from bgcb_jax.training import selection
+    for row in rows:
+        sel = row["selected"]
+        assert sel["chunk"] in (1, 2) and sel["pairs"] == 6
+        assert sel["mean_mm"] == pytest.approx(row[f"held_out_chunk{sel['chunk']}"]["mean_mm"])
+        assert [v["chunk"] for v in row["validation"]] == [1, 2]
+        first, second = row["validation"]
+        assert sel["chunk"] == (2 if selection.better(second, first) else 1)
+        chosen = row["validation"][sel["chunk"] - 1]
+        assert sel["select_success_rate"] == chosen["select_success_rate"]
+        assert sel["select_error_mm"] == pytest.approx(chosen["select_error_mm"])
+    assert info["selection"] == {"pairs": 4, "seed": selection.VALIDATION_SEED,
+                                 "every_chunks": 1}
+    sel_rows = [r for r in tidy if r["protocol"] == "pairs, selected checkpoint"]
+    assert [int(r["agent"]) for r in sel_rows] == [0, 1]
     cmd = "python -m experiments.studies.sweep cpu"
     assert all(r["command"].startswith(cmd) for r in tidy)
-    assert json.loads(tidy[2]["config_diff"])["lr_actor"] == 0.01
-    assert float(tidy[1]["mean_mm"]) == pytest.approx(rows[0]["held_out_chunk2"]["mean_mm"])
+    assert json.loads(pairs_rows[2]["config_diff"])["lr_actor"] == 0.01
+    assert float(pairs_rows[1]["mean_mm"]) == pytest.approx(rows[0]["held_out_chunk2"]["mean_mm"])
     # added to copies of the committed tables: its rows once, the other studies' unchanged
     import shutil
 
@@ -178,9 +197,9 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
         shutil.copy(rd.RESULTS / t, tables / t)
     before = len(rd.read_csv(tables / "evals.csv"))
     for _ in range(2):  # a second add replaces the first
-        assert rd.add_sweep(out, "probe", "two agents", "sw", tables) == (4, 4)
+        assert rd.add_sweep(out, "probe", "two agents", "sw", tables) == (6, 4)
     ev = rd.read_csv(tables / "evals.csv")
-    assert len(ev) == before + 4
+    assert len(ev) == before + 6
     mine = rd.matching(ev, {"study": "probe"})
     assert [r["mean_mm"] for r in mine] == pytest.approx([float(r["mean_mm"]) for r in tidy])
     curves = rd.matching(rd.read_csv(tables / "curves.csv.gz"), {"study": "probe"})

@@ -15,7 +15,10 @@ all agents share (the preset as the first argument, ``--num-envs``, ``--agent.hi
 ``--env.obs-scaling``, ...; ``--help`` lists them), except ``--seed``: the agents' seeds are
 ``--seeds``. The chunks run through :func:`bgcb_jax.training.runner.chunk_loop`: after every
 chunk the per-agent metrics are appended and OUT.json rewritten, so a run stopped by
-``--max-seconds`` (checked between chunks) or by a crash keeps what it measured.
+``--max-seconds`` (checked between chunks) or by a crash keeps what it measured. With
+``--select-pairs K`` (the train command's checkpoint selection) and ``--final-pairs``, each
+agent's best kept checkpoint on the K validation pairs is evaluated at the end too, as row
+``selected`` beside the last.
 
 The table gives, per agent, the last chunk's deterministic evaluation on the fixed pairs
 (``eval_error_mm`` mean and median, ``eval_success_rate``), ρ, α and H(π), and for the whole
@@ -51,7 +54,7 @@ from bgcb_jax import config as config_lib
 from bgcb_jax.agent.hparams import ENV_FIELDS, HParams
 from bgcb_jax.agent.hparams import FIELDS as HP_FIELDS
 from bgcb_jax.config import ConfigError
-from bgcb_jax.training import checkpoint, startup
+from bgcb_jax.training import checkpoint, selection, startup
 from bgcb_jax.training.evaluation import (
     BurstWindow,
     NoiseReading,
@@ -59,7 +62,7 @@ from bgcb_jax.training.evaluation import (
     evaluate,
     summary,
 )
-from bgcb_jax.training.learner import init_state, make_chunk, num_chunks
+from bgcb_jax.training.learner import init_state, make_chunk, make_eval, num_chunks
 from bgcb_jax.training.runner import chunk_loop
 from experiments.common import Train, cli, hardware, parse
 
@@ -249,6 +252,32 @@ def summarise(metrics: dict, cfg, variants, seeds, n_seeds, hw, compile_s, run_s
     return rows, info
 
 
+def best_tracker(cfg: config_lib.TrainConfig, env, n_pairs: int):
+    """``update(best, policies, chunk) -> (best, scores)``: every agent's scores on the
+    ``n_pairs`` validation pairs of :mod:`bgcb_jax.training.selection`, and its best policy so
+    far, ranked as :func:`selection.better` ranks (share within the threshold, then the mean
+    error), with its scores and chunk; ``best`` is None at the first call. One vmapped
+    program."""
+    score = jax.jit(jax.vmap(make_eval(cfg, env, selection.validation_pairs(env, n_pairs))))
+
+    def update(best, policies, chunk: int) -> dict:
+        m = score(policies)
+        new = {"policy": jax.tree.map(jnp.copy, policies), "success": m["eval_success_rate"],
+               "error_mm": m["eval_error_mm"],
+               "chunk": jnp.full(m["eval_error_mm"].shape, chunk, jnp.int32)}
+        if best is None:
+            return new, m
+        win = (new["success"] > best["success"]) | (
+            (new["success"] == best["success"]) & (new["error_mm"] < best["error_mm"]))
+
+        def pick(a, b):
+            return jnp.where(win.reshape(win.shape + (1,) * (a.ndim - 1)), a, b)
+
+        return jax.tree.map(pick, new, best), m
+
+    return update
+
+
 def held_out_eval(env, n_pairs: int, sigma: float = 0.0, reading: str = "std",
                   window: str = "random", detail: bool = False):
     """``errors(policies) -> [agents, n_pairs]`` final errors (m) of every agent's policy on the
@@ -314,6 +343,8 @@ def tidy_rows(rows: list[dict], info: dict) -> list[dict]:
         for key, res in r.items():
             if key.startswith("held_out_chunk"):
                 chunk, protocol = int(key.removeprefix("held_out_chunk")), "pairs"
+            elif key == "selected":
+                chunk, protocol = res["chunk"], "pairs, selected checkpoint"
             elif key.startswith("noise_"):
                 chunk = info["chunks_done"]
                 protocol = f"burst sigma {key.removeprefix('noise_')}"
@@ -352,6 +383,10 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     if cfg.eval_pairs < 1:
         raise ConfigError(f"eval_pairs: got {cfg.eval_pairs}; allowed: ≥ 1 (the table is the "
                           "evaluation error)")
+    if cfg.select_pairs and args.final_pairs < 1:
+        raise ConfigError(f"select_pairs: got {cfg.select_pairs} with final_pairs "
+                          f"{args.final_pairs}; allowed: 0, or --final-pairs ≥ 1 (the selected "
+                          "checkpoint is reported on the --final-pairs protocol)")
     if cfg.seed != config_lib.preset(cfg.preset).seed:
         raise ConfigError(f"seed: got {cfg.seed}; allowed: the preset's, a sweep's agents take "
                           "their seeds from --seeds")
@@ -388,6 +423,8 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     per_chunk: list[dict] = []
     held: dict[int, np.ndarray] = {}
     result: dict = {}
+    track = best_tracker(cfg, env, cfg.select_pairs) if cfg.select_pairs else None
+    validation: list[tuple[int, dict]] = []  # (chunk, every agent's validation scores)
 
     ends: list[float] = []
     args_used = sys.argv[1:] if argv is None else argv
@@ -410,6 +447,9 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
                 np.savez_compressed(args.out + ".pairs.npz", seeds=np.asarray(seeds),
                                     **pair_detail)
             held[c + 1] = np.asarray(errors)
+        if track is not None and ((c + 1) % cfg.checkpoint_every == 0 or result["stop"]):
+            result["best"], m_sel = track(result.get("best"), state.agent.policy, c + 1)
+            validation.append((c + 1, jax.device_get(m_sel)))
         metrics = {k: np.stack([pc[k] for pc in per_chunk], axis=1) for k in per_chunk[0]}
         rows, info = summarise(metrics, cfg, variants, seeds, n_seeds, hw, compile_s, run_s)
         info["chunk_end_s"] = list(ends)  # run seconds at each chunk's end: curves over time
@@ -431,14 +471,31 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     if args.final_noise:
         info["noise_protocol"] = {"reading": args.noise_reading, "window": args.noise_window,
                                   "pairs": args.noise_pairs, "noise_key": 2}
+    if track is not None and held_out is not None:
+        best = jax.device_get(result["best"])
+        errors = held_out(best["policy"])
+        add_held_out(rows, "selected", errors[0] if detail else errors, cfg.env.threshold)
+        for r, chunk_no, ok, err in zip(rows, best["chunk"], best["success"], best["error_mm"],
+                                        strict=True):
+            r["selected"].update(chunk=int(chunk_no), select_success_rate=float(ok),
+                                 select_error_mm=float(err))
+            r["validation"] = [
+                {"chunk": c, "select_success_rate": float(m["eval_success_rate"][r["agent"]]),
+                 "select_error_mm": float(m["eval_error_mm"][r["agent"]])}
+                for c, m in validation]
+        info["selection"] = {"pairs": cfg.select_pairs, "seed": selection.VALIDATION_SEED,
+                             "every_chunks": cfg.checkpoint_every}
     if held or args.final_noise:
         write(args.out, rows, info)
         for r in rows:
             last = [r[k] for k in r if k.startswith("held_out_chunk")]
+            sel = (f"; selected chunk {r['selected']['chunk']}: {r['selected']['mean_mm']:.2f} "
+                   f"mm, {r['selected']['success_rate']:.3f}" if "selected" in r else "")
             print(f"agent {r['agent']} {r['variant']} s{r['seed']}: held-out mean mm per chunk "
                   f"{[round(h['mean_mm'], 2) for h in last]}, success "
                   f"{[round(h['success_rate'], 3) for h in last]}; noise "
-                  f"{[(k, round(r[k]['mean_mm'], 2)) for k in r if k.startswith('noise_')]}")
+                  f"{[(k, round(r[k]['mean_mm'], 2)) for k in r if k.startswith('noise_')]}"
+                  f"{sel}")
     print()
     print(markdown(rows, info))
     print(f"\nwrote {args.out}.json and {args.out}.csv")
