@@ -344,7 +344,9 @@ def _paper() -> TrainConfig:
 # - bonus 10 instead of 1000, learning rates 1e-3: §3, "The component runs";
 # - 3-step returns in `cpu` only: §2, "Where the presets stand";
 # - the muscles' activations in s_t and a bonus graded inside 3 mm: §2, "Activations in s_t and
-#   a graded bonus at full budget".
+#   a graded bonus at full budget";
+# - the evaluated actor an average of the learner's (actor_ema 0.999, `cpu` only): §2, "Five
+#   seeds of each component and lever".
 _FAST_ENV = EnvConfig(obs_scaling=True, bonus=10.0, obs_activations=True, graded_bonus=10.0)
 
 
@@ -359,19 +361,19 @@ def _cpu() -> TrainConfig:
         eval_pairs=32,
         env=_FAST_ENV,
         agent=AgentConfig(hidden=64, critic_layernorm=True, kappa=10, lr_critic=1e-3,
-                          lr_actor=1e-3, n_step=3),
+                          lr_actor=1e-3, n_step=3, actor_ema=0.999),
         preset="cpu",
     )
 
 
 def _gpu() -> TrainConfig:
-    # The cpu preset's small agent with a larger budget and one-step targets (3-step returns
-    # are not yet measured on a GPU); why small rather than wide: §3, "Agent size against
-    # width on a GPU".
+    # The cpu preset's small agent with a larger budget, one-step targets and the actor itself
+    # evaluated (3-step returns and the actor average are not yet measured at this budget);
+    # why small rather than wide: §3, "Agent size against width on a GPU".
     cpu = _cpu()
     return dataclasses.replace(cpu, total_env_steps=4_000_000, iters_per_chunk=2_000,
                                checkpoint_every=5, preset="gpu",
-                               agent=dataclasses.replace(cpu.agent, n_step=1))
+                               agent=dataclasses.replace(cpu.agent, n_step=1, actor_ema=0.0))
 
 
 PRESETS = {"paper": _paper, "cpu": _cpu, "gpu": _gpu}
