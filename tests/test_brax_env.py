@@ -124,6 +124,8 @@ def test_brax_ppo_trains_on_the_adapter(short_env):
     (["--algo", "sac", "--total-env-steps", "5000"], "sac.learning_starts"),
     (["--seeds"], "seeds"),
     (["--num-evals", "1"], "num_evals"),
+    (["--budget-s", "0"], "budget_s"),
+    (["--final-noise", "0"], "final_noise"),
 ])
 def test_baselines_refuses_bad_options_before_compiling(argv, field):
     from bgcb_jax.config import ConfigError
@@ -152,3 +154,17 @@ def test_baselines_script_runs_ppo_sac_and_ddpg(tmp_path):
         assert np.isfinite(run["final"]["5"]["mean_mm"])
         assert json.loads(out.read_text())["algo"] == algo
         assert len(run["curve"]) == 2 and "eval/episode_final_distance" in run["curve"][0]
+        assert run["stopped_by"] == "steps" and run["noise"] == {}
+    # A wall-clock budget: stopped at the first evaluation past it (here the one before any
+    # training, compile being slower than the budget), that evaluation's policy scored, also
+    # under noise bursts.
+    res = baselines.main(["--algo", "ppo", "--total-env-steps", "1000000", "--hidden", "16",
+                          "--pairs", "4", "--final-pairs", "5", "--num-evals", "50",
+                          "--budget-s", "0.5", "--final-noise", "1", "--noise-pairs", "3",
+                          "--ppo.num-envs", "8", "--ppo.num-minibatches", "4"])
+    run = res["runs"][0]
+    assert run["stopped_by"] == "budget" and run["env_steps"] == 0 and len(run["curve"]) == 1
+    assert run["wall_clock_s"] >= 0.5
+    assert run["noise"]["1"]["pairs"] == 3 and np.isfinite(run["noise"]["1"]["mean_mm"])
+    untrained = run["final"]["5"]["mean_mm"]
+    assert 50 < untrained < 600  # the untrained policy: far from every target

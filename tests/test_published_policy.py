@@ -2,7 +2,8 @@
 
 ``experiments/results/policies/`` holds one file per published policy (the actor's parameters
 and the checkpoint's meta, ``checkpoint.export_policy``): ``cpu.msgpack`` and ``gpu.msgpack``
-(the presets as they are, seed 0, trained on an H100), ``p7.msgpack`` (P7, the old ``cpu``
+(the presets as they are, seed 0, trained on an H200 and an H100), ``levers.msgpack`` (the
+``cpu`` preset before the actor average, seed 0, H100), ``p7.msgpack`` (P7, the old ``cpu``
 preset with one-step targets, seed 0), ``p9.msgpack`` (P9, the ``cpu`` preset with 3-step
 returns, seed 0), ``p12.msgpack`` (P12, the same, seed 3, 30 minutes on a 2.0 GHz Xeon) and
 ``g2.msgpack``/``g3.msgpack`` (G2/G3, ``time_to_accuracy gpu`` on an H200, seeds 0
@@ -32,6 +33,7 @@ POLICIES = RESULTS / "policies"
 # policy file, its name in evals.csv, (step, env steps) of its checkpoint
 PUBLISHED = {
     "cpu": ("cpu.msgpack", "cpu", (150, 2_400_000)),
+    "levers": ("levers.msgpack", "levers", (150, 2_400_000)),
     "gpu": ("gpu.msgpack", "gpu", (125, 4_000_000)),
     "G2": ("g2.msgpack", "g2", (64, 2_048_000)),
     "G3": ("g3.msgpack", "g3", (78, 2_496_000)),

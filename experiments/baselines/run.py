@@ -46,7 +46,7 @@ from bgcb_jax.config import ConfigError, EnvConfig
 from bgcb_jax.env import make_env
 from bgcb_jax.env.brax_env import BraxArmReach, wrap
 from bgcb_jax.training.evaluation import eval_pairs, evaluate_policy, summary
-from experiments.baselines.brax_compat import install
+from experiments.baselines.brax_compat import evaluated_policies, install
 from experiments.baselines.time_to_accuracy import Clock
 from experiments.common import (
     HELD_OUT_SEED,
@@ -135,6 +135,11 @@ class BaselinesArgs:
     (env.obs_scaling and env.obs_activations on, bonus 10, graded bonus 10)."""
     total_env_steps: int = 2_000_000
     """Training budget in environment steps (Brax rounds it up to whole epochs)."""
+    budget_s: float | None = None
+    """Wall-clock budget in seconds, compile and evaluations included: training stops at the
+    first held-out evaluation past it, and the policy that evaluation scored is the final one
+    (None: the whole --total-env-steps). Set --total-env-steps beyond what the budget reaches
+    and --num-evals so that evaluations are a minute or two apart."""
     seeds: tuple[int, ...] = (0,)
     """One run per seed (Brax's ``seed``)."""
     hidden: int = 256
@@ -152,6 +157,11 @@ class BaselinesArgs:
     experiments.baselines.time_to_accuracy)."""
     final_pairs: tuple[int, ...] = (20, 1000)
     """Protocols the final policy is scored on (pairs from bgcb_jax.eval's seed)."""
+    final_noise: tuple[float, ...] = ()
+    """And under the eval command's noise bursts of these σ (std reading, random window,
+    noise key 2), on --noise-pairs pairs."""
+    noise_pairs: int = 200
+    """Pairs of the --final-noise evaluations."""
     ppo: PPOSettings = field(default_factory=PPOSettings)
     sac: SACSettings = field(default_factory=SACSettings)
     ddpg: DDPGSettings = field(default_factory=DDPGSettings)
@@ -169,6 +179,10 @@ def validate(a: BaselinesArgs) -> BaselinesArgs:
     at_least_one("seeds", a.seeds)
     at_least_one("final_pairs", a.final_pairs)
     _require(a.total_env_steps >= 1, "total_env_steps", a.total_env_steps, "an integer ≥ 1")
+    _require(a.budget_s is None or a.budget_s > 0, "budget_s", a.budget_s,
+             "a number of seconds > 0, or None")
+    _require(all(s > 0 for s in a.final_noise), "final_noise", a.final_noise, "σ values > 0")
+    _require(a.noise_pairs >= 1, "noise_pairs", a.noise_pairs, "an integer ≥ 1")
     _require(a.hidden >= 1, "hidden", a.hidden, "an integer ≥ 1")
     _require(a.layers >= 1, "layers", a.layers, "an integer ≥ 1")
     _require(a.learning_rate > 0, "learning_rate", a.learning_rate, "a number > 0")
@@ -258,6 +272,10 @@ def _scalars(metrics: dict) -> dict:
     return out
 
 
+class BudgetSpent(Exception):
+    """Raised from Brax's progress callback once ``--budget-s`` is spent."""
+
+
 def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
     """One training run and the final policy's scores on the held-out protocols."""
     install()
@@ -268,28 +286,43 @@ def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
     else:
         from experiments.baselines.ddpg import train
     held_out = eval_pairs(env, a.pairs, seed=HELD_OUT_SEED)
-    clock = Clock(budget_s=float("inf"))
+    clock = Clock(budget_s=float("inf") if a.budget_s is None else a.budget_s)
 
     def progress(step, metrics):
         clock.record(int(step), float(metrics["eval/episode_final_distance"]) * 1e3)
         clock.curve[-1].update(_scalars(metrics))
+        if clock.elapsed() >= clock.budget_s:
+            raise BudgetSpent
 
-    make_policy, params, _ = train(
-        environment=BraxArmReach(env), eval_env=BraxArmReach(env, pairs=held_out),
-        wrap_env_fn=wrap, episode_length=env.cfg.episode_steps, seed=seed,
-        network_factory=_network_factory(a), progress_fn=progress, **brax_settings(a))
+    with evaluated_policies({}) as last:
+        try:
+            train(environment=BraxArmReach(env), eval_env=BraxArmReach(env, pairs=held_out),
+                  wrap_env_fn=wrap, episode_length=env.cfg.episode_steps, seed=seed,
+                  network_factory=_network_factory(a), progress_fn=progress,
+                  **brax_settings(a))
+            stopped = "steps"
+        except BudgetSpent:
+            stopped = "budget"
     wall_s = clock.elapsed()
-    policy = make_policy(params, deterministic=True)
+    # The policy the last evaluation scored: at the end of the steps, Brax's final policy.
+    params = last["params"]
+    policy = last["policy_fn"](params)
     act = lambda obs: policy(obs, jax.random.PRNGKey(0))[0]  # noqa: E731
-    score = jax.jit(lambda s, t: evaluate_policy(env, act, s, t).final_error)
-    final = {str(n): summary(score(*eval_pairs(env, n)), env.cfg.threshold)
-             for n in a.final_pairs}
+
+    def score(n: int, sigma: float = 0.0):
+        starts, targets = eval_pairs(env, n)
+        return summary(jax.jit(lambda s, t: evaluate_policy(
+            env, act, s, t, noise_sigma=sigma,
+            noise_key=jax.random.PRNGKey(2)).final_error)(starts, targets), env.cfg.threshold)
+
+    final = {str(n): score(n) for n in a.final_pairs}
+    noise = {f"{s:g}": score(a.noise_pairs, s) for s in a.final_noise}
     finite = bool(all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(params)))
     res = clock.result(a.algo if a.algo == "ddpg" else f"brax {a.algo}", a.pairs,
                        hw="see hardware")
-    return {"seed": seed, "wall_clock_s": round(wall_s, 2),
+    return {"seed": seed, "wall_clock_s": round(wall_s, 2), "stopped_by": stopped,
             "env_steps": clock.curve[-1]["env_steps"] if clock.curve else 0,
-            "final": final, "params_finite": finite, "reached_s": res["reached_s"],
+            "final": final, "noise": noise, "params_finite": finite, "reached_s": res["reached_s"],
             "best_heldout_mm": res["best_mm"], "curve": clock.curve}
 
 
