@@ -343,10 +343,10 @@ def _paper() -> TrainConfig:
 # - κ = 10 (ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M): §2, "How the presets were found";
 # - bonus 10 instead of 1000, learning rates 1e-3: §3, "The component runs";
 # - 3-step returns in `cpu` only: §2, "Where the presets stand";
-# - the muscles' activations in s_t and a bonus graded inside 3 mm: §2, "Activations in s_t and
-#   a graded bonus at full budget";
-# - the evaluated actor an average of the learner's (actor_ema 0.999, `cpu` only): §2, "Five
-#   seeds of each component and lever".
+# - the muscles' activations in s_t and a bonus graded inside 3 mm: §2, "The presets before the
+#   actor average";
+# - the evaluated actor an average of the learner's (actor_ema 0.999, `cpu` only; at the `gpu`
+#   budget it did not help): §2, "Five seeds of each component and lever".
 _FAST_ENV = EnvConfig(obs_scaling=True, bonus=10.0, obs_activations=True, graded_bonus=10.0)
 
 

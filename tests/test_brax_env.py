@@ -168,3 +168,26 @@ def test_baselines_script_runs_ppo_sac_and_ddpg(tmp_path):
     assert run["noise"]["1"]["pairs"] == 3 and np.isfinite(run["noise"]["1"]["mean_mm"])
     untrained = run["final"]["5"]["mean_mm"]
     assert 50 < untrained < 600  # the untrained policy: far from every target
+    # Its rows in copies of the tables: the held-out curve in tta.csv, the final protocols in
+    # evals.csv, once however often it is added.
+    import shutil
+
+    from experiments.tools import results_data as rd
+    (tmp_path / "ppo_budget.json").write_text(json.dumps(res))
+    tables = tmp_path / "tables"
+    tables.mkdir()
+    for t in ("evals.csv", "tta.csv"):
+        shutil.copy(rd.RESULTS / t, tables / t)
+    n_evals = len(rd.read_csv(tables / "evals.csv"))
+    for _ in range(2):
+        assert rd.add_baseline(tmp_path / "ppo_budget.json", "probe", "PPO", "ppo_probe",
+                               tables) == (1, 2)
+    (point,) = rd.matching(rd.read_csv(tables / "tta.csv"), {"run": "PPO-s0"})
+    assert point["preset"] == "brax ppo" and point["budget_s"] == 0.5
+    assert point["error_mm"] == pytest.approx(run["curve"][0]["error_mm"])
+    assert point["command"].startswith("python -m experiments.baselines.run --algo ppo")
+    ev = rd.read_csv(tables / "evals.csv")
+    assert len(ev) == n_evals + 2
+    mine = {r["protocol"]: r for r in rd.matching(ev, {"study": "probe"})}
+    assert mine["pairs"]["mean_mm"] == pytest.approx(untrained)
+    assert mine["burst sigma 1"]["pairs"] == 3 and mine["pairs"]["note"].endswith("budget")

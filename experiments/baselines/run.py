@@ -35,6 +35,7 @@ of ``python -m bgcb_jax.eval`` (:func:`bgcb_jax.training.evaluation.evaluate_pol
 from __future__ import annotations
 
 import functools
+import sys
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -342,7 +343,9 @@ def main(argv: list[str] | None = None) -> dict:
            "brax_settings": brax_settings(a), "hidden": [a.hidden] * a.layers,
            "sac_target_entropy": -0.5 * env.action_dim if a.algo == "sac" else None,
            "thresholds_mm": list(THRESHOLDS_MM), "heldout_seed": HELD_OUT_SEED,
-           "hardware": hardware(), "runs": runs}
+           "hardware": hardware(), "runs": runs, "budget_s": a.budget_s,
+           "command": "python -m experiments.baselines.run " + " ".join(
+               sys.argv[1:] if argv is None else argv)}
     return report(res, a.out)
 
 

@@ -71,13 +71,11 @@ class PaperFiguresArgs:
 
     curves: tuple[str, ...] = ("full model, S4-GPU=" + CURVES + "#run=S4-GPU,variant=base",)
     """Figs. 6 and 7: reward, final error, H(π) with H*, ρ against environment steps."""
-    ablation: tuple[str, ...] = (
-        *(f"{label}, S2 + S3-CPU={CURVES}#run={run},variant={variant}"
-          for label, variant in (("full", "base"), ("no CB (λ_ν = 0)", "noCB"),
-                                 ("fixed H* (ρ = 1)", "fixedH"))
-          for run in ("S2", "S3-CPU")),
-        "full, P5 run=" + CURVES + "#run=P5",
-        "no DAER, L2 run=" + CURVES + "#run=L2")
+    ablation: tuple[str, ...] = tuple(
+        f"{label}={CURVES}#study=components_full,variant={variant}"
+        for label, variant in (("full model", "base"), ("no CB (λ_ν = 0)", "noCB"),
+                               ("no DAER", "noDAER"), ("fixed H* (ρ = 1)", "fixedH"),
+                               ("all three off: SAC", "allOff")))
     """Fig. 10: the ablation variants."""
     baselines: tuple[str, ...] = (
         "BG-CB gpu preset, G2 + G3 (H200)=" + TTA + "#run=G2",

@@ -150,32 +150,99 @@ def add_sweep(prefix: str | Path, study: str, run: str, name: str,
     evals, curves = sweep_rows(prefix, study, run, name)
     results = Path(results)
     for table, new in (("evals.csv", evals), ("curves.csv.gz", curves)):
-        path = results / table
-        with open_text(path) as f:
-            fields = next(csv.reader(f))
-        old = [r for r in read_csv(path) if (r["study"], r["run"]) != (study, run)]
-        extra = [k for k in dict.fromkeys(k for r in new for k in r) if k not in fields]
-        write_csv(path, old + new, fields + extra)
+        _replace(results / table, new, lambda r: (r["study"], r["run"]) == (study, run))
     return len(evals), len(curves)
+
+
+def baseline_rows(path: str | Path, study: str, run: str, name: str,
+                  command: str | None = None) -> tuple[list, list]:
+    """(tta rows, evals rows) of one ``experiments.baselines.run --out PATH``: each seed's
+    held-out curve (wall-clock, env steps, error on the 100 held-out pairs) as tta.csv rows of
+    run ``RUN-sSEED``, and its final policy's protocols (the eval command's pairs, the bursts)
+    as evals.csv rows. ``command`` stands in for a result that did not record its own."""
+    import json
+
+    res = json.loads(Path(path).read_text())
+    hw, command = res["hardware"], res.get("command") or command or ""
+    system = res["algo"] if res["algo"] == "ddpg" else f"brax {res['algo']}"
+    device = f"{hw['jax_device']} ({hw['jax_platform']}), host {hw['cpu']}, {hw['cores']} cores"
+    tta, evals = [], []
+    for r in res["runs"]:
+        label = f"{run}-s{r['seed']}"
+        for i, point in enumerate(r["curve"]):
+            tta.append({"run": label, "name": name, "preset": system, "hardware": device,
+                        "date": hw["date"], "command": command, "budget_s": res.get("budget_s"),
+                        "pairs": 100,
+                        **{f"reached_{k}_s": v for k, v in r["reached_s"].items()},
+                        "best_mm": r["best_heldout_mm"], "point": i + 1,
+                        "elapsed_s": point["elapsed_s"], "env_steps": point["env_steps"],
+                        "error_mm": point["error_mm"]})
+        protocols = [("pairs", int(n), v) for n, v in r["final"].items()]
+        protocols += [(f"burst sigma {s}", v["pairs"], v) for s, v in r.get("noise", {}).items()]
+        for protocol, pairs, v in protocols:
+            burst = protocol.startswith("burst")
+            evals.append({"study": study, "run": run, "name": name, "agent": None,
+                          "variant": system, "seed": r["seed"], "config_diff": None,
+                          "chunk": None, "env_steps": r["env_steps"], "protocol": protocol,
+                          "noise_reading": "std" if burst else None,
+                          "noise_window": "random" if burst else None, "pairs": pairs,
+                          **{k: v[k] for k in ("mean_mm", "std_mm", "median_mm",
+                                               "success_rate")},
+                          "p99_mm": None, "wall_s": r["wall_clock_s"],
+                          "device": hw["jax_platform"], "cpu": hw["cpu"], "date": hw["date"],
+                          "command": command, "eval_device": hw["jax_platform"],
+                          "note": f"{system}, stopped by {r.get('stopped_by', 'steps')}"})
+    return tta, evals
+
+
+def _replace(path: Path, new: list[dict], old_of) -> None:
+    """Rewrite the table at ``path`` without the rows ``old_of(row)`` picks, then ``new``."""
+    with open_text(path) as f:
+        fields = next(csv.reader(f))
+    kept = [r for r in read_csv(path) if not old_of(r)]
+    extra = [k for k in dict.fromkeys(k for r in new for k in r) if k not in fields]
+    write_csv(path, kept + new, fields + extra)
+
+
+def add_baseline(path: str | Path, study: str, run: str, name: str,
+                 results: str | Path = RESULTS, command: str | None = None) -> tuple[int, int]:
+    """Append a baseline result's rows (:func:`baseline_rows`) to ``tta.csv`` and
+    ``evals.csv``, replacing any earlier rows of the same runs; returns the rows added."""
+    tta, evals = baseline_rows(path, study, run, name, command)
+    results = Path(results)
+    labels = {r["run"] for r in tta}
+    _replace(results / "tta.csv", tta, lambda r: r["run"] in labels)
+    _replace(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) == (study, run))
+    return len(tta), len(evals)
 
 
 @dataclass(frozen=True)
 class AddSweepArgs:
-    """Add a sweep's held-out rows and curves to evals.csv and curves.csv.gz."""
+    """Add a sweep's held-out rows and curves to evals.csv and curves.csv.gz, or (``--baseline``)
+    a baseline's held-out curves and final scores to tta.csv and evals.csv."""
 
     prefix: tyro.conf.Positional[str]
-    """The sweep's ``--out PREFIX`` (PREFIX.json and PREFIX.tidy.csv)."""
+    """The sweep's ``--out PREFIX`` (PREFIX.json and PREFIX.tidy.csv); with --baseline the
+    ``experiments.baselines.run --out`` JSON."""
     study: str
     """The study its rows belong to."""
     run: str
     """The run's label in the tables."""
     name: str
     """The evaluation's name in evals.csv."""
+    baseline: bool = False
+    """PREFIX is an ``experiments.baselines.run`` result."""
+    command: str | None = None
+    """With --baseline: the command, for a result that did not record it."""
 
 
 def main(argv: list[str] | None = None) -> tuple[int, int]:
     """``python -m experiments.tools.results_data PREFIX --study S --run LABEL --name NAME``."""
     a = parse(AddSweepArgs, argv, "python -m experiments.tools.results_data", __doc__)
+    if a.baseline:
+        n_t, n_e = add_baseline(a.prefix, a.study, a.run, a.name, command=a.command)
+        print(f"{n_t} tta rows and {n_e} evals rows for {a.study} / {a.run}")
+        return n_t, n_e
     n_e, n_c = add_sweep(a.prefix, a.study, a.run, a.name)
     print(f"{n_e} evals rows and {n_c} curves rows for {a.study} / {a.run}")
     return n_e, n_c
