@@ -351,7 +351,7 @@ _FAST_ENV = EnvConfig(obs_scaling=True, bonus=10.0, obs_activations=True, graded
 
 
 def _cpu() -> TrainConfig:
-    # 2.4 M env steps: 75–90 minutes on 2 CPU cores (§2, "Where the presets stand").
+    # 2.4 M env steps: ≈ 30 minutes on 2 idle CPU cores (§4, "Against DDPG, PPO and SAC").
     return TrainConfig(
         num_envs=16,
         updates_per_iter=2,

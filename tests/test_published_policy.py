@@ -81,6 +81,10 @@ def test_published_policy_scores_the_20_pair_protocol(run, tmp_path):
     assert got["step"] == step and got["env_steps"] == env_steps
     _check(got["pairs_20"], _recorded(run, 20))
     assert got["pairs_20"]["mean_mm"] < 5.0 and got["pairs_20"]["success_rate"] >= 0.8
+    # As evals.csv rows: the protocol, its scores and the checkpoint it came from.
+    (row,) = results_data.eval_rows(tmp_path / "results.json", "probe", run, "n", seed=0)
+    assert (row["protocol"], row["pairs"], row["chunk"], row["seed"]) == ("pairs", 20, step, 0)
+    assert row["mean_mm"] == got["pairs_20"]["mean_mm"]
 
 
 @pytest.mark.slow
@@ -139,6 +143,10 @@ def test_time_to_accuracy_scores_a_finished_run(tmp_path):
             assert when == pytest.approx(172.02, abs=0.01), t
         else:
             assert when is None, t
+    (tmp_path / "tta.json").write_text(json.dumps(res))
+    (row,) = results_data.tta_rows(tmp_path / "tta.json", "R", "n", "cmd", "2026-12-21")
+    assert (row["point"], row["env_steps"], row["pairs"]) == (1, 2_496_000, 8)
+    assert row["error_mm"] == point["error_mm"] and row["best_mm"] == res["best_mm"]
 
 
 def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys, monkeypatch,

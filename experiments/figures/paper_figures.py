@@ -51,7 +51,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
+from bgcb_jax.config import ConfigError  # noqa: E402
 from experiments.common import cli, parse  # noqa: E402
+from experiments.figures import plot_tta  # noqa: E402
 from experiments.figures.plot_curves import _steps_fmt, load_run  # noqa: E402
 from experiments.tools import results_data  # noqa: E402
 
@@ -77,17 +79,12 @@ class PaperFiguresArgs:
                                ("no DAER", "noDAER"), ("fixed H* (ρ = 1)", "fixedH"),
                                ("all three off: SAC", "allOff")))
     """Fig. 10: the ablation variants."""
-    baselines: tuple[str, ...] = (
-        "BG-CB gpu preset, G2 + G3 (H200)=" + TTA + "#run=G2",
-        "BG-CB gpu preset, G2 + G3 (H200)=" + TTA + "#run=G3",
-        "BG-CB old cpu preset, T1 (CPU)=" + TTA + "#run=T1",
-        "SB3 SAC, paper settings (CPU)=" + TTA + "#run=SB3-long",
-        "BG-CB cpu preset, T2 + T3 (Xeon)=" + TTA + "#run=T2",
-        "BG-CB cpu preset, T2 + T3 (Xeon)=" + TTA + "#run=T3",
-        "SB3 SAC, cpu settings (Xeon)=" + TTA + "#run=SB3-cpu-s0",
-        "SB3 SAC, cpu settings (Xeon)=" + TTA + "#run=SB3-cpu-s1",
-        R + "baselines.json")
-    """Fig. 9: our model against the baselines."""
+    baselines: tuple[str, ...] = tuple(
+        f"{label}, 30 min on 2 CPU cores={TTA}#run={run}"
+        for label, run in (("BG-CB cpu preset", "BG-CB30-s0"), ("Brax PPO", "PPO30-s0"),
+                           ("Brax SAC", "SAC30-s0"), ("DDPG", "DDPG30-s0")))
+    """Fig. 9: our model against the baselines (``tta.csv`` runs: each system's error on the
+    100 held-out pairs against wall-clock)."""
     noise: tuple[str, ...] = (
         R + "robustness.csv",
         "cpu preset, P9-P13=" + EVALS + "#study=presets,pairs=200")
@@ -579,6 +576,25 @@ def table(acc, noise, used: dict, figures: list[str], path: Path,
     return text
 
 
+def wallclock_figure(specs, out: Path) -> bool:
+    """Fig. 9: each source's mean error on the held-out pairs against wall-clock
+    (:func:`experiments.figures.plot_tta.plot`); a source with no curve is left out."""
+    drawn = []
+    for spec in specs:
+        try:
+            plot_tta.load(spec)
+        except (ConfigError, FileNotFoundError) as e:
+            print(f"note: {spec} left out of {out.name}: {e}")
+            continue
+        drawn.append(spec)
+    if not drawn:
+        print(f"note: no input for {out.name}; skipped")
+        return False
+    plot_tta.plot(drawn, str(out), "Fig. 9: against the baselines, equal wall-clock")
+    print(f"wrote {out}")
+    return True
+
+
 def trajectories_figure(run: str, out: Path) -> bool:
     """Fig. 8: the wrist paths of a policy's 20-pair episodes (the eval command's pairs)."""
     if not Path(run).exists():
@@ -615,9 +631,7 @@ def main(argv: list[str] | None = None) -> dict:
         made.append(str(out / "paper_fig7.png"))
     if trajectories_figure(args.trajectories, out / "paper_fig8.png"):
         made.append(str(out / "paper_fig8.png"))
-    if reward_error_figure(baselines, out / "paper_fig9.png",
-                           "Fig. 9: against the baselines (error on each source's own "
-                           "evaluation pairs)", k):
+    if wallclock_figure(args.baselines, out / "paper_fig9.png"):
         made.append(str(out / "paper_fig9.png"))
     if reward_error_figure(ablation, out / "paper_fig10.png",
                            "Fig. 10: ablations (mean ± std over seeds)", k):
@@ -638,10 +652,9 @@ def main(argv: list[str] | None = None) -> dict:
                       for label, seeds in groups.items()}
                for what, groups in (("Figs. 6 and 7", curves), ("Fig. 9", baselines),
                                     ("Fig. 10", ablation))}
-    notes = ["Fig. 9's errors are on each source's own evaluation pairs: the held-out 100 "
-             "pairs of `python -m experiments.baselines.time_to_accuracy` for its outputs, "
-             "the log pairs "
-             "of the run or sweep otherwise."]
+    notes = ["Fig. 9's errors are on the 100 held-out pairs of "
+             "`python -m experiments.baselines.time_to_accuracy` (seed 777), against "
+             "wall-clock with compilation."]
     if any(x.get("h_star_from_rho") for seeds in curves.values() for x in seeds):
         notes.append("Fig. 7's H* for a sweep that did not log it is eq 26 of its logged ρ.")
     text = table(accuracy_rows(args.accuracy), noise, used, rel, Path(args.table), summary,

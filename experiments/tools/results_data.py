@@ -154,6 +154,27 @@ def add_sweep(prefix: str | Path, study: str, run: str, name: str,
     return len(evals), len(curves)
 
 
+def _tta_points(label: str, name: str, system: str, hardware: str, date: str, command: str,
+                budget_s, pairs: int, reached: dict, best_mm, curve: list[dict]) -> list[dict]:
+    """tta.csv rows of one run: one per held-out evaluation on its curve."""
+    return [{"run": label, "name": name, "preset": system, "hardware": hardware, "date": date,
+             "command": command, "budget_s": budget_s, "pairs": pairs,
+             **{f"reached_{k}_s": v for k, v in reached.items()}, "best_mm": best_mm,
+             "point": i + 1, "elapsed_s": p["elapsed_s"], "env_steps": p["env_steps"],
+             "error_mm": p["error_mm"]} for i, p in enumerate(curve)]
+
+
+def _eval_row(study: str, run: str, name: str, protocol: str, summary: dict, **cells) -> dict:
+    """One evals.csv row: a protocol's summary (``evaluation.summary``) and the given cells."""
+    burst = protocol.startswith("burst")
+    return {"study": study, "run": run, "name": name, "agent": None, "variant": None,
+            "seed": None, "config_diff": None, "chunk": None, "env_steps": None,
+            "protocol": protocol, "noise_reading": "std" if burst else None,
+            "noise_window": "random" if burst else None, "pairs": summary["pairs"],
+            **{k: summary[k] for k in ("mean_mm", "std_mm", "median_mm", "success_rate")},
+            "p99_mm": None, **cells}
+
+
 def baseline_rows(path: str | Path, study: str, run: str, name: str,
                   command: str | None = None) -> tuple[list, list]:
     """(tta rows, evals rows) of one ``experiments.baselines.run --out PATH``: each seed's
@@ -168,31 +189,50 @@ def baseline_rows(path: str | Path, study: str, run: str, name: str,
     device = f"{hw['jax_device']} ({hw['jax_platform']}), host {hw['cpu']}, {hw['cores']} cores"
     tta, evals = [], []
     for r in res["runs"]:
-        label = f"{run}-s{r['seed']}"
-        for i, point in enumerate(r["curve"]):
-            tta.append({"run": label, "name": name, "preset": system, "hardware": device,
-                        "date": hw["date"], "command": command, "budget_s": res.get("budget_s"),
-                        "pairs": 100,
-                        **{f"reached_{k}_s": v for k, v in r["reached_s"].items()},
-                        "best_mm": r["best_heldout_mm"], "point": i + 1,
-                        "elapsed_s": point["elapsed_s"], "env_steps": point["env_steps"],
-                        "error_mm": point["error_mm"]})
-        protocols = [("pairs", int(n), v) for n, v in r["final"].items()]
-        protocols += [(f"burst sigma {s}", v["pairs"], v) for s, v in r.get("noise", {}).items()]
-        for protocol, pairs, v in protocols:
-            burst = protocol.startswith("burst")
-            evals.append({"study": study, "run": run, "name": name, "agent": None,
-                          "variant": system, "seed": r["seed"], "config_diff": None,
-                          "chunk": None, "env_steps": r["env_steps"], "protocol": protocol,
-                          "noise_reading": "std" if burst else None,
-                          "noise_window": "random" if burst else None, "pairs": pairs,
-                          **{k: v[k] for k in ("mean_mm", "std_mm", "median_mm",
-                                               "success_rate")},
-                          "p99_mm": None, "wall_s": r["wall_clock_s"],
-                          "device": hw["jax_platform"], "cpu": hw["cpu"], "date": hw["date"],
-                          "command": command, "eval_device": hw["jax_platform"],
-                          "note": f"{system}, stopped by {r.get('stopped_by', 'steps')}"})
+        tta += _tta_points(f"{run}-s{r['seed']}", name, system, device, hw["date"], command,
+                           res.get("budget_s"), res.get("pairs", 100), r["reached_s"],
+                           r["best_heldout_mm"], r["curve"])
+        protocols = [("pairs", v) for v in r["final"].values()]
+        protocols += [(f"burst sigma {s}", v) for s, v in r.get("noise", {}).items()]
+        for protocol, v in protocols:
+            evals.append(_eval_row(
+                study, run, name, protocol, v, variant=system, seed=r["seed"],
+                env_steps=r["env_steps"], wall_s=r["wall_clock_s"], device=hw["jax_platform"],
+                cpu=hw["cpu"], date=hw["date"], command=command,
+                eval_device=hw["jax_platform"],
+                note=f"{system}, stopped by {r.get('stopped_by', 'steps')}"))
     return tta, evals
+
+
+def tta_rows(path: str | Path, run: str, name: str, command: str, date: str) -> list[dict]:
+    """tta.csv rows of one ``python -m experiments.baselines.time_to_accuracy --out PATH``
+    (a run, or ``--score-run`` of a finished one): one per held-out evaluation."""
+    import json
+
+    res = json.loads(Path(path).read_text())
+    return _tta_points(run, name, res["preset"], res["hardware"], date, command,
+                       res["budget_s"], res["pairs"], res["reached_s"], res["best_mm"],
+                       res["curve"])
+
+
+def eval_rows(results_json: str | Path, study: str, run: str, name: str, **cells) -> list[dict]:
+    """evals.csv rows of one ``python -m bgcb_jax.eval --out DIR`` (its ``results.json``): one
+    per protocol (``pairs_N``, ``noise_S``), the given cells (seed, wall_s, hardware, command,
+    ...) in each."""
+    import json
+
+    res = json.loads(Path(results_json).read_text())
+    rows = []
+    for key, v in res.items():
+        if key.startswith("pairs_"):
+            protocol = "pairs"
+        elif key.startswith("noise_") and key != "noise_protocol":
+            protocol = f"burst sigma {key.removeprefix('noise_')}"
+        else:
+            continue
+        rows.append(_eval_row(study, run, name, protocol, v, chunk=res["step"],
+                              env_steps=res["env_steps"], **cells))
+    return rows
 
 
 def _replace(path: Path, new: list[dict], old_of) -> None:
