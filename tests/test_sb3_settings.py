@@ -35,12 +35,13 @@ def test_the_cpu_preset_gives_sb3_its_departures_and_names_what_it_drops():
     assert "agent.critic_layernorm" in s["not_carried"]
     assert "agent.use_cerebellum" in s["not_carried"]
     assert any(f.startswith("agent.lr_alpha = 0.0003") for f in s["not_carried"])
+    assert any(f.startswith("agent.actor_ema = 0.999") for f in s["not_carried"])
 
 
 @pytest.mark.parametrize("change, field", [
     ({"lr_critic": 3e-4}, "agent.lr_critic"),
     ({"critic_atoms": 51}, "agent.critic_atoms"),
-    ({"actor_ema": 0.999}, "agent.actor_ema"),
+    ({"burst_sigma": 1.0}, "agent.burst_sigma"),
     ({"obs_norm": True}, "agent.obs_norm"),
 ])
 def test_what_sb3_cannot_express_is_refused_by_name(change, field):

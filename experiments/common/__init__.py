@@ -162,8 +162,8 @@ def prepare_c(env, n: int, steps: int, nthread: int, chunk: int, seed: int = 0):
 SB3_NOT_CARRIED = ("agent.use_cerebellum", "agent.use_daer", "agent.kappa",
                    "agent.adaptive_entropy (the dopamine target-entropy schedule)")
 # The trainer's levers SB3 has no counterpart for: refused unless at their defaults.
-_SB3_LEVERS = ("max_grad_norm", "lr_decay_final", "actor_ema", "explore_scale_min",
-               "burst_sigma", "obs_norm", "init_log_alpha")
+_SB3_LEVERS = ("max_grad_norm", "lr_decay_final", "explore_scale_min", "burst_sigma",
+               "obs_norm", "init_log_alpha")
 
 
 def sb3_settings(cfg: TrainConfig) -> dict:
@@ -189,6 +189,9 @@ def sb3_settings(cfg: TrainConfig) -> dict:
             raise ConfigError(f"agent.{name}: {getattr(a, name)}; allowed with SB3: "
                               f"{getattr(default, name)} (SB3 SAC has no such lever)")
     not_carried = (["agent.critic_layernorm"] if a.critic_layernorm else []) + list(SB3_NOT_CARRIED)
+    if a.actor_ema:  # evaluation-side only: SB3 evaluates its actor itself
+        not_carried.append(f"agent.actor_ema = {a.actor_ema} (SB3 evaluates its actor, not "
+                           "an average of it)")
     if a.lr_alpha != a.lr_actor:
         not_carried.append(f"agent.lr_alpha = {a.lr_alpha} (SB3 adapts α at the one "
                            f"learning rate, {a.lr_actor})")
