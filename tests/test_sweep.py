@@ -216,8 +216,10 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
         res, _ = evaluate_checkpoint(run_dir, pairs=(2,))
         np.testing.assert_allclose(res["pairs_2"]["mean_mm"], row["eval_error_mm"], rtol=1e-3)
         _, paths = evaluate_checkpoint(run_dir, pairs=(6,))
+        # vmapped in the sweep, alone here: two compiled programs whose last float bits a
+        # 500-step closed loop amplifies (up to ≈ 7e-4 relative on a pair, seen)
         np.testing.assert_allclose(paths["error"], pairs["error_chunk2"][row["agent"]],
-                                   rtol=1e-4, atol=1e-7)
+                                   rtol=2e-3, atol=1e-6)
     # The two agents' policies differ (different learning rates from the same seed).
     p0, _ = checkpoint.restore_policy(tmp_path / "pol" / "agent000")
     p1, _ = checkpoint.restore_policy(tmp_path / "pol" / "agent001")
