@@ -33,7 +33,7 @@ T = TypeVar("T")
 DESCRIPTIONS = {
     "paper": "the paper's settings (Tables 1-4): N = 1, one update per step, 1 M steps",
     "cpu": "N = 16, a 64-unit agent, 3-step returns, muscle activations in s_t, a graded "
-           "bonus, 2.4 M steps: 75-90 min on 2 CPU cores",
+           "bonus, the actor average evaluated, 2.4 M steps: about 30 min on 2 idle CPU cores",
     "gpu": "the cpu preset's agent and task with one-step targets and 4 M steps",
 }
 """One line per preset (``config.PRESETS``) for ``--help``; design.md §10 has the details."""

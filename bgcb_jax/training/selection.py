@@ -35,12 +35,14 @@ def validation_pairs(env: Env, n: int):
     return eval_pairs(env, n, seed=VALIDATION_SEED)
 
 
-def better(score: dict, best: dict | None) -> bool:
-    """Whether ``score`` beats ``best``: more pairs within the threshold, then a lower mean."""
+def better(score: dict, best: dict | None):
+    """Whether ``score`` beats ``best``: more pairs within the threshold, then a lower mean.
+    Elementwise, so the same rule ranks floats (a bool) and arrays of many agents' scores (a
+    boolean array, as the sweep's vmapped selection does)."""
     if best is None:
         return True
-    return (score["select_success_rate"], -score["select_error_mm"]) > (
-        best["select_success_rate"], -best["select_error_mm"])
+    s, b = score["select_success_rate"], best["select_success_rate"]
+    return (s > b) | ((s == b) & (score["select_error_mm"] < best["select_error_mm"]))
 
 
 class Selector:

@@ -579,18 +579,16 @@ def table(acc, noise, used: dict, figures: list[str], path: Path,
 def wallclock_figure(specs, out: Path) -> bool:
     """Fig. 9: each source's mean error on the held-out pairs against wall-clock
     (:func:`experiments.figures.plot_tta.plot`); a source with no curve is left out."""
-    drawn = []
+    curves = []
     for spec in specs:
         try:
-            plot_tta.load(spec)
+            curves.append(plot_tta.load(spec))
         except (ConfigError, FileNotFoundError) as e:
             print(f"note: {spec} left out of {out.name}: {e}")
-            continue
-        drawn.append(spec)
-    if not drawn:
+    if not curves:
         print(f"note: no input for {out.name}; skipped")
         return False
-    plot_tta.plot(drawn, str(out), "Fig. 9: against the baselines, equal wall-clock")
+    plot_tta.plot_curves(curves, str(out), "Fig. 9: against the baselines, equal wall-clock")
     print(f"wrote {out}")
     return True
 

@@ -58,9 +58,13 @@ def load(spec: str) -> tuple[str, list[dict]]:
 
 
 def plot(specs: list[str], out: str, title: str | None = None) -> None:
+    plot_curves([load(spec) for spec in specs], out, title)
+
+
+def plot_curves(curves: list[tuple[str, list[dict]]], out: str, title: str | None = None) -> None:
+    """Draw ``[(label, curve)]`` (as :func:`load` returns them) to ``out``."""
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    for spec in specs:
-        label, curve = load(spec)
+    for label, curve in curves:
         t = [c["elapsed_s"] for c in curve]
         e = [c["error_mm"] for c in curve]
         ax.plot(t, e, marker="o" if len(t) < 10 else None, ms=4, lw=1.2, label=label)

@@ -255,20 +255,20 @@ def summarise(metrics: dict, cfg, variants, seeds, n_seeds, hw, compile_s, run_s
 def best_tracker(cfg: config_lib.TrainConfig, env, n_pairs: int):
     """``update(best, policies, chunk) -> (best, scores)``: every agent's scores on the
     ``n_pairs`` validation pairs of :mod:`bgcb_jax.training.selection`, and its best policy so
-    far, ranked as :func:`selection.better` ranks (share within the threshold, then the mean
-    error), with its scores and chunk; ``best`` is None at the first call. One vmapped
+    far, ranked by :func:`selection.better` (share within the threshold, then the mean error),
+    with its scores and chunk; ``best`` is None at the first call. One vmapped
     program."""
     score = jax.jit(jax.vmap(make_eval(cfg, env, selection.validation_pairs(env, n_pairs))))
 
     def update(best, policies, chunk: int) -> dict:
         m = score(policies)
-        new = {"policy": jax.tree.map(jnp.copy, policies), "success": m["eval_success_rate"],
-               "error_mm": m["eval_error_mm"],
+        new = {"policy": jax.tree.map(jnp.copy, policies),
+               "select_success_rate": m["eval_success_rate"],
+               "select_error_mm": m["eval_error_mm"],
                "chunk": jnp.full(m["eval_error_mm"].shape, chunk, jnp.int32)}
         if best is None:
             return new, m
-        win = (new["success"] > best["success"]) | (
-            (new["success"] == best["success"]) & (new["error_mm"] < best["error_mm"]))
+        win = selection.better(new, best)
 
         def pick(a, b):
             return jnp.where(win.reshape(win.shape + (1,) * (a.ndim - 1)), a, b)
@@ -475,8 +475,8 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
         best = jax.device_get(result["best"])
         errors = held_out(best["policy"])
         add_held_out(rows, "selected", errors[0] if detail else errors, cfg.env.threshold)
-        for r, chunk_no, ok, err in zip(rows, best["chunk"], best["success"], best["error_mm"],
-                                        strict=True):
+        for r, chunk_no, ok, err in zip(rows, best["chunk"], best["select_success_rate"],
+                                        best["select_error_mm"], strict=True):
             r["selected"].update(chunk=int(chunk_no), select_success_rate=float(ok),
                                  select_error_mm=float(err))
             r["validation"] = [

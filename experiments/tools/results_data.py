@@ -23,6 +23,7 @@ from __future__ import annotations
 import csv
 import gzip
 import io
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,8 +114,6 @@ def sweep_rows(prefix: str | Path, study: str, run: str, name: str) -> tuple[lis
     (and the burst protocol's reading and window from ``PREFIX.json``), and each agent's
     per-chunk curves with the chunk's wall-clock (its run totals of skipped updates and
     diverged resets on its last chunk)."""
-    import json
-
     prefix = Path(prefix)
     info_rows = json.loads(Path(f"{prefix}.json").read_text())
     info, agents = info_rows["info"], info_rows["rows"]
@@ -181,8 +180,6 @@ def baseline_rows(path: str | Path, study: str, run: str, name: str,
     held-out curve (wall-clock, env steps, error on the 100 held-out pairs) as tta.csv rows of
     run ``RUN-sSEED``, and its final policy's protocols (the eval command's pairs, the bursts)
     as evals.csv rows. ``command`` stands in for a result that did not record its own."""
-    import json
-
     res = json.loads(Path(path).read_text())
     hw, command = res["hardware"], res.get("command") or command or ""
     system = res["algo"] if res["algo"] == "ddpg" else f"brax {res['algo']}"
@@ -190,8 +187,8 @@ def baseline_rows(path: str | Path, study: str, run: str, name: str,
     tta, evals = [], []
     for r in res["runs"]:
         tta += _tta_points(f"{run}-s{r['seed']}", name, system, device, hw["date"], command,
-                           res.get("budget_s"), res.get("pairs", 100), r["reached_s"],
-                           r["best_heldout_mm"], r["curve"])
+                           res.get("budget_s"), res["brax_settings"]["num_eval_envs"],
+                           r["reached_s"], r["best_heldout_mm"], r["curve"])
         protocols = [("pairs", v) for v in r["final"].values()]
         protocols += [(f"burst sigma {s}", v) for s, v in r.get("noise", {}).items()]
         for protocol, v in protocols:
@@ -207,8 +204,6 @@ def baseline_rows(path: str | Path, study: str, run: str, name: str,
 def tta_rows(path: str | Path, run: str, name: str, command: str, date: str) -> list[dict]:
     """tta.csv rows of one ``python -m experiments.baselines.time_to_accuracy --out PATH``
     (a run, or ``--score-run`` of a finished one): one per held-out evaluation."""
-    import json
-
     res = json.loads(Path(path).read_text())
     return _tta_points(run, name, res["preset"], res["hardware"], date, command,
                        res["budget_s"], res["pairs"], res["reached_s"], res["best_mm"],
@@ -219,8 +214,6 @@ def eval_rows(results_json: str | Path, study: str, run: str, name: str, **cells
     """evals.csv rows of one ``python -m bgcb_jax.eval --out DIR`` (its ``results.json``): one
     per protocol (``pairs_N``, ``noise_S``), the given cells (seed, wall_s, hardware, command,
     ...) in each."""
-    import json
-
     res = json.loads(Path(results_json).read_text())
     rows = []
     for key, v in res.items():
