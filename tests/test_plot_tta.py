@@ -20,6 +20,17 @@ def test_labels_and_curves_from_committed_runs(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
 
 
+def test_seeds_of_one_system_share_a_colour_and_a_legend_entry():
+    curves = [plot_tta.load(f"{label}={TTA}#run={run}")
+              for label, run in (("T", "T2"), ("G", "G2"), ("T", "T3"))]
+    fig = plot_tta.figure(curves)
+    ax = fig.axes[0]
+    lines = [ln for ln in ax.get_lines() if len(ln.get_xdata()) > 2]
+    assert [ln.get_color() for ln in lines] == ["C0", "C1", "C0"]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["T", "G"]
+    plot_tta.plt.close(fig)
+
+
 def test_a_file_without_a_curve_is_refused(tmp_path):
     bad = tmp_path / "x.json"
     bad.write_text('{"info": {}}')

@@ -80,11 +80,12 @@ class PaperFiguresArgs:
                                ("all three off: SAC", "allOff")))
     """Fig. 10: the ablation variants."""
     baselines: tuple[str, ...] = tuple(
-        f"{label}, 30 min on 2 CPU cores={TTA}#run={run}"
-        for label, run in (("BG-CB cpu preset", "BG-CB30-s0"), ("Brax PPO", "PPO30-s0"),
-                           ("Brax SAC", "SAC30-s0"), ("DDPG", "DDPG30-s0")))
+        f"{label}, 30 min on 2 CPU cores={TTA}#run={run}-s{seed}"
+        for label, run in (("BG-CB cpu preset", "BG-CB30"), ("Brax PPO", "PPO30"),
+                           ("Brax SAC", "SAC30"), ("DDPG", "DDPG30"))
+        for seed in (0, 1, 2))
     """Fig. 9: our model against the baselines (``tta.csv`` runs: each system's error on the
-    100 held-out pairs against wall-clock)."""
+    100 held-out pairs against wall-clock, one curve a seed, a system's seeds in one colour)."""
     noise: tuple[str, ...] = (
         R + "robustness.csv",
         "cpu preset, P9-P13=" + EVALS + "#study=presets,pairs=200")

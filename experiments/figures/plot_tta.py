@@ -63,11 +63,23 @@ def plot(specs: list[str], out: str, title: str | None = None) -> None:
 
 def plot_curves(curves: list[tuple[str, list[dict]]], out: str, title: str | None = None) -> None:
     """Draw ``[(label, curve)]`` (as :func:`load` returns them) to ``out``."""
+    fig = figure(curves, title)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def figure(curves: list[tuple[str, list[dict]]], title: str | None = None) -> plt.Figure:
+    """The figure of :func:`plot_curves`: curves that share a label (a system's seeds) share
+    its colour and its one legend entry."""
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    colours: dict[str, str] = {}
     for label, curve in curves:
+        first = label not in colours
+        colour = colours.setdefault(label, f"C{len(colours) % 10}")
         t = [c["elapsed_s"] for c in curve]
         e = [c["error_mm"] for c in curve]
-        ax.plot(t, e, marker="o" if len(t) < 10 else None, ms=4, lw=1.2, label=label)
+        ax.plot(t, e, marker="o" if len(t) < 10 else None, ms=4, lw=1.2, color=colour,
+                label=label if first else None)
     for thr in THRESHOLDS_MM:
         ax.axhline(thr, color="grey", lw=0.7, ls=":")
         ax.text(1.0, thr, f"{thr:g} mm ", transform=ax.get_yaxis_transform(), ha="right",
@@ -77,8 +89,7 @@ def plot_curves(curves: list[tuple[str, list[dict]]], out: str, title: str | Non
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
+    return fig
 
 
 def main(argv: list[str] | None = None) -> None:

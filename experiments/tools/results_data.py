@@ -240,12 +240,14 @@ def _replace(path: Path, new: list[dict], old_of) -> None:
 def add_baseline(path: str | Path, study: str, run: str, name: str,
                  results: str | Path = RESULTS, command: str | None = None) -> tuple[int, int]:
     """Append a baseline result's rows (:func:`baseline_rows`) to ``tta.csv`` and
-    ``evals.csv``, replacing any earlier rows of the same runs; returns the rows added."""
+    ``evals.csv``, replacing any earlier rows of the same runs and seeds (a run's other seeds
+    stay); returns the rows added."""
     tta, evals = baseline_rows(path, study, run, name, command)
     results = Path(results)
-    labels = {r["run"] for r in tta}
+    labels, seeds = {r["run"] for r in tta}, {str(r["seed"]) for r in evals}
     _replace(results / "tta.csv", tta, lambda r: r["run"] in labels)
-    _replace(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) == (study, run))
+    _replace(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) == (study, run)
+             and str(r["seed"]) in seeds)
     return len(tta), len(evals)
 
 
