@@ -577,21 +577,24 @@ def table(acc, noise, used: dict, figures: list[str], path: Path,
     return text
 
 
-def wallclock_figure(specs, out: Path) -> bool:
+def wallclock_figure(specs, out: Path) -> list[str]:
     """Fig. 9: each source's mean error on the held-out pairs against wall-clock
-    (:func:`experiments.figures.plot_tta.plot`); a source with no curve is left out."""
-    curves = []
+    (:func:`experiments.figures.plot_tta.plot`); a source with no curve is left out. Returns
+    the sources drawn (none: no figure)."""
+    curves, drawn = [], []
     for spec in specs:
         try:
             curves.append(plot_tta.load(spec))
         except (ConfigError, FileNotFoundError) as e:
             print(f"note: {spec} left out of {out.name}: {e}")
+            continue
+        drawn.append(spec)
     if not curves:
         print(f"note: no input for {out.name}; skipped")
-        return False
+        return []
     plot_tta.plot_curves(curves, str(out), "Fig. 9: against the baselines, equal wall-clock")
     print(f"wrote {out}")
-    return True
+    return drawn
 
 
 def trajectories_figure(run: str, out: Path) -> bool:
@@ -630,7 +633,8 @@ def main(argv: list[str] | None = None) -> dict:
         made.append(str(out / "paper_fig7.png"))
     if trajectories_figure(args.trajectories, out / "paper_fig8.png"):
         made.append(str(out / "paper_fig8.png"))
-    if wallclock_figure(args.baselines, out / "paper_fig9.png"):
+    drawn = wallclock_figure(args.baselines, out / "paper_fig9.png")
+    if drawn:
         made.append(str(out / "paper_fig9.png"))
     if reward_error_figure(ablation, out / "paper_fig10.png",
                            "Fig. 10: ablations (mean ± std over seeds)", k):
@@ -638,7 +642,7 @@ def main(argv: list[str] | None = None) -> dict:
     noise = noise_rows(args.noise)
     if noise_figure(noise, out / "paper_fig11.png"):
         made.append(str(out / "paper_fig11.png"))
-    used = {"Figs. 6 and 7": _present(args.curves), "Fig. 9": _present(args.baselines),
+    used = {"Figs. 6 and 7": _present(args.curves), "Fig. 9": drawn,
             "Fig. 10": _present(args.ablation),
             "Fig. 8": [args.trajectories] if Path(args.trajectories).exists() else [],
             "Fig. 11 and the noise table":
