@@ -33,9 +33,13 @@ def test_figures_and_table_from_committed_results(tmp_path, capsys, monkeypatch)
         assert (tmp_path / f"paper_fig{n}.png").stat().st_size > 20_000, n
     out = capsys.readouterr().out
     assert "note: experiments/results/missing.json is missing" in out
-    # Fig. 8 ran the published G3 policy on the eval command's 20 pairs: its own score
+    # Fig. 8 ran the published G3 policy on the eval command's 20 pairs: its own score, with
+    # the slack test_published_policy allows (a 500-step closed loop amplifies float
+    # differences between CPUs)
     g3 = _eval("g3", 20)
-    assert f"20 pairs: {g3['mean_mm']:.3f} ± {g3['std_mm']:.3f} mm" in out
+    mean, std = map(float, re.search(r"20 pairs: ([\d.]+) ± ([\d.]+) mm", out).groups())
+    assert mean == pytest.approx(g3["mean_mm"], rel=0.05)
+    assert std == pytest.approx(g3["std_mm"], rel=0.25)
     text = table.read_text()
     assert text == res["table"]
     # the paper's numbers, as section 4.2 and 4.4 print them

@@ -149,6 +149,40 @@ def test_time_to_accuracy_scores_a_finished_run(tmp_path):
     assert row["error_mm"] == point["error_mm"] and row["best_mm"] == res["best_mm"]
 
 
+def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
+    """``results_data.add_run``: a trainer run's eval results and its scored curve become
+    evals.csv and tta.csv rows of that seed; the run's other seeds stay, and adding the seed
+    again replaces its rows instead of doubling them."""
+    import shutil
+
+    run = _orbax_run(tmp_path, elapsed_s=172.02)
+    assert main([str(run), "--pairs", "8", "--out", str(tmp_path / "ev")]) == 0
+    (tmp_path / "tta.json").write_text(json.dumps(tta.score_run(str(run), pairs=8)))
+    tables = tmp_path / "results"
+    tables.mkdir()
+    for t in ("evals.csv", "tta.csv"):
+        shutil.copy(RESULTS / t, tables / t)
+    before = results_data.read_csv(tables / "evals.csv")
+    others = results_data.matching(before, {"study": "baselines_cpu30", "run": "BG-CB30"})
+    assert {r["seed"] for r in others} >= {0, 1}
+    cells = {"wall_s": 172, "device": "cpu", "date": "2026-12-21", "command": "train"}
+    for _ in range(2):
+        n = results_data.add_run([tmp_path / "ev" / "results.json"], tmp_path / "tta.json",
+                                 "baselines_cpu30", "BG-CB30", "probe", 9, cells, "score",
+                                 "the run's", results=tables)
+        assert n == (1, 1)
+    evals = results_data.read_csv(tables / "evals.csv")
+    assert len(evals) == len(before) + 1
+    mine = results_data.matching(evals, {"study": "baselines_cpu30", "run": "BG-CB30"})
+    (row,) = [r for r in mine if r["seed"] == 9]
+    assert (row["pairs"], row["chunk"], row["wall_s"], row["name"]) == (8, 78, 172, "probe")
+    assert [r for r in mine if r["seed"] != 9] == others
+    (point,) = results_data.matching(results_data.read_csv(tables / "tta.csv"),
+                                     {"run": "BG-CB30-s9"})
+    assert (point["hardware"], point["command"]) == ("the run's", "score")
+    assert point["elapsed_s"] == pytest.approx(172.02) and point["env_steps"] == 2_496_000
+
+
 def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys, monkeypatch,
                                                                    tmp_path):
     """A ``--run-dir`` with checkpoints is refused before training (exit 2, the directory

@@ -201,11 +201,14 @@ def baseline_rows(path: str | Path, study: str, run: str, name: str,
     return tta, evals
 
 
-def tta_rows(path: str | Path, run: str, name: str, command: str, date: str) -> list[dict]:
+def tta_rows(path: str | Path, run: str, name: str, command: str, date: str,
+             hardware: str | None = None) -> list[dict]:
     """tta.csv rows of one ``python -m experiments.baselines.time_to_accuracy --out PATH``
-    (a run, or ``--score-run`` of a finished one): one per held-out evaluation."""
+    (a run, or ``--score-run`` of a finished one): one per held-out evaluation. ``hardware``
+    stands in for the result's own (``--score-run`` records none: the run's clock is the
+    run's, not the scoring machine's)."""
     res = json.loads(Path(path).read_text())
-    return _tta_points(run, name, res["preset"], res["hardware"], date, command,
+    return _tta_points(run, name, res["preset"], hardware or res["hardware"], date, command,
                        res["budget_s"], res["pairs"], res["reached_s"], res["best_mm"],
                        res["curve"])
 
@@ -248,6 +251,27 @@ def add_baseline(path: str | Path, study: str, run: str, name: str,
     _replace(results / "tta.csv", tta, lambda r: r["run"] in labels)
     _replace(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) == (study, run)
              and str(r["seed"]) in seeds)
+    return len(tta), len(evals)
+
+
+def add_run(eval_results: list[str | Path], tta_json: str | Path, study: str, run: str,
+            name: str, seed: int, cells: dict, tta_command: str, tta_hardware: str,
+            results: str | Path = RESULTS) -> tuple[int, int]:
+    """Append one seed of a trainer run, the twin of :func:`add_baseline`: its final
+    checkpoint's protocols (``bgcb_jax.eval --out DIR``, each ``DIR/results.json``,
+    :func:`eval_rows` with ``seed`` and ``cells``: wall_s, device, cpu, date, command, ...) to
+    ``evals.csv``, and its held-out curve (``time_to_accuracy --score-run RUN --out
+    TTA_JSON``, :func:`tta_rows`) to ``tta.csv`` as run ``RUN-sSEED`` with ``cells["date"]``.
+    Earlier rows of the same study, run and seed (and of ``RUN-sSEED``) are replaced; the
+    run's other seeds stay. Returns the rows added."""
+    evals = [r for p in eval_results
+             for r in eval_rows(p, study, run, name, seed=seed, **cells)]
+    label = f"{run}-s{seed}"
+    tta = tta_rows(tta_json, label, name, tta_command, cells["date"], tta_hardware)
+    results = Path(results)
+    _replace(results / "tta.csv", tta, lambda r: r["run"] == label)
+    _replace(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) == (study, run)
+             and str(r["seed"]) == str(seed))
     return len(tta), len(evals)
 
 
