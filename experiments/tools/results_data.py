@@ -240,18 +240,26 @@ def _replace(path: Path, new: list[dict], old_of) -> None:
     write_csv(path, kept + new, fields + extra)
 
 
+def _add_seeds(results: str | Path, study: str, run: str, tta: list[dict], evals: list[dict],
+               labels: set[str], seeds: set[str]) -> tuple[int, int]:
+    """Write ``tta`` and ``evals`` into ``results``' tta.csv and evals.csv in place of the tta
+    rows of runs ``labels`` and the evals rows of ``study``/``run`` with a seed in ``seeds``
+    (compared as text); returns the rows added."""
+    results = Path(results)
+    _replace(results / "tta.csv", tta, lambda r: r["run"] in labels)
+    _replace(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) == (study, run)
+             and str(r["seed"]) in seeds)
+    return len(tta), len(evals)
+
+
 def add_baseline(path: str | Path, study: str, run: str, name: str,
                  results: str | Path = RESULTS, command: str | None = None) -> tuple[int, int]:
     """Append a baseline result's rows (:func:`baseline_rows`) to ``tta.csv`` and
     ``evals.csv``, replacing any earlier rows of the same runs and seeds (a run's other seeds
     stay); returns the rows added."""
     tta, evals = baseline_rows(path, study, run, name, command)
-    results = Path(results)
-    labels, seeds = {r["run"] for r in tta}, {str(r["seed"]) for r in evals}
-    _replace(results / "tta.csv", tta, lambda r: r["run"] in labels)
-    _replace(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) == (study, run)
-             and str(r["seed"]) in seeds)
-    return len(tta), len(evals)
+    return _add_seeds(results, study, run, tta, evals, {r["run"] for r in tta},
+                      {str(r["seed"]) for r in evals})
 
 
 def add_run(eval_results: list[str | Path], tta_json: str | Path, study: str, run: str,
@@ -268,11 +276,7 @@ def add_run(eval_results: list[str | Path], tta_json: str | Path, study: str, ru
              for r in eval_rows(p, study, run, name, seed=seed, **cells)]
     label = f"{run}-s{seed}"
     tta = tta_rows(tta_json, label, name, tta_command, cells["date"], tta_hardware)
-    results = Path(results)
-    _replace(results / "tta.csv", tta, lambda r: r["run"] == label)
-    _replace(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) == (study, run)
-             and str(r["seed"]) == str(seed))
-    return len(tta), len(evals)
+    return _add_seeds(results, study, run, tta, evals, {label}, {str(seed)})
 
 
 @dataclass(frozen=True)
