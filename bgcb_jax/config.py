@@ -330,8 +330,9 @@ def _paper() -> TrainConfig:
         learning_starts=10_000,
         total_env_steps=1_000_000,
         iters_per_chunk=2_000,
-        # Table 1 lists λ_ν among the Adam learning rates (docs/design.md §4).
-        agent=AgentConfig(cerebellum_step="adam"),
+        # eq 15 as printed (the plain step): the Adam reading collapses the policy's entropy
+        # (docs/results.md, "The paper's preset").
+        agent=AgentConfig(cerebellum_step="sgd"),
         preset="paper",
     )
 
