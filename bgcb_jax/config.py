@@ -181,6 +181,10 @@ class AgentConfig:
     """ρ grows at least once every κ updates."""
     adaptive_entropy: bool = True
     """Dopamine-modulated target entropy (§3.3). Off: fixed target `target_entropy`."""
+    entropy_max: Literal["uniform", "squashed"] = "uniform"
+    """Reading of H*_max, the target entropy at ρ = 0 (eqs 24–26): "uniform", |A| ln 2, the
+    uniform policy on [−1, 1]^|A| as the paper writes it; "squashed", the largest entropy the
+    tanh-squashed Gaussian policy can reach, |A| × 0.6836 (``agent.entropy``)."""
     target_entropy: float = -9.0
     """Fixed target entropy used when `adaptive_entropy` is off (SAC baseline: −|A|)."""
     buffer_size: int = 1_000_000
@@ -435,6 +439,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(a.lambda_nu >= 0, "agent.lambda_nu", a.lambda_nu, "a number ≥ 0")
     _require(a.cerebellum_step in CEREBELLUM_STEPS, "agent.cerebellum_step", a.cerebellum_step,
              " | ".join(CEREBELLUM_STEPS))
+    _require(a.entropy_max in ("uniform", "squashed"), "agent.entropy_max", a.entropy_max,
+             "'uniform' or 'squashed'")
     _require(0 < a.gamma < 1, "agent.gamma", a.gamma, "0 < gamma < 1")
     _require(0 < a.tau <= 1, "agent.tau", a.tau, "0 < tau ≤ 1")
     _require(a.hidden >= 1, "agent.hidden", a.hidden, "an integer ≥ 1")

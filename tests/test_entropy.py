@@ -1,6 +1,7 @@
 """Target entropy H*(ρ) (eqs 24–26) and the ρ rule (eq 27)."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -54,3 +55,30 @@ def test_rho_never_passes_one():
     assert float(rho) == 1.0
     rho, c = _step(1.0, 0, float(target_entropy(1.0, A)))
     assert float(rho) == 1.0 and int(c) == 0
+
+
+def test_squashed_entropy_max_is_the_squashed_policys_largest_entropy():
+    """SQUASHED_MAX_PER_DIM is the maximum over σ of H(tanh(u)), u ~ N(0, σ²) (quadrature),
+    and the policy's own ln π (losses.squashed_gaussian) gives it at that σ (Monte Carlo)."""
+    from scipy import optimize
+
+    from bgcb_jax.agent import losses
+    from bgcb_jax.agent.entropy import SQUASHED_MAX_PER_DIM
+
+    x, w = np.polynomial.hermite_e.hermegauss(200)
+    w = w / w.sum()
+
+    def h(log_s):
+        u = np.exp(log_s) * x
+        log_det = 2 * (np.log(2) - u - np.logaddexp(0, -2 * u))
+        return 0.5 * np.log(2 * np.pi * np.e) + log_s + np.sum(w * log_det)
+
+    best = optimize.minimize_scalar(lambda s: -h(s), bounds=(-3, 2), method="bounded",
+                                    options={"xatol": 1e-10})
+    assert -best.fun == pytest.approx(SQUASHED_MAX_PER_DIM, abs=1e-6)
+    assert -best.fun < np.log(2)
+    eps = jax.random.normal(jax.random.PRNGKey(0), (200_000, 1))
+    _, logp = losses.squashed_gaussian(jnp.zeros((1,)), jnp.full((1,), best.x), eps)
+    assert -float(jnp.mean(logp)) == pytest.approx(SQUASHED_MAX_PER_DIM, abs=5e-3)
+    assert float(target_entropy(0.0, A, "squashed")) == pytest.approx(A * SQUASHED_MAX_PER_DIM)
+    assert float(target_entropy(1.0, A, "squashed")) == pytest.approx(-A)

@@ -86,7 +86,16 @@ METRIC_NAMES = (
     "rho",
     "q_mean",
     "skipped",
+    "log_std_at_bound",
+    "saturated_actions",
 )
+"""Per-update metrics. ``log_std_at_bound``: the share of the minibatch's log σ entries at a
+bound of :func:`networks.actor_apply` (where a hard clip passes no gradient);
+``saturated_actions``: the share of sampled action entries with |a| > :data:`SATURATED`
+(tanh's gradient there is below 0.002), both under the policy φ that acts next."""
+
+SATURATED = 0.999
+"""|a| above which an action entry counts as saturated."""
 
 
 @struct.dataclass
@@ -228,10 +237,11 @@ def update(
         cb, cb_opt = state.cerebellum_params, state.cerebellum_opt
 
     # 5. temperature (eqs 22–23) against H*(ρ) (eq 26) or the fixed target
-    _, logp = L.sample_action(actor, batch.obs, eps)
+    mean_pi, log_std = nw.actor_apply(actor, batch.obs)
+    a_pi, logp = L.squashed_gaussian(mean_pi, log_std, eps)
     entropy = -jnp.mean(logp)
     if cfg.adaptive_entropy:
-        h_target = target_entropy(state.rho, act_dim)
+        h_target = target_entropy(state.rho, act_dim, cfg.entropy_max)
     else:
         h_target = jnp.asarray(cfg.target_entropy, jnp.float32)
     al_loss, g_al = jax.value_and_grad(L.temperature_loss)(state.log_alpha, logp, h_target)
@@ -240,8 +250,8 @@ def update(
     # 6. dopamine proportion (eq 27)
     if cfg.adaptive_entropy:
         rho, rho_counter = update_rho(
-            state.rho, state.rho_counter, entropy, act_dim, cfg.iota, cfg.xi, cfg.kappa
-        )
+            state.rho, state.rho_counter, entropy, act_dim, cfg.iota, cfg.xi, cfg.kappa,
+            cfg.entropy_max)
     else:
         rho, rho_counter = state.rho, state.rho_counter
 
@@ -285,6 +295,8 @@ def update(
         "rho": new.rho,
         "q_mean": jnp.mean(q),
         "skipped": (~finite).astype(jnp.float32),
+        "log_std_at_bound": jnp.mean(nw.at_log_std_bound(log_std).astype(jnp.float32)),
+        "saturated_actions": jnp.mean((jnp.abs(a_pi) > SATURATED).astype(jnp.float32)),
     }
     return new, metrics
 

@@ -71,7 +71,7 @@ SUMMARY_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "train_f
                 "alpha_state", "skipped_updates", "diverged_resets")
 CURVE_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "critic_loss",
               "alpha_state", "rho_state", "policy_entropy", "target_entropy", "episode_return",
-              "train_final_error_mm")
+              "train_final_error_mm", "log_std_at_bound", "saturated_actions", "q_mean")
 
 
 Repeated = Annotated[tuple[str, ...], tyro.conf.UseAppendAction]
