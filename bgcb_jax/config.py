@@ -38,9 +38,10 @@ def _bundled(rel: Path) -> Path | None:
     return Path(str(res)) if res.is_file() else None
 
 
-def hparam(default: float) -> Any:
-    """A float field that :class:`~bgcb_jax.agent.hparams.HParams` carries as a traced value at
-    run time, so a sweep may give each agent its own (``jax.vmap`` over HParams)."""
+def hparam(default: float | bool) -> Any:
+    """A field that :class:`~bgcb_jax.agent.hparams.HParams` carries as a traced float at run
+    time, so a sweep may give each agent its own (``jax.vmap`` over HParams); a bool is carried
+    as 1.0 or 0.0."""
     return field(default=default, metadata={"hparam": True})
 
 
@@ -195,8 +196,10 @@ class AgentConfig:
     """Γ: the share of the minibatch from the optimal set is ρ/Γ."""
     batch_size: int = 256
     """Minibatch size m."""
-    use_daer: bool = True
-    """Dopaminergic experience replay (§3.4). Off: uniform replay over D (ablation)."""
+    use_daer: bool = hparam(True)
+    """Dopaminergic experience replay (§3.4). Off: uniform replay over D (ablation). A sweep may
+    turn it off per agent (``use_daer=0``); a program whose config has it off compiles no DAER
+    at all."""
     use_cerebellum: bool = True
     """Cerebellar correction of the actor's feature layers (eqs 14–18). Off: ablation."""
     critic_layernorm: bool = False

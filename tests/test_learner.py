@@ -87,6 +87,16 @@ def test_vmap_over_seeds_and_hparams(env, trained):
     assert metrics["critic_loss"].shape == (2, 2)
 
 
+def test_traced_use_daer_off_is_uniform_replay(env):
+    """An agent whose HParams turn DAER off (a sweep's ``use_daer=0``) trains as a run whose
+    config has it off: the same state from the same seed."""
+    off = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, use_daer=False))
+    state_off, _ = jax.jit(make_train(off, env))(jax.random.PRNGKey(0))
+    hp = HParams.from_config(TINY.agent).replace(use_daer=jnp.float32(0.0))
+    state_traced, _ = jax.jit(make_train(TINY, env))(jax.random.PRNGKey(0), hp)
+    _leaves_equal(state_traced.agent, state_off.agent, exact=False)
+
+
 # ≈ 30 s; test_wiring's sweep checks that a traced field reaches its own agent
 @pytest.mark.slow
 def test_hparams_rho_init_and_reward_scale_reach_the_state(env):

@@ -78,18 +78,27 @@ def _bursts(env: Env, key, n: int):
 
 def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
                   mesh: Mesh | None = None) -> replay.Transition:
-    """A minibatch (split over the devices of ``mesh``, if any)."""
+    """A minibatch (split over the devices of ``mesh``, if any): by DAER where both the config
+    and the agent's ``hp.use_daer`` have it on, else uniform over D."""
     a = cfg.agent
+
+    def uniform(key):
+        return replay.sample_uniform(buf, key, a.batch_size)
+
+    def daer(key):
+        k_sample, k_td = jax.random.split(key)
+
+        def td_fn(batch):  # the 2m DAER candidates are scored data-parallel too
+            return agent_lib.td_abs(agent, sharding_lib.constrain_batch(batch, mesh), k_td, hp,
+                                    agent_lib.support(a))
+
+        return replay.sample_daer(buf, k_sample, a.batch_size, agent.rho, a.recent_size,
+                                  a.sampling_ratio, td_fn)
+
     if not a.use_daer:
-        return sharding_lib.constrain_batch(replay.sample_uniform(buf, key, a.batch_size), mesh)
-    k_sample, k_td = jax.random.split(key)
-
-    def td_fn(batch):  # the 2m DAER candidates are scored data-parallel too
-        return agent_lib.td_abs(agent, sharding_lib.constrain_batch(batch, mesh), k_td, hp,
-                                agent_lib.support(a))
-
-    batch = replay.sample_daer(buf, k_sample, a.batch_size, agent.rho, a.recent_size,
-                               a.sampling_ratio, td_fn)
+        batch = uniform(key)
+    else:  # under a sweep's vmap both run and each agent keeps its own
+        batch = jax.lax.cond(hp.use_daer > 0.5, daer, uniform, key)
     return sharding_lib.constrain_batch(batch, mesh)
 
 

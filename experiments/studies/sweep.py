@@ -145,9 +145,16 @@ def build_variants(grids: tuple[str, ...], variants: tuple[str, ...]) -> list[di
     return out
 
 
+def _default(name: str):
+    """The default of HParams field ``name`` in its config class."""
+    cls = config_lib.EnvConfig if name in ENV_FIELDS else config_lib.AgentConfig
+    return {f.name: f.default for f in dataclasses.fields(cls)}[name]
+
+
 def variant_config(cfg: config_lib.TrainConfig, sets: dict) -> config_lib.TrainConfig:
     """The config one agent of a variant trains with: its HParams fields set in the config
     (``bonus`` and ``reward_scale`` in the task's, the rest in the agent's)."""
+    sets = {k: bool(v) if isinstance(_default(k), bool) else v for k, v in sets.items()}
     env = {k: v for k, v in sets.items() if k in ENV_FIELDS}
     agent = {k: v for k, v in sets.items() if k not in ENV_FIELDS}
     return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **env),
