@@ -377,7 +377,7 @@ def _cpu() -> TrainConfig:
 def _gpu() -> TrainConfig:
     # The cpu preset's small agent with a larger budget, one-step targets and the actor itself
     # evaluated (3-step returns and the actor average are not yet measured at this budget);
-    # why small rather than wide: §3, "Agent size against width on a GPU".
+    # why small rather than wide: results.md §1, "Sweeps: many agents in one program".
     cpu = _cpu()
     return dataclasses.replace(cpu, total_env_steps=4_000_000, iters_per_chunk=2_000,
                                checkpoint_every=5, preset="gpu",

@@ -76,9 +76,16 @@ def test_design_table_names_functions_the_code_defines():
     assert checked >= 30
 
 
+NAMES_NO_FILES = {"README.md"}
+"""Docs that name no repository file in backticks; every other doc's case must check one."""
+NAMES_NO_RESULTS = {"arms.md", "reliability.md"}
+"""Docs that name no ``experiments/results/`` path; every other doc's case must check one."""
+
+
 @pytest.mark.parametrize("doc", _docs(), ids=lambda p: p.name)
 def test_named_repository_files_exist(doc):
     text = _markdown(doc)
+    checked = 0
     for token in re.findall(r"`([^`\s]+)`", text):
         token = token.rstrip(".,;:")
         if re.match(r"(bgcb_jax|experiments|tests|assets)/[\w./-]+\.\w+$", token) or (
@@ -86,8 +93,11 @@ def test_named_repository_files_exist(doc):
             if "*" in token or "{" in token:
                 continue
             assert (ROOT / token.split(":")[0]).exists(), f"{doc.name} names {token}"
+            checked += 1
     for target in re.findall(r"\]\(([^)#]+\.png)\)", text):  # embedded and linked figures
         assert (doc.parent / target).is_file(), f"{doc.name} shows {target}"
+        checked += 1
+    assert (checked > 0) == (doc.name not in NAMES_NO_FILES), f"{doc.name}: {checked} checked"
 
 
 def _expand(pattern: str) -> list[str]:
@@ -103,11 +113,47 @@ def _expand(pattern: str) -> list[str]:
 def test_result_paths_named_in_the_docs_exist(doc):
     """Every ``experiments/results/...`` path a doc names (a table's ``#filter`` aside, a
     ``{a,b}`` pattern expanded) is in the repository."""
+    checked = 0
     for token in re.findall(r"experiments/results/[^\s`'\")\]|,;]*(?:\{[^}]*\}[^\s`'\")\]|,;]*)*",
                             _markdown(doc)):
         token = token.split("#")[0].rstrip(".:")
         for path in _expand(token):
             assert (ROOT / path).exists(), f"{doc.name} names {path}"
+            checked += 1
+    assert (checked > 0) == (doc.name not in NAMES_NO_RESULTS), f"{doc.name}: {checked} checked"
+
+
+def _flat(text: str) -> str:
+    """Lower-case text with comment continuations and runs of white space made one space."""
+    return re.sub(r"\s+", " ", re.sub(r"\n\s*#\s*", " ", text)).lower()
+
+
+def _sections(doc: str) -> dict[int, str]:
+    """Section number → its text (flattened) of docs/DOC.md: design.md's "## §N." and the
+    other docs' "## N." headings."""
+    text = (ROOT / "docs" / f"{doc}.md").read_text()
+    marks = list(re.finditer(r"^## §?(\d+)\.", text, flags=re.M))
+    return {int(m.group(1)): _flat(text[m.start():(marks[i + 1].start() if i + 1 < len(marks)
+                                                      else len(text))])
+            for i, m in enumerate(marks)}
+
+
+def test_section_references_in_the_code_exist():
+    """Every "DOC.md §N" (or §N–§M) the code cites is a section of that doc, and every
+    '§N, "Title"' names text of its section (results.md's, unless design.md is named)."""
+    sections = {d: _sections(d) for d in ("design", "results")}
+    checked = 0
+    for path in [*ROOT.glob("bgcb_jax/**/*.py"), *ROOT.glob("experiments/**/*.py")]:
+        text = path.read_text()
+        for m in re.finditer(r"(design|results)\.md[^§\n]{0,12}§(\d+)(?:\s*–\s*§?(\d+))?", text):
+            for n in range(int(m.group(2)), int(m.group(3) or m.group(2)) + 1):
+                assert n in sections[m.group(1)], f"{path.name}: {m.group(0)}"
+                checked += 1
+        for m in re.finditer(r"(?:(design|results)\.md )?§(\d+), \"([^\"]+)\"", text):
+            body = sections[m.group(1) or "results"].get(int(m.group(2)), "")
+            assert _flat(m.group(3)) in body, f"{path.name}: {_flat(m.group(0))}"
+            checked += 1
+    assert checked >= 50
 
 
 def test_readme_opens_with_the_two_commands_and_ci_runs_its_test_command():
