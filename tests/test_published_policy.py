@@ -7,7 +7,8 @@ and the checkpoint's meta, ``checkpoint.export_policy``): ``cpu.msgpack`` and ``
 preset with one-step targets, seed 0), ``p9.msgpack`` (P9, the ``cpu`` preset with 3-step
 returns, seed 0), ``p12.msgpack`` (P12, the same, seed 3, 30 minutes on a 2.0 GHz Xeon) and
 ``g2.msgpack``/``g3.msgpack`` (G2/G3, ``time_to_accuracy gpu`` on an H200, seeds 0
-and 1, stopped below 3 mm). ``experiments/results/evals.csv`` holds what ``python -m
+and 1, stopped below 3 mm) and ``paper_seed0_2026-12-23.msgpack`` (the `paper` preset, seed 0,
+540 k steps on an H100). ``experiments/results/evals.csv`` holds what ``python -m
 bgcb_jax.eval`` gave for each on the 2-core CPU (docs/results.md). This restores each as the
 CLI does and re-runs the paper's 20-pair protocol (and, marked slow, the 1000 pairs). The
 evaluation is deterministic, but a 500-step closed loop amplifies float differences between
@@ -40,7 +41,11 @@ PUBLISHED = {
     "P7": ("p7.msgpack", "cpu_lr_seed0", (150, 2_400_000)),
     "P9": ("p9.msgpack", "p9", (150, 2_400_000)),
     "P12": ("p12.msgpack", "cpu_nstep3_2026-12-18/seed3", (71, 1_136_000)),
+    "paper": ("paper_seed0_2026-12-23.msgpack", "paper_seed0_2026-12-23", (108, 540_000)),
 }
+NOT_PRECISE = {"paper"}
+"""Published to be checked, not for their precision: the `paper` preset's seed 0 at the last
+checkpoint of its 540 k-step run (docs/results.md §6), still ≈ 0.15 m off."""
 POLICY = POLICIES / PUBLISHED["G3"][0]
 
 
@@ -80,11 +85,22 @@ def test_published_policy_scores_the_20_pair_protocol(run, tmp_path):
     got = json.loads((tmp_path / "results.json").read_text())
     assert got["step"] == step and got["env_steps"] == env_steps
     _check(got["pairs_20"], _recorded(run, 20))
-    assert got["pairs_20"]["mean_mm"] < 5.0 and got["pairs_20"]["success_rate"] >= 0.8
+    if run not in NOT_PRECISE:
+        assert got["pairs_20"]["mean_mm"] < 5.0 and got["pairs_20"]["success_rate"] >= 0.8
     # As evals.csv rows: the protocol, its scores and the checkpoint it came from.
     (row,) = results_data.eval_rows(tmp_path / "results.json", "probe", run, "n", seed=0)
     assert (row["protocol"], row["pairs"], row["chunk"], row["seed"]) == ("pairs", 20, step, 0)
     assert row["mean_mm"] == got["pairs_20"]["mean_mm"]
+
+
+def test_the_paper_policy_is_the_paper_preset_as_run():
+    """The published `paper` policy's meta: the preset, its reading of eq 15, seed 0, and the
+    steps of the checkpoint it came from."""
+    _, meta, _ = checkpoint.load_policy(POLICIES / PUBLISHED["paper"][0], abstract_policy)
+    cfg = config_lib.from_dict(meta["config"])
+    assert (cfg.preset, cfg.seed, cfg.agent.cerebellum_step) == ("paper", 0, "sgd")
+    assert (cfg.num_envs, cfg.updates_per_iter, cfg.agent.hidden) == (1, 1, 256)
+    assert (meta["step"], meta["env_steps"], meta["variant"]) == (108, 540_000, "base")
 
 
 @pytest.mark.slow
