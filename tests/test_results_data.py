@@ -30,3 +30,28 @@ def test_committed_curves_are_written_reproducibly(tmp_path):
     assert data[3] & 0x08 == 0 and data[4:8] == b"\0\0\0\0"  # no file name, mtime 0
     results_data.write_text(tmp_path / "curves.csv.gz", gzip.decompress(data).decode())
     assert (tmp_path / "curves.csv.gz").read_bytes() == data
+
+
+def test_trainer_runs_replace_their_own_rows_in_the_curves_table(tmp_path):
+    """add_runs writes every metrics.jsonl line of each run directory as a curves row (with the
+    run's seed and the variant named), and a second add of the same study and run replaces
+    those rows while other runs' stay."""
+    import json
+
+    results_data.write_csv(tmp_path / "curves.csv.gz",
+                           [{"study": "other", "run": "X", "chunk": 1, "eval_error_mm": 9.0}])
+    dirs = []
+    for seed in (0, 1):
+        d = tmp_path / f"s{seed}"
+        d.mkdir()
+        (d / "config.json").write_text(json.dumps({"seed": seed}))
+        (d / "metrics.jsonl").write_text("".join(
+            json.dumps({"chunk": c, "eval_error_mm": 100.0 - c - seed}) + "\n" for c in (1, 2)))
+        dirs.append(d)
+    for _ in range(2):
+        assert results_data.add_runs(dirs, ["adam", "sgd"], "mech", "M", "cpu", tmp_path) == 4
+    rows = results_data.read_csv(tmp_path / "curves.csv.gz")
+    assert [(r["run"], r["variant"], r["seed"], r["chunk"]) for r in rows] == [
+        ("X", None, None, 1), ("M", "adam", 0, 1), ("M", "adam", 0, 2), ("M", "sgd", 1, 1),
+        ("M", "sgd", 1, 2)]
+    assert rows[4]["eval_error_mm"] == 97.0 and rows[4]["device"] == "cpu"

@@ -153,6 +153,31 @@ def add_sweep(prefix: str | Path, study: str, run: str, name: str,
     return len(evals), len(curves)
 
 
+def run_curves(run_dir: str | Path, study: str, run: str, variant: str,
+               device: str) -> list[dict]:
+    """curves.csv.gz rows of one trainer run directory: every line of its ``metrics.jsonl``
+    (one a chunk) with the study, the run's label, the variant, the seed of its
+    ``config.json`` and the device it ran on."""
+    run_dir = Path(run_dir)
+    cfg = json.loads((run_dir / "config.json").read_text())
+    rows = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()
+            if ln.strip()]
+    return [{"study": study, "run": run, "agent": None, "variant": variant,
+             "seed": cfg["seed"], "device": device, **r} for r in rows]
+
+
+def add_runs(run_dirs: list[str | Path], variants: list[str], study: str, run: str,
+             device: str, results: str | Path = RESULTS) -> int:
+    """Append trainer runs' per-chunk logs (:func:`run_curves`, one variant name each) to
+    ``curves.csv.gz``, replacing any earlier rows of the same study and run; returns the rows
+    added."""
+    rows = [r for d, v in zip(run_dirs, variants, strict=True)
+            for r in run_curves(d, study, run, v, device)]
+    _replace(Path(results) / "curves.csv.gz", rows,
+             lambda r: (r["study"], r["run"]) == (study, run))
+    return len(rows)
+
+
 def _tta_points(label: str, name: str, system: str, hardware: str, date: str, command: str,
                 budget_s, pairs: int, reached: dict, best_mm, curve: list[dict]) -> list[dict]:
     """tta.csv rows of one run: one per held-out evaluation on its curve."""
