@@ -71,14 +71,22 @@ H_ACTIONS = 9  # |A| of the arm: H* = |A| ln 2 − ρ(|A| ln 2 + |A|) (eq 26)
 class PaperFiguresArgs:
     """Options of ``python -m experiments.figures.paper_figures``."""
 
-    curves: tuple[str, ...] = ("full model, S4-GPU=" + CURVES + "#run=S4-GPU,variant=base",)
+    curves: tuple[str, ...] = (
+        "full model, S4-GPU=" + CURVES + "#run=S4-GPU,variant=base",
+        "paper preset=" + CURVES + "#study=paper_settings,variant=base")
     """Figs. 6 and 7: reward, final error, H(π) with H*, ρ against environment steps."""
     ablation: tuple[str, ...] = tuple(
         f"{label}={CURVES}#study=components_full,variant={variant}"
         for label, variant in (("full model", "base"), ("no CB (λ_ν = 0)", "noCB"),
                                ("no DAER", "noDAER"), ("fixed H* (ρ = 1)", "fixedH"),
                                ("all three off: SAC", "allOff")))
-    """Fig. 10: the ablation variants."""
+    """Fig. 10: the ablation variants (the `cpu` preset's departures)."""
+    ablation_paper: tuple[str, ...] = tuple(
+        f"{label}={CURVES}#study=paper_settings,variant={variant}"
+        for label, variant in (("full model", "base"), ("no CB (λ_ν = 0)", "noCB"),
+                               ("no DAER", "noDAER"), ("SAC (Table 4)", "SAC")))
+    """Fig. 10's panel at the paper's settings: the `paper` preset and its ablations, drawn
+    beside the departures' as ``paper_fig10_paper.png``."""
     baselines: tuple[str, ...] = tuple(
         f"{label}, 30 min on 2 CPU cores={TTA}#run={run}-s{seed}"
         for label, run in (("BG-CB cpu preset", "BG-CB30"), ("Brax PPO", "PPO30"),
@@ -97,7 +105,9 @@ class PaperFiguresArgs:
         *("cpu preset one-step, P7/P6/P8=" + EVALS + "#name=" + n
           for n in ("cpu_lr_seed0", "cpu_lr_seed1", "cpu_lr_seed2")),
         "gpu preset, G2/G3=" + EVALS + "#name=g2",
-        "gpu preset, G2/G3=" + EVALS + "#name=g3")
+        "gpu preset, G2/G3=" + EVALS + "#name=g3",
+        *("paper preset, 540 k steps=" + EVALS + f"#name=paper_cmp_2026-12-23/agent{i:03d}"
+          for i in (0, 1, 2)))
     """The accuracy table: ``python -m bgcb_jax.eval`` results (one ``name`` a seed)."""
     trajectories: str = R + "policies/g3.msgpack"
     """Fig. 8: a published policy file, a run directory or a checkpoint step whose policy's
@@ -624,8 +634,9 @@ def main(argv: list[str] | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     k = args.smooth
     made = []
-    curves, baselines, ablation = (pooled(args.curves), pooled(args.baselines),
-                                   pooled(args.ablation))
+    curves, baselines, ablation, ablation_paper = (
+        pooled(args.curves), pooled(args.baselines), pooled(args.ablation),
+        pooled(args.ablation_paper))
     if reward_error_figure(curves, out / "paper_fig6.png",
                            "Fig. 6: learning curves (mean ± std over seeds)", k):
         made.append(str(out / "paper_fig6.png"))
@@ -639,11 +650,15 @@ def main(argv: list[str] | None = None) -> dict:
     if reward_error_figure(ablation, out / "paper_fig10.png",
                            "Fig. 10: ablations (mean ± std over seeds)", k):
         made.append(str(out / "paper_fig10.png"))
+    if reward_error_figure(ablation_paper, out / "paper_fig10_paper.png",
+                           "Fig. 10 at the paper's settings (mean ± std over seeds)", k):
+        made.append(str(out / "paper_fig10_paper.png"))
     noise = noise_rows(args.noise)
     if noise_figure(noise, out / "paper_fig11.png"):
         made.append(str(out / "paper_fig11.png"))
     used = {"Figs. 6 and 7": _present(args.curves), "Fig. 9": drawn,
             "Fig. 10": _present(args.ablation),
+            "Fig. 10 at the paper's settings": _present(args.ablation_paper),
             "Fig. 8": [args.trajectories] if Path(args.trajectories).exists() else [],
             "Fig. 11 and the noise table":
             _present(args.noise),
@@ -654,7 +669,8 @@ def main(argv: list[str] | None = None) -> dict:
     summary = {what: {label: (len(seeds), {str(x["device"]) for x in seeds})
                       for label, seeds in groups.items()}
                for what, groups in (("Figs. 6 and 7", curves), ("Fig. 9", baselines),
-                                    ("Fig. 10", ablation))}
+                                    ("Fig. 10", ablation),
+                                    ("Fig. 10 at the paper's settings", ablation_paper))}
     notes = ["Fig. 9's errors are on the 100 held-out pairs of "
              "`python -m experiments.baselines.time_to_accuracy` (seed 777), against "
              "wall-clock with compilation."]
