@@ -16,12 +16,17 @@ Programs that compile in under :data:`MIN_COMPILE_TIME_S` are not stored (JAX's 
 threshold is 1 s); the learner chunk and the evaluation rollout take far longer. A directory
 that cannot be created leaves the cache off with a warning, never stops a command. The cache
 is chosen once per process, before the first compile: JAX reads the setting then.
+
+:class:`Watch` tells what the cache did for a stretch of compiling (the train command's
+"compiled the training program" line): the programs JAX read from it and wrote to it, as its
+``jax.monitoring`` events count them.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -31,6 +36,11 @@ import tyro
 from bgcb_jax.config import ConfigError
 
 ENV_VAR = "BGCB_COMPILE_CACHE"
+HIT_EVENT = "/jax/compilation_cache/cache_hits"
+WRITE_EVENT = "/jax/compilation_cache/cache_misses"
+"""The ``jax.monitoring`` events JAX records for a program it reads from the persistent cache
+instead of compiling, and for one it compiled and is writing there (it names that a miss;
+``jax._src.compiler.compile_or_get_cached``, ``compilation_cache.put_executable_and_time``)."""
 OFF_VALUES = ("off", "0", "false", "no", "none")
 MIN_COMPILE_TIME_S = 0.5
 
@@ -98,3 +108,50 @@ class CacheOptions:
             raise ConfigError(f"compile_cache: got {self.compile_cache!r} with "
                               "--no-compile-cache; allowed: one of the two")
         return configure(self.compile_cache, self.no_compile_cache)
+
+
+def current_dir() -> Path | None:
+    """The directory JAX's persistent cache is using now, or None when it is off."""
+    import jax
+
+    if not jax.config.jax_enable_compilation_cache or not jax.config.jax_compilation_cache_dir:
+        return None
+    return Path(jax.config.jax_compilation_cache_dir)
+
+
+class Watch:
+    """``with Watch() as w:`` around compiles: ``w.seconds`` they took (from ``w.t0``, a
+    ``time.perf_counter()``), ``w.hits`` programs this process read from the persistent
+    cache and ``w.written`` it wrote there (:data:`HIT_EVENT`, :data:`WRITE_EVENT`: JAX's own
+    count, where the directory's files would also count other processes sharing it);
+    :meth:`summary` says it in words."""
+
+    def __init__(self):
+        self.dir = current_dir()
+        self.hits = self.written = 0
+        self.t0 = self.seconds = 0.0
+
+    def _on_event(self, event: str, **_) -> None:
+        self.hits += event == HIT_EVENT
+        self.written += event == WRITE_EVENT
+
+    def __enter__(self) -> Watch:
+        import jax
+
+        jax.monitoring.register_event_listener(self._on_event)
+        self.t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import jax
+
+        self.seconds = time.perf_counter() - self.t0
+        jax.monitoring.unregister_event_listener(self._on_event)
+
+    def summary(self) -> str:
+        """E.g. "compile cache hit (2 read, 0 written in ~/.cache/bgcb_jax/jax)"; a miss is
+        a stretch that read nothing."""
+        if self.dir is None:
+            return "compile cache off"
+        return (f"compile cache {'hit' if self.hits else 'miss'} ({self.hits} read, "
+                f"{self.written} written in {self.dir})")

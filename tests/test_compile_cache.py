@@ -106,3 +106,19 @@ def test_flag_and_variable_leave_the_cache_empty(tmp_path, how):
     assert (tmp_path / "run" / "checkpoints").is_dir()
     for d in dirs.values():
         assert _files(d) == [], d
+
+
+def test_watch_counts_what_jax_reports_inside_it():
+    """Watch counts JAX's read and write events inside its block only (the names JAX emits are
+    checked by the train runs of test_chunk_loop, whose resume reads its chunk program)."""
+    import jax
+
+    with cc.Watch() as w:
+        for event in (cc.HIT_EVENT, cc.HIT_EVENT, cc.WRITE_EVENT, "/jax/other"):
+            jax.monitoring.record_event(event)
+    jax.monitoring.record_event(cc.HIT_EVENT)
+    assert (w.hits, w.written) == (2, 1) and w.seconds >= 0  # not the event after the block
+    w.dir = Path("/c")
+    assert w.summary() == "compile cache hit (2 read, 1 written in /c)"
+    w.hits, w.dir = 0, None
+    assert w.summary() == "compile cache off"
