@@ -1,6 +1,9 @@
 """The one chunk loop (``runner.chunk_loop``): its hooks in the runner, over a vmapped batch of
 states, and as the time-to-accuracy script drives it."""
 
+import re
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -48,6 +51,49 @@ def test_runner_hooks_see_the_logged_rows_and_stop_with_a_checkpoint(tmp_path):
     assert checkpoint.latest_step(d) == 2
     runner.run(None, d, resume=True, progress=False, tensorboard=False)
     assert [r["chunk"] for r in runner.read_jsonl(d / runner.METRICS)] == [1, 2, 3, 4]
+
+
+def test_the_terminal_tells_the_compile_and_ends_with_the_stop(tmp_path, capsys, monkeypatch):
+    """Two lines frame the compile, with its seconds and what the compile cache did (a
+    resume in the same process reads the program the first start wrote). The bar's clock
+    starts after the compile and again after a chunk with warm-up iterations (TINY's first),
+    so its first rate and ETA are of the second chunk alone, while timing.jsonl's clock counts
+    the compile. A stop's message is the last line, under the closed bar."""
+    updates = []  # the bar's elapsed seconds at each update
+
+    class Bar(runner.tqdm):  # on stdout, so the bar and the lines are in one stream
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **{**kw, "file": sys.stdout})
+
+        def update(self, n=1):
+            super().update(n)
+            updates.append(self.format_dict["elapsed"])
+
+    monkeypatch.setattr(runner, "tqdm", Bar)
+    compiled = re.compile(r"compiled the training program in ([\d.]+) s \(tracing [\d.]+ s, "
+                          r"XLA [\d.]+ s\); compile cache (hit|miss) \((\d+) read")
+    d, chunks = tmp_path / "run", []
+
+    def start(resume: bool, **kw) -> tuple[list[str], re.Match]:
+        """The run's lines on the terminal, and the match of the one after the compile."""
+        runner.run(None if resume else TINY, d, resume=resume, tensorboard=False,
+                   on_chunk=lambda c, state, row, elapsed: chunks.append((row, elapsed)), **kw)
+        out = [x for x in capsys.readouterr().out.splitlines() if x.strip()]
+        i = [i for i, x in enumerate(out) if x.startswith("compiling the training program")]
+        assert len(i) == 1 and out[i[0] - 1].startswith("bgcb_jax: preset"), out
+        m = compiled.match(out[i[0] + 1])
+        assert m, out
+        return out, m
+
+    _, m = start(False, max_chunks=2)
+    (first, t1), (second, t2) = chunks
+    assert t1 > float(m[1])  # timing.jsonl's clock counts the compile
+    assert first["learning_fraction"] < 1 and second["learning_fraction"] == 1
+    assert len(updates) == 1 and 0 < updates[0] <= t2 - t1 + 0.05, (updates, t1, t2)
+    out, m = start(True, max_seconds=1e-6)
+    assert out[-1] == "time budget of 0 s reached; checkpoint at chunk 3 is complete"
+    assert "step/s" in out[-2], out[-3:]  # the closed bar, just above
+    assert m[2] == "hit" and int(m[3]) >= 1, m[0]
 
 
 def test_time_to_accuracy_stop_rule():

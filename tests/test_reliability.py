@@ -155,19 +155,24 @@ def test_sigterm_checkpoints_and_exits_0(tmp_path):
             "--eval-pairs", "0", "--checkpoint-every", "1000", "--agent.hidden", "16",
             "--agent.batch-size", "8", "--agent.buffer-size", "256", "--agent.recent-size",
             "128", "--run-dir", str(d / "run")]
+    # The bar on (stderr, merged into stdout in the order written), as a terminal shows it.
     p = subprocess.Popen([sys.executable, "-m", "bgcb_jax.train", *argv],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env={**os.environ, "TQDM_DISABLE": "1"})
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         env={k: v for k, v in os.environ.items() if k != "TQDM_DISABLE"})
     metrics = d / "run" / "metrics.jsonl"
     assert _wait_for(lambda: metrics.exists() and metrics.read_text().count("\n") >= 2, 240)
     p.send_signal(signal.SIGTERM)
-    out, err = p.communicate(timeout=120)
-    assert p.returncode == 0, err[-2000:]
+    out, _ = p.communicate(timeout=120)
+    assert p.returncode == 0, out[-2000:]
     step = checkpoint.latest_step(d / "run")
     lines = metrics.read_text().count("\n")
     assert step is not None and step == lines, (step, lines)
     assert step < 1000
-    assert "stopped by signal" in out + err
+    shown = [x for x in out.splitlines() if x.strip()]  # splitlines: the bar's \r too
+    assert shown[-1] == f"stopped by signal; checkpoint at chunk {step} is complete", shown[-3:]
+    assert "step/s" in shown[-2]  # the closed bar, above the message
+    assert [x[:30] for x in shown if x.startswith("compil")] == [
+        "compiling the training program", "compiled the training program i"]
 
 
 @pytest.mark.slow

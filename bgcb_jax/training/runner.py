@@ -17,9 +17,13 @@ time to accuracy, benchmarks). Each concern around the loop has its module:
   ``timing.jsonl``, TensorBoard) and :func:`read_jsonl`;
 - ``saving``: the stop signals, the checkpoint writer and the resume.
 
-Between chunks :func:`execute` writes metrics, shows progress and saves checkpoints. SIGTERM
-and Ctrl-C finish the current chunk, save a checkpoint at the current step, wait until it is
-on disk, and return normally.
+Before the loop :func:`execute` compiles the learner chunk and the logged evaluation, with a
+line on the terminal when it starts and one when it ends (the seconds and what the persistent
+compilation cache did). Between chunks it writes metrics (``timing.jsonl``'s seconds count from
+before the compile), shows progress (a bar whose rate and ETA leave out the compile and the
+warm-up chunks) and saves checkpoints. SIGTERM and Ctrl-C finish the current chunk, save a
+checkpoint at the current step, wait until it is on disk, and return normally; the stop message
+is the last line printed, after the bar is closed.
 
 Faults (docs/reliability.md): a config whose start-up memory exceeds what the device has free
 is refused before anything is allocated; a save that fails raises ``checkpoint.SaveError``
@@ -40,6 +44,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
+from bgcb_jax import compile_cache
 from bgcb_jax.config import TrainConfig
 from bgcb_jax.training import saving, selection
 from bgcb_jax.training.learner import make_chunk, make_eval, num_chunks
@@ -131,19 +136,25 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
               f"{cfg.updates_per_iter}, {total} chunks of {steps_per_chunk:,} env steps, replay "
               f"{nbytes / 2**20:.1f} MiB on {n_dev} × {jax.devices()[0].device_kind} "
               f"({jax.process_count()} process(es)); run dir {run_dir}")
-    chunk_fn = jax.jit(make_chunk(cfg, env, with_eval=False, mesh=mesh),
-                       in_shardings=(shardings,), out_shardings=(shardings, rep),
-                       donate_argnums=0)
-    eval_fn = (jax.jit(make_eval(cfg, env), in_shardings=(rep,), out_shardings=rep)
-               if cfg.eval_pairs else None)
+    # The clock of timing.jsonl and max_seconds counts the compile, as time to accuracy and
+    # the equal-wall-clock comparisons with the baselines count theirs; the bar's does not.
+    t0 = time.perf_counter()
+    chunk_fn, eval_fn = _compile(cfg, env, mesh, shardings, rep, state, primary)
     selector = (selection.Selector(cfg, env, run_dir, write=primary)
                 if cfg.select_pairs else None)
     logger = Logger(run_dir, tensorboard, enabled=primary)
     logger.pending.update(note)
-    bar = tqdm(total=total * steps_per_chunk, initial=done_chunks * steps_per_chunk,
-               unit="step", unit_scale=True, disable=not progress or not primary,
-               dynamic_ncols=True)
-    t0 = time.perf_counter()
+
+    def new_bar(chunks_done: int) -> tqdm:
+        # Its clock starts when it is made: after the compile, and again after each chunk
+        # with warm-up iterations (no updates: several times faster than training), so its
+        # rate and ETA are those of the chunks that train.
+        return tqdm(total=total * steps_per_chunk, initial=chunks_done * steps_per_chunk,
+                    unit="step", unit_scale=True, disable=not progress or not primary,
+                    dynamic_ncols=True)
+
+    bar = new_bar(done_chunks)
+    stopped: list[str] = []  # the stop message, printed once the bar is closed
 
     def step(state):
         state, m = chunk_fn(state)
@@ -160,11 +171,17 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
                 "updates": int(jax.device_get(state.agent.num_updates)), **m}
 
     def log(c, state, row, elapsed) -> None:
+        nonlocal bar
         kept = (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or flag.stop
         if kept and selector is not None:
             row.update(selector(c + 1, state))
         logger.log(row, elapsed)
-        bar.update(steps_per_chunk)
+        if row["learning_fraction"] < 1:
+            bar.leave = False  # cleared, not left on a line of its own
+            bar.close()
+            bar = new_bar(c + 1)
+        else:
+            bar.update(steps_per_chunk)
         bar.set_postfix(err=f"{row.get('eval_error_mm', float('nan')):.1f}mm",
                         rho=f"{row['rho_state']:.3f}", alpha=f"{row['alpha_state']:.3g}")
         if kept:
@@ -174,10 +191,11 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
 
     def stop(c, state, row, elapsed) -> bool:
         if max_seconds is not None and elapsed > max_seconds:
-            bar.write(f"time budget of {max_seconds:.0f} s reached at chunk {c + 1}")
+            stopped.append(f"time budget of {max_seconds:.0f} s reached; checkpoint at "
+                           f"chunk {c + 1} is complete")
             return True
         if flag.stop:
-            bar.write(f"stopped by signal; checkpoint at chunk {c + 1} is complete")
+            stopped.append(f"stopped by signal; checkpoint at chunk {c + 1} is complete")
             return True
         return should_stop is not None and bool(should_stop(c, state, row, elapsed))
 
@@ -193,5 +211,34 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
     finally:
         bar.close()
         logger.close()
-        mngr.close()
+        mngr.close()  # waits for the last save to be on disk
+    if stopped and primary:  # the last line, under the closed bar
+        print(stopped[0], flush=True)
     return row or {}
+
+
+def _compile(cfg: TrainConfig, env, mesh, shardings, rep, state, primary: bool):
+    """The learner chunk and the logged evaluation (None without ``eval_pairs``), compiled
+    ahead of the loop for ``state``'s shapes and layout (``jit(...).lower(...).compile()``),
+    between two lines on the terminal: "compiling the training program…" and how long it took
+    (tracing, which the persistent cache does not save, and XLA's part) with what the cache
+    did (``compile_cache.Watch``). Compiling here rather than in the first chunk is what lets
+    the bar's rate leave it out."""
+    chunk = jax.jit(make_chunk(cfg, env, with_eval=False, mesh=mesh),
+                    in_shardings=(shardings,), out_shardings=(shardings, rep),
+                    donate_argnums=0)
+    evaluate = (jax.jit(make_eval(cfg, env), in_shardings=(rep,), out_shardings=rep)
+                if cfg.eval_pairs else None)
+    if primary:
+        print("compiling the training program with XLA (minutes, unless the compile cache "
+              "has it)…", flush=True)
+    with compile_cache.Watch() as watch:
+        lowered = [chunk.lower(state)]
+        if evaluate is not None:
+            lowered.append(evaluate.lower(state.agent.policy))
+        traced = time.perf_counter() - watch.t0
+        chunk, *rest = [program.compile() for program in lowered]
+    if primary:
+        print(f"compiled the training program in {watch.seconds:.1f} s (tracing {traced:.1f} "
+              f"s, XLA {watch.seconds - traced:.1f} s); {watch.summary()}", flush=True)
+    return chunk, (rest[0] if rest else None)
