@@ -16,7 +16,7 @@ import importlib.resources
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import tyro
 
@@ -140,7 +140,10 @@ class EnvConfig:
     and `gpu` presets."""
 
 
-CEREBELLUM_STEPS = ("sgd", "adam")
+CerebellumStep = Literal["sgd", "adam"]
+"""The readings of :attr:`AgentConfig.cerebellum_step` (a ``Literal``, so ``--help`` lists
+them)."""
+CEREBELLUM_STEPS = get_args(CerebellumStep)
 """Allowed values of :attr:`AgentConfig.cerebellum_step`."""
 
 
@@ -157,7 +160,7 @@ class AgentConfig:
     lambda_nu: float = hparam(3e-4)
     """Step size λ_ν of the cerebellar correction of the feature layers (eqs 15–16); the
     direction it scales is set by `cerebellum_step`."""
-    cerebellum_step: str = "sgd"
+    cerebellum_step: CerebellumStep = "sgd"
     """Reading of the cerebellar correction ψ ← ψ − λ_ν·d (eq 15), g = ∇_ψ μ_ω(ν_ψ(s)):
     "sgd", d = g (eq 15 as written); "adam", d = m̂/(√v̂ + ε), Adam's normalisation with its own
     moments of g carried across updates (Table 1 lists λ_ν among the Adam learning rates).
