@@ -149,13 +149,14 @@ def plot_trajectories(paths: dict, out_png: str | Path, title: str = "") -> None
 class EvalArgs:
     """Options of ``python -m bgcb_jax.eval``."""
 
-    run_dir: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="RUN_DIR")] = None
+    run_dir: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(
+        metavar="RUN_DIR", help_behavior_hint="(or --checkpoint)")] = None
     """A run directory: its newest checkpoint step that restores."""
     checkpoint: str | None = None
     """A checkpoint step folder RUN_DIR/checkpoints/STEP (instead of RUN_DIR)."""
     pairs: tuple[int, ...] = (20, 1000)
     """Protocol sizes: pairs from a fixed evaluation seed, one protocol per size."""
-    noise: tuple[float, ...] = ()
+    noise: Annotated[tuple[float, ...], tyro.conf.arg(help_behavior_hint="(default: none)")] = ()
     """Robustness protocol (paper Fig. 11): the level x of one command-noise burst on each of
     the first --pairs protocol's pairs, one protocol per level."""
     noise_reading: NoiseReading = "std"

@@ -1,4 +1,4 @@
-"""Sweeps: many agents (seeds × float hyperparameters) trained as one vmapped, jitted program.
+r"""Sweeps: many agents (seeds × float hyperparameters) trained as one vmapped, jitted program.
 
 Every agent runs the chosen preset (with any overrides) through
 ``jax.jit(jax.vmap(chunk))`` over a batch of train states: the seeds give the keys (seed s uses
@@ -99,7 +99,8 @@ class SweepArgs:
     --final-chunks chunks and after the last chunk run (0: not)."""
     final_chunks: int = 5
     """How many of the last chunks --final-pairs evaluates after."""
-    final_noise: tuple[float, ...] = ()
+    final_noise: Annotated[tuple[float, ...],
+                           tyro.conf.arg(help_behavior_hint="(default: none)")] = ()
     """And the final policies under the eval command's noise bursts of these σ, on
     --noise-pairs pairs."""
     noise_pairs: int = 200
