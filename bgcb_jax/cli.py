@@ -15,15 +15,24 @@ Options of the command itself (``--run-dir``, ``--resume``, ...) may come before
 preset (tyro's ``CascadeSubcommandArgs``). Bad input exits with code 2 before anything
 compiles: tyro's own message for a value of the wrong type, a ``ConfigError`` naming the
 field, the value and what is allowed for everything :func:`bgcb_jax.config.validate` checks.
+
+The docstrings are written for the source and its RST-reading tools; ``--help`` shows them
+through :func:`to_terminal` (the markup dropped, each paragraph one line that the help boxes
+wrap), applied to every field by a tyro constructor rule (:data:`REGISTRY`) and to the
+description, so no docstring is written twice.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
+import re
+import typing
 from collections.abc import Callable, Sequence
 from typing import Annotated, TypeVar, Union
 
 import tyro
+from tyro.constructors import ConstructorRegistry, StructConstructorSpec, StructTypeInfo
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError, TrainConfig
@@ -41,6 +50,75 @@ DESCRIPTIONS = {
 CONFIG = (tyro.conf.CascadeSubcommandArgs,)
 """tyro's settings for every command: options may come before or after the preset, and
 options of the default preset select it without naming it."""
+
+
+_ROLE = re.compile(r":[\w:+.-]+:`([^`]+)`")  # :class:`x`, :func:`~a.b`, :ref:`text <target>`
+_LITERAL = re.compile(r"``(.+?)``")
+_INTERPRETED = re.compile(r"(?<![\w`])`([^`\n]+)`(?![\w`])")  # `x`, RST's default role
+_STRONG = re.compile(r"\*\*(.+?)\*\*")
+_ITEM = re.compile(r"(?:[-*•]|\d+\.) ")
+
+
+def _role(m: re.Match) -> str:
+    text = re.sub(r"\s*<[^>]*>$", "", m[1])  # `text <target>`: the text
+    return text.rsplit(".", 1)[-1] if text.startswith("~") else text
+
+
+def to_terminal(text: str | None) -> str | None:
+    """A docstring as ``--help`` shows it. RST's literals in double backquotes, names in
+    single ones, roles (``:func:`name```, with ``~`` the last part of the name only) and
+    strong text become plain text, a paragraph's closing double colon one colon, and each
+    paragraph one line: tyro keeps a docstring's line breaks, and its help boxes wrap the
+    text themselves. Indented lines (examples) and list items keep lines of their own."""
+    if text is None:
+        return None
+    out: list[str] = []
+    for line in inspect.cleandoc(text).splitlines():
+        line = line.rstrip()
+        if out and out[-1] and line and not line.startswith("    ") \
+                and not out[-1].startswith("    ") and not _ITEM.match(line.lstrip()):
+            out[-1] += " " + line.strip()
+        else:
+            out.append(line)
+    out = [x[:-2] + ":" if x.endswith("::") else x for x in out]  # before a literal block
+    joined = _ROLE.sub(_role, "\n".join(out))  # markup may span a docstring's line break
+    return _STRONG.sub(r"\1", _INTERPRETED.sub(r"\1", _LITERAL.sub(r"\1", joined)))
+
+
+REGISTRY = ConstructorRegistry()
+"""tyro's rules for the commands: the default ones, each struct's field helptexts through
+:func:`to_terminal`."""
+_building: list[StructTypeInfo] = []
+
+
+@REGISTRY.struct_rule
+def _terminal_helptext(info: StructTypeInfo) -> StructConstructorSpec | None:
+    if any(info is b for b in _building):  # asked again from inside: tyro's own rules
+        return None
+    _building.append(info)
+    try:
+        spec = ConstructorRegistry.get_struct_spec(info)
+    finally:
+        _building.pop()
+    if not isinstance(spec, StructConstructorSpec):
+        return spec
+    return dataclasses.replace(spec, fields=tuple(
+        dataclasses.replace(f, helptext=_lazy(f.helptext, f.type)) for f in spec.fields))
+
+
+def _lazy(helptext, tp):
+    """:func:`to_terminal` of a field's helptext, which tyro may hand over as a function to
+    call later (it reads docstrings only when ``--help`` needs them). A dataclass field
+    without one gets its class's docstring, as tyro would show it, converted too."""
+    def text():
+        h = helptext() if callable(helptext) else helptext
+        cls = typing.get_args(tp)[0] if typing.get_origin(tp) is Annotated else tp
+        doc = inspect.getdoc(cls) if dataclasses.is_dataclass(cls) else None
+        if h is None and doc and not doc.startswith(f"{cls.__name__}("):  # not dataclass's own
+            h = doc
+        return to_terminal(h)
+
+    return text
 
 
 def presets(adjust: Callable[[TrainConfig], TrainConfig] | None = None) -> object:
@@ -94,7 +172,8 @@ def parse(cls: type[T], argv: Sequence[str], prog: str, description: str | None)
     train = has_presets(cls)
     if train:
         check_preset(argv, prog)
-    args = tyro.cli(cls, args=argv, prog=prog, description=description, config=CONFIG)
+    args = tyro.cli(cls, args=argv, prog=prog, description=to_terminal(description),
+                    config=CONFIG, registry=REGISTRY)
     if train:
         config_lib.validate(args.train)
     return args

@@ -1,0 +1,76 @@
+"""``--help`` of the train, eval and sweep commands reads as terminal text: no RST markup from
+the docstrings, the choices of every ``Literal`` option listed, no paragraph of the
+description broken mid-sentence (``bgcb_jax.cli.to_terminal``)."""
+
+import dataclasses
+import re
+import typing
+
+import pytest
+
+from bgcb_jax import cli, train
+from bgcb_jax import eval as eval_cmd
+from bgcb_jax.cli import to_terminal
+from experiments.studies import sweep
+
+COMMANDS = {
+    "train": (train.TrainArgs, train.PROG, train.__doc__),
+    "eval": (eval_cmd.EvalArgs, "python -m bgcb_jax.eval", eval_cmd.__doc__),
+    "sweep": (sweep.SweepArgs, "python -m experiments.studies.sweep", sweep.__doc__),
+}
+RST = re.compile(r"``|`[^`]+`|:[a-z]+:`|::|\*\*")
+
+
+def _help(name, capsys, monkeypatch) -> str:
+    monkeypatch.setenv("COLUMNS", "100")
+    cls, prog, doc = COMMANDS[name]
+    with pytest.raises(SystemExit) as e:
+        cli.parse(cls, ["--help"], prog, doc)
+    assert e.value.code == 0
+    return capsys.readouterr().out
+
+
+def _literals(tp) -> set[tuple]:
+    """The choices of every Literal reachable from the type ``tp`` (dataclass fields, unions,
+    Annotated)."""
+    if typing.get_origin(tp) is typing.Literal:
+        return {typing.get_args(tp)}
+    if typing.get_origin(tp) is typing.Annotated:
+        return _literals(typing.get_args(tp)[0])
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+        hints = typing.get_type_hints(tp, include_extras=True)
+        return set().union(*(_literals(hints[f.name]) for f in dataclasses.fields(tp)))
+    return set().union(set(), *(_literals(a) for a in typing.get_args(tp)))
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_help_is_terminal_text_with_every_choice(name, capsys, monkeypatch):
+    text = _help(name, capsys, monkeypatch)
+    assert not RST.search(text), RST.search(text)
+    choices = _literals(COMMANDS[name][0])
+    assert ("sgd", "adam") in choices or name == "eval"
+    for values in choices:
+        assert "{" + ",".join(values) + "}" in text, values
+    description = text.split("╭")[0].splitlines()[1:]  # below the usage line, above the boxes
+    for line in description:
+        if line and not line.startswith(" "):  # a paragraph, not an example
+            assert line.endswith((".", ":", ")")), line
+    assert "(default: None)" not in text.split("options")[0]  # no positional shows None
+    assert "(default: )" not in text
+
+
+def test_to_terminal():
+    doc = """First line, ``code`` and :class:`~a.b.Klass`, :func:`x.y`, `field`
+    continued here, **strong**; the names::
+
+        python -m x --y   # `z`
+
+    - an item that goes
+      on
+    - another
+    """
+    assert to_terminal(doc) == (
+        "First line, code and Klass, x.y, field continued here, strong; the names:\n\n"
+        "    python -m x --y   # z\n\n- an item that goes on\n- another")
+    assert to_terminal(None) is None
+    assert to_terminal(":ref:`the part <target>`") == "the part"
