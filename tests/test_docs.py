@@ -158,15 +158,20 @@ def test_section_references_in_the_code_exist():
 
 def test_readme_opens_with_the_two_commands_and_ci_runs_its_test_command():
     """README's first block: set up and train, then the tests; .ci/run runs the same test
-    command inside the same fresh .venv."""
+    command inside the same fresh .venv and installs the renderer the same way."""
     readme = (ROOT / "README.md").read_text()
     block = re.search(r"```bash\n(.*?)```", readme, flags=re.S)
     assert block and readme[:block.start()].strip() == "# bgcb_jax"
     setup, tests = block.group(1).strip().splitlines()
-    assert "apt-get install -y -qq libosmesa6" in setup
+    # The renderer only when missing, without recommends, as .ci/run installs it.
+    check, install = "ldconfig -p | grep -q 'libOSMesa\\.so' || ", "apt-get install -y -qq "
+    assert check in setup and f"{install}--no-install-recommends libosmesa6" in setup
+    assert setup.index(check) < setup.index(install)
     assert "&& python3 -m venv .venv && .venv/bin/pip install -e '.[test]' &&" in setup
     assert setup.endswith("&& .venv/bin/python -m bgcb_jax.train")
     assert tests == ".venv/bin/python -m pytest -q"
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert any("libOSMesa" in x for x in ci)
+    assert any(f"{install}--no-install-recommends libosmesa6" in x for x in ci)
     assert "python3 -m venv .venv" in ci and ". .venv/bin/activate" in ci
     assert ci.index(". .venv/bin/activate") < ci.index("python -m pytest -q")
