@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
@@ -149,7 +150,10 @@ def load_arm(cfg: EnvConfig) -> Arm:
     c = check_arm(cfg)
     m = c.model
     try:
-        mjx_model = mjx.put_model(m)
+        # On this process's own device: MJX's default, jax.devices()[0], belongs to process
+        # 0 in a multi-process run, and a jitted function cannot close over an array that
+        # lives on another process's device.
+        mjx_model = mjx.put_model(m, device=jax.local_devices()[0])
     except NotImplementedError as e:
         raise ConfigError(f"env.model_path: {cfg.model_path!r} uses a feature MJX does not "
                           f"simulate: {e}") from e
