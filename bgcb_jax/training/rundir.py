@@ -59,12 +59,12 @@ class Logger:
 
     def __init__(self, run_dir: Path, tensorboard: bool = True, enabled: bool = True):
         self.enabled = enabled
-        if not enabled:  # a process other than 0 of a multi-process run
+        self.pending: dict = {}  # fields for the next metrics line only (e.g. a resume's note)
+        if not enabled:  # a process other than 0 of a multi-process run: writes nothing
             return
         self.metrics = open(run_dir / METRICS, "a")
         self.timing = open(run_dir / TIMING, "a")
         self.tb = None
-        self.pending: dict = {}  # fields for the next metrics line only (e.g. a resume's note)
         if tensorboard:
             from tensorboardX import SummaryWriter
 
