@@ -41,7 +41,7 @@ import numpy as np
 from tqdm import tqdm
 
 from bgcb_jax.config import TrainConfig
-from bgcb_jax.training import saving, selection
+from bgcb_jax.training import saving, selection, sharding
 from bgcb_jax.training.learner import make_chunk, make_eval, num_chunks
 from bgcb_jax.training.memory import is_out_of_memory, report_out_of_memory
 from bgcb_jax.training.rundir import METRICS, TIMING, Logger, prepare, read_jsonl
@@ -159,8 +159,12 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
         return {"chunk": c + 1, "env_steps": (c + 1) * steps_per_chunk,
                 "updates": int(jax.device_get(state.agent.num_updates)), **m}
 
+    # With several processes every one must save and stop at the same chunk (a save and a
+    # chunk are collectives), but a signal or the clock reaches each at its own time: each
+    # decision is or-ed over the processes (sharding.any_process) before it is acted on.
     def log(c, state, row, elapsed) -> None:
-        kept = (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or flag.stop
+        signalled = sharding.any_process(signal=flag.stop)["signal"]
+        kept = (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or signalled
         if kept and selector is not None:
             row.update(selector(c + 1, state))
         logger.log(row, elapsed)
@@ -173,13 +177,17 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
             on_chunk(c, state, row, elapsed)
 
     def stop(c, state, row, elapsed) -> bool:
-        if max_seconds is not None and elapsed > max_seconds:
+        timed_out = max_seconds is not None and elapsed > max_seconds
+        asked = (not timed_out and not flag.stop and should_stop is not None
+                 and bool(should_stop(c, state, row, elapsed)))
+        seen = sharding.any_process(time=timed_out, signal=flag.stop, asked=asked)
+        if seen["time"]:
             bar.write(f"time budget of {max_seconds:.0f} s reached at chunk {c + 1}")
             return True
-        if flag.stop:
+        if seen["signal"]:
             bar.write(f"stopped by signal; checkpoint at chunk {c + 1} is complete")
             return True
-        return should_stop is not None and bool(should_stop(c, state, row, elapsed))
+        return seen["asked"]
 
     end = total if max_chunks is None else min(total, done_chunks + max_chunks)
     try:

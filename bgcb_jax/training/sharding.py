@@ -152,6 +152,26 @@ def maybe_initialize_distributed(environ: Mapping[str, str] | None = None) -> bo
     return True
 
 
+def any_process(**flags: bool) -> dict[str, bool]:
+    """Each flag or-ed over every process of the run (as given on this one), by name: for a
+    decision every process must take at the same point (stop, save) from what only some of
+    them may see (a signal, a clock)."""
+    if jax.process_count() == 1:
+        return {k: bool(v) for k, v in flags.items()}
+    from jax.experimental import multihost_utils
+
+    seen = multihost_utils.process_allgather(np.array(list(flags.values()), dtype=np.int32))
+    return {k: bool(v) for k, v in zip(flags, np.any(seen, axis=0), strict=True)}
+
+
+def barrier(name: str) -> None:
+    """Wait until every process of the run reaches the barrier ``name``; a no-op with one."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(name)
+
+
 DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
 """XLA flag that makes GPU reductions and scatters bit-reproducible (at a cost in speed;
 ignored on CPU, which is deterministic already)."""
