@@ -18,7 +18,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from bgcb_jax.config import TrainConfig
-from bgcb_jax.training import checkpoint
+from bgcb_jax.training import checkpoint, sharding
 from bgcb_jax.training.rundir import METRICS, TIMING, truncate_jsonl
 
 SET_ASIDE = "checkpoints_set_aside"
@@ -77,6 +77,10 @@ def resume(run_dir: Path, abstract, shardings, resume_step: int | None, primary:
     if newer:
         note = {"resumed_from_step": done,
                 "skipped_bad_steps": [e.step for e in skipped]}
+    # Only process 0 moves steps and cuts logs; the other processes must have listed the
+    # steps before it moves them, and must not open the checkpoint writer (which lists them
+    # again) until it is done.
+    sharding.barrier("bgcb_jax resume: steps listed")
     if primary:
         where = set_aside(run_dir, newer)
         if skipped:
@@ -92,6 +96,7 @@ def resume(run_dir: Path, abstract, shardings, resume_step: int | None, primary:
                   f"in {where}", file=sys.stderr)
         truncate_jsonl(run_dir / METRICS, done)
         truncate_jsonl(run_dir / TIMING, done)
+    sharding.barrier("bgcb_jax resume: steps set aside")
     return state, done, note
 
 
