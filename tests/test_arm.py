@@ -123,3 +123,20 @@ def test_circle_holdable_against_gravity(env):
         A = np.stack(cols, 1)
         res = lsq_linear(A, need - passive, bounds=(0, 1))
         assert np.all(np.abs(A @ res.x + passive - need) < 0.01), (qi, res.x)
+
+
+def test_start_up_compiles_the_arm_once(monkeypatch):
+    """The start-up's check of the arm (before JAX starts) is what builds the environment: the
+    MJCF is compiled and the task circle found once."""
+    import mujoco
+
+    from bgcb_jax.config import preset
+    from bgcb_jax.env import arm as arm_lib
+    from bgcb_jax.training import startup
+
+    calls = []
+    real = mujoco.MjModel.from_xml_path
+    monkeypatch.setattr(arm_lib.mujoco.MjModel, "from_xml_path",
+                        lambda path: calls.append(path) or real(path))
+    started = startup.start(preset("cpu"))
+    assert len(calls) == 1 and started.env.cfg.radius > 0

@@ -145,9 +145,12 @@ def validate_model_path(path: str) -> Path:
     return p
 
 
-def load_arm(cfg: EnvConfig) -> Arm:
-    """Load and check the model named by ``cfg``; every failure names the config field."""
-    c = check_arm(cfg)
+def load_arm(cfg: EnvConfig, check: ArmCheck | None = None) -> Arm:
+    """Load and check the model named by ``cfg``; every failure names the config field.
+    ``check``: :func:`check_arm`'s result for ``cfg`` where the caller has it already (the
+    start-up checks before it starts JAX), so the model is compiled and its circle found
+    once."""
+    c = check_arm(cfg) if check is None else check
     m = c.model
     try:
         # On this process's own device: MJX's default, jax.devices()[0], belongs to process

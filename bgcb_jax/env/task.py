@@ -30,6 +30,7 @@ from flax import struct
 from bgcb_jax.config import EnvConfig
 from bgcb_jax.env.arm import (
     Arm,
+    ArmCheck,
     forward_kinematics,
     inverse_kinematics,
     load_arm,
@@ -92,9 +93,10 @@ class Env:
         return self.arm.action_dim
 
 
-def make_env(cfg: EnvConfig) -> Env:
-    """Load the arm; ``env.cfg`` is ``cfg`` with the task circle resolved to numbers."""
-    arm = load_arm(cfg)
+def make_env(cfg: EnvConfig, check: ArmCheck | None = None) -> Env:
+    """Load the arm; ``env.cfg`` is ``cfg`` with the task circle resolved to numbers.
+    ``check``: ``arm.check_arm(cfg)`` where the caller has run it (see ``arm.load_arm``)."""
+    arm = load_arm(cfg, check)
     return Env(cfg=arm.cfg, arm=arm)
 
 

@@ -63,9 +63,9 @@ def start(cfg: TrainConfig, devices=None, agents: int = 1) -> Startup:
     config whose start-up memory (``agents`` of them on each device, for a sweep) does not fit
     (``memory.check``). Starts the JAX backend; compiles nothing."""
     config_lib.validate(cfg)
-    check_arm(cfg.env)  # model file, MJCF, joint and site names: before any compile
+    checked = check_arm(cfg.env)  # model file, MJCF, joint and site names: before any compile
     n_dev = sharding.check_devices(cfg, None if devices is None else len(devices))
-    env = make_env(cfg.env)
+    env = make_env(cfg.env, checked)
     abstract = jax.eval_shape(lambda: init_state(cfg, env, jax.random.PRNGKey(cfg.seed)))
     mesh = sharding.make_mesh(devices)
     shardings = sharding.state_shardings(abstract, mesh, cfg.num_envs)
