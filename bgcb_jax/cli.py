@@ -24,9 +24,12 @@ description, so no docstring is written twice.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import inspect
+import io
 import re
+import sys
 import typing
 from collections.abc import Callable, Sequence
 from typing import Annotated, TypeVar, Union
@@ -157,6 +160,21 @@ def check_preset(argv: Sequence[str], prog: str = "python -m bgcb_jax.train") ->
                           f"{sorted(config_lib.PRESETS)}")
 
 
+def one_line(box: str) -> str:
+    """tyro's framed error message as one line: the text of its first part, before the
+    help excerpt it adds (anything else, as it is, on one line)."""
+    body = []
+    for line in box.splitlines():
+        inner = line.strip().strip("│").strip()
+        if line.strip().startswith("╭"):
+            continue
+        if inner.startswith("─") or line.strip().startswith("╰"):
+            break
+        body.append(inner)
+    text = " ".join(b for b in body if b)
+    return text[0].lower() + text[1:] if text.startswith("Error ") else text
+
+
 def has_presets(cls: type) -> bool:
     """Whether the dataclass ``cls`` has a field ``train`` (a :func:`presets` field)."""
     return any(f.name == "train" for f in dataclasses.fields(cls))
@@ -172,8 +190,19 @@ def parse(cls: type[T], argv: Sequence[str], prog: str, description: str | None)
     train = has_presets(cls)
     if train:
         check_preset(argv, prog)
-    args = tyro.cli(cls, args=argv, prog=prog, description=to_terminal(description),
-                    config=CONFIG, registry=REGISTRY)
+    errors = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(errors):
+            args = tyro.cli(cls, args=argv, prog=prog, description=to_terminal(description),
+                            config=CONFIG, registry=REGISTRY)
+    except SystemExit as e:
+        text = errors.getvalue()
+        if e.code not in (0, None) and text:
+            print(f"error: {one_line(text)} ({prog} --help lists the options)",
+                  file=sys.stderr)
+        elif text:
+            sys.stderr.write(text)
+        raise
     if train:
         config_lib.validate(args.train)
     return args

@@ -140,6 +140,12 @@ class EnvConfig:
     and `gpu` presets."""
 
 
+NoiseReading = Literal["std", "variance", "uniform"]
+"""How the robustness protocol reads x in the paper's labels N(0, x) (design.md §11): ``std``
+N(0, x²), ``variance`` N(0, x), ``uniform`` U(−x, x)."""
+BurstWindow = Literal["random", "fixed"]
+"""Where the burst lies (design.md §11): ``random`` 10–100 steps long at a random time,
+``fixed`` from step 10 to step 100 of every episode."""
 CerebellumStep = Literal["sgd", "adam"]
 """The readings of :attr:`AgentConfig.cerebellum_step` (a ``Literal``, so ``--help`` lists
 them)."""

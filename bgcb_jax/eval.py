@@ -27,21 +27,23 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
-import jax
-import numpy as np
 import tyro
 
 from bgcb_jax import cli, video
 from bgcb_jax import config as config_lib
 from bgcb_jax.compile_cache import CacheOptions
-from bgcb_jax.config import ConfigError, RenderConfig
-from bgcb_jax.training.evaluation import BurstWindow, NoiseReading
+from bgcb_jax.config import BurstWindow, ConfigError, NoiseReading, RenderConfig
+
+# JAX and NumPy are imported where they are used, so that a bad command is refused before
+# JAX starts (a second, not the several that its import takes).
 
 
 def abstract_policy(meta: dict):
     """The actor parameters the config in a checkpoint's ``meta`` builds, with the observation
     normaliser when ``agent.obs_norm`` is on, as shapes and dtypes only (what
     :func:`checkpoint.load_policy` checks a stored policy against)."""
+    import jax
+
     from bgcb_jax.agent import obs_norm
     from bgcb_jax.agent.networks import init_actor
     from bgcb_jax.env import make_env
@@ -63,6 +65,9 @@ def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
     ``record_states`` adds
     ``paths["states"]``: the env and the per-step qpos, activations and burst flags of the
     first protocol's episodes (of the first noise protocol's, if any), for a video."""
+    import jax
+    import numpy as np
+
     from bgcb_jax.env import make_env
     from bgcb_jax.training import checkpoint
     from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
@@ -183,7 +188,6 @@ def main(argv: list[str] | None = None) -> int:
                      "python -m bgcb_jax.eval", __doc__)
     ckpt = args.checkpoint or args.run_dir
     try:
-        args.cache.configure()
         if ckpt is None:
             raise ConfigError("checkpoint: give RUN_DIR or --checkpoint PATH")
         if not Path(ckpt).exists():
@@ -195,6 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         checked = video.check(args.video, args.episodes, args.pairs[0] if args.pairs else 0,
                               args.render)  # None without --video; before anything compiles
         rcfg, episodes = checked if checked is not None else (None, 0)
+        args.cache.configure()  # starts JAX: after every check of the command line
         results, paths = evaluate_checkpoint(ckpt, tuple(args.pairs), tuple(args.noise),
                                              record_states=rcfg is not None,
                                              noise_reading=args.noise_reading,

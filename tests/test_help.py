@@ -74,3 +74,19 @@ def test_to_terminal():
         "    python -m x --y   # z\n\n- an item that goes on\n- another")
     assert to_terminal(None) is None
     assert to_terminal(":ref:`the part <target>`") == "the part"
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--num-envs", "abc"], ("--num-envs", "'abc'")),
+    (["--nosuch"], ("--nosuch",)),
+    (["--agent.cerebellum-step", "foo"], ("'foo'", "sgd", "adam")),
+])
+def test_a_value_tyro_cannot_parse_is_refused_in_one_line(argv, words, capsys):
+    """A value of the wrong type, an unknown option or a choice not listed: exit 2 with one
+    line on stderr, as every other refusal, not tyro's framed box."""
+    cls, prog, doc = COMMANDS["train"]
+    with pytest.raises(SystemExit) as e:
+        cli.parse(cls, argv, prog, doc)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.startswith("error: ") and err.count("\n") == 1, err
+    assert all(w in err for w in words) and "│" not in err, err

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Literal, NamedTuple, get_args
+from typing import NamedTuple, get_args
 
 import jax
 import jax.numpy as jnp
 
 from bgcb_jax.agent.losses import deterministic_action
+from bgcb_jax.config import BurstWindow, NoiseReading
 from bgcb_jax.env import Env, reset_to, sample_in_circle, step
 from bgcb_jax.env.task import observe, wrist
 
@@ -44,14 +45,10 @@ def eval_pairs(env: Env, n: int, seed: int = EVAL_SEED) -> tuple[jnp.ndarray, jn
     return pts[:n], pts[n:]
 
 
-NoiseReading = Literal["std", "variance", "uniform"]
 NOISE_READINGS: tuple[str, ...] = get_args(NoiseReading)
-"""How the robustness protocol reads x in the paper's labels N(0, x) (design.md §11): ``std``
-N(0, x²), ``variance`` N(0, x), ``uniform`` U(−x, x)."""
-BurstWindow = Literal["random", "fixed"]
+"""The readings of x (``config.NoiseReading``)."""
 BURST_WINDOWS: tuple[str, ...] = get_args(BurstWindow)
-"""Where the burst lies (design.md §11): ``random`` 10–100 steps long at a random time,
-``fixed`` from step 10 to step 100 of every episode."""
+"""The burst windows (``config.BurstWindow``)."""
 FIXED_WINDOW = (10, 100)  # steps (1 ms each): the fixed window's first step and its end
 
 
