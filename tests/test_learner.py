@@ -149,3 +149,16 @@ def test_chunk_metrics_has_eval(env):
     shapes = jax.eval_shape(chunk, jax.eval_shape(lambda: init_state(cfg, env,
                                                                      jax.random.PRNGKey(0))))
     assert {"eval_error_mm", "eval_success_rate", "rho_state"} <= set(shapes[1])
+
+
+def test_a_chunk_traces_once_over_its_chunks_and_new_hparams(env, trained):
+    """The whole chunk (iterations and updates) compiles once: chunk after chunk, and for new
+    values of the traced hyperparameters, nothing is traced again."""
+    state, _ = trained
+    chunk = jax.jit(chex.assert_max_traces(make_chunk(TINY, env, with_eval=False), n=1))
+    state, _ = chunk(state)
+    state, _ = chunk(state)
+    state = state.replace(hparams=state.hparams.replace(lr_actor=jnp.float32(1e-3),
+                                                        use_daer=jnp.float32(0.0)))
+    state, m = chunk(state)
+    assert np.isfinite(np.asarray(m["critic_loss"])).all()
