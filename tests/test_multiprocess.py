@@ -159,7 +159,8 @@ def test_two_processes_resume_exactly(stopped, tmp_path):
     finally:
         launch.kill()
     out = [log.read_text() for log in launch.logs]
-    assert all(f"reached at chunk {last}" in o for o in out), launch.output()
+    assert all(f"reached; checkpoint at chunk {last} is complete" in o for o in out), \
+        launch.output()
     # one chunk past the step resumed from: the step the signal saved, again, bit for bit
     assert checkpoint.all_steps(run) == list(range(1, last + 1))
     assert (run / SET_ASIDE / str(last)).is_dir()
