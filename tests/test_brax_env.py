@@ -13,6 +13,8 @@ import jax
 import numpy as np
 import pytest
 
+pytest.importorskip("brax", reason="Brax is the optional extra .[brax]")
+
 from bgcb_jax.config import preset
 from bgcb_jax.env import make_env, task
 from bgcb_jax.env.brax_env import BraxArmReach, wrap

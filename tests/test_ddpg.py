@@ -13,6 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+
+pytest.importorskip("brax", reason="Brax is the optional extra .[brax]")
 from brax.envs.base import Env as BraxEnv
 from brax.envs.base import State
 from brax.training.types import Transition
