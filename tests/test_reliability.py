@@ -6,8 +6,8 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
+import bounds
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,9 +21,8 @@ from bgcb_jax.training import checkpoint, runner
 from bgcb_jax.training.learner import init_state, iteration
 
 
-def _cli(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "bgcb_jax.train", *args], capture_output=True,
-                          text=True, timeout=timeout)
+def _cli(*args, seconds=120, env=None):
+    return bounds.run([sys.executable, "-m", "bgcb_jax.train", *args], seconds, env=env)
 
 
 @pytest.mark.parametrize(
@@ -41,13 +40,14 @@ def _cli(*args, timeout=120):
     ],
 )
 def test_bad_input_exits_2_naming_the_field(tmp_path, args, field):
-    t0 = time.perf_counter()
-    r = _cli(*args, "--run-dir", str(tmp_path / "run"))
+    # JAX logs each compile: the learner chunk's is looked for, not a time that load stretches
+    r = _cli(*args, "--run-dir", str(tmp_path / "run"),
+             env={**os.environ, "JAX_LOG_COMPILES": "1"})
     assert r.returncode == 2, r.stderr[-1500:]
     assert field in r.stderr, r.stderr
     assert any(w in r.stderr for w in ("allowed", "not in the model", "does not exist"))
     assert not (tmp_path / "run").exists(), "nothing is written for a bad config"
-    assert time.perf_counter() - t0 < 60  # no compile happened
+    assert "Compiling jit(chunk)" not in r.stderr, "no compile happened"
 
 
 def test_not_mjcf_and_resume_without_checkpoint(tmp_path):
@@ -137,15 +137,6 @@ def test_divergence_counted_and_kept_out_of_replay():
     assert np.all(np.isfinite(np.asarray(s1.env_state.data.qvel)))
 
 
-def _wait_for(pred, timeout):
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        if pred():
-            return True
-        time.sleep(0.2)
-    return False
-
-
 def test_sigterm_checkpoints_and_exits_0(tmp_path):
     d = tmp_path / "term"
     cfg = dataclasses.replace(TINY, total_env_steps=2 * 10 * 1000, checkpoint_every=1000)
@@ -155,13 +146,18 @@ def test_sigterm_checkpoints_and_exits_0(tmp_path):
             "--eval-pairs", "0", "--checkpoint-every", "1000", "--agent.hidden", "16",
             "--agent.batch-size", "8", "--agent.buffer-size", "256", "--agent.recent-size",
             "128", "--run-dir", str(d / "run")]
-    p = subprocess.Popen([sys.executable, "-m", "bgcb_jax.train", *argv],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env={**os.environ, "TQDM_DISABLE": "1"})
     metrics = d / "run" / "metrics.jsonl"
-    assert _wait_for(lambda: metrics.exists() and metrics.read_text().count("\n") >= 2, 240)
-    p.send_signal(signal.SIGTERM)
-    out, err = p.communicate(timeout=120)
+    # output to files, not pipes: a pipe nobody reads while the test waits can fill and stall
+    # the child
+    with open(d / "out.txt", "w") as out, open(d / "err.txt", "w") as err, bounds.started(
+            [sys.executable, "-m", "bgcb_jax.train", *argv], stdout=out, stderr=err,
+            env={**os.environ, "TQDM_DISABLE": "1"}) as p:
+        two_chunks = bounds.wait_for(
+            lambda: metrics.exists() and metrics.read_text().count("\n") >= 2, 240, child=p)
+        assert two_chunks, (p.poll(), (d / "err.txt").read_text()[-2000:])
+        p.send_signal(signal.SIGTERM)
+        assert bounds.wait_for(lambda: p.poll() is not None, 120), "no exit after SIGTERM"
+    out, err = (d / "out.txt").read_text(), (d / "err.txt").read_text()
     assert p.returncode == 0, err[-2000:]
     step = checkpoint.latest_step(d / "run")
     lines = metrics.read_text().count("\n")
@@ -181,8 +177,6 @@ def test_kill_9_during_save_then_resume(tmp_path):
             "--agent.hidden", "16", "--agent.batch-size", "8", "--agent.buffer-size",
             "2000000", "--run-dir", str(run)]
     env = {**os.environ, "TQDM_DISABLE": "1"}
-    p = subprocess.Popen([sys.executable, "-m", "bgcb_jax.train", *argv], env=env,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ckpts = run / "checkpoints"
 
     def saving():  # a temporary folder of a step not yet committed, after one complete step
@@ -191,12 +185,14 @@ def test_kill_9_during_save_then_resume(tmp_path):
         names = [x.name for x in ckpts.iterdir()]
         return any("tmp" in n for n in names) and any(n.isdigit() for n in names)
 
-    assert _wait_for(saving, 600), "never saw a save in progress"
-    p.kill()
-    p.wait(timeout=60)
+    with bounds.started([sys.executable, "-m", "bgcb_jax.train", *argv], env=env,
+                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) as p:
+        assert bounds.wait_for(saving, 600, child=p), "never saw a save in progress"
+        p.kill()
+        assert bounds.wait_for(lambda: p.poll() is not None, 60), "no exit after SIGKILL"
     complete = checkpoint.latest_step(run)
     assert complete is not None
-    r = _cli("--resume", str(run), timeout=900)
+    r = _cli("--resume", str(run), seconds=900)
     assert r.returncode == 0, r.stderr[-2000:]
     assert not any("tmp" in x.name for x in ckpts.iterdir()), "leftover temporary folders"
     assert checkpoint.latest_step(run) == 10  # 200 steps / (2 envs · 10 iterations)
