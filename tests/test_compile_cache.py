@@ -6,10 +6,10 @@ its own directories (the environment of conftest.py is replaced, not inherited).
 
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
+import bounds
 import pytest
 
 from bgcb_jax import compile_cache as cc
@@ -57,8 +57,7 @@ def test_the_options_are_fields_of_the_commands():
             "jax.config.jax_enable_compilation_cache, jax.config.jax_compilation_cache_dir]))")
 
     def run(*argv, **env):
-        r = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
-                           timeout=120, env=_env(**env))
+        r = bounds.run([sys.executable, "-c", code, *argv], 120, env=_env(**env))
         assert r.returncode == 0, r.stderr[-2000:]
         return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -83,9 +82,8 @@ def test_the_options_are_fields_of_the_commands():
 @pytest.mark.slow
 def test_a_tiny_train_run_fills_the_cache(tmp_path):
     cache = tmp_path / "xdg" / "bgcb_jax" / "jax"  # the default place, under XDG_CACHE_HOME
-    r = subprocess.run([sys.executable, "-m", "bgcb_jax.train", *TINY_ARGS, "--run-dir",
-                        str(tmp_path / "run")], capture_output=True, text=True, timeout=600,
-                       env=_env(XDG_CACHE_HOME=tmp_path / "xdg"))
+    r = bounds.run([sys.executable, "-m", "bgcb_jax.train", *TINY_ARGS, "--run-dir",
+                    str(tmp_path / "run")], 600, env=_env(XDG_CACHE_HOME=tmp_path / "xdg"))
     assert r.returncode == 0, r.stderr[-2000:]
     names = _files(cache)
     assert any(n.startswith("jit_chunk") for n in names), names  # the learner chunk
@@ -99,9 +97,8 @@ def test_flag_and_variable_leave_the_cache_empty(tmp_path, how):
     env = {"XDG_CACHE_HOME": dirs["xdg"], "JAX_COMPILATION_CACHE_DIR": dirs["jax"],
            cc.ENV_VAR: dirs["bgcb"] if how == "flag" else "off"}
     extra = ["--no-compile-cache"] if how == "flag" else []
-    r = subprocess.run([sys.executable, "-m", "bgcb_jax.train", *TINY_ARGS, *extra,
-                        "--run-dir", str(tmp_path / "run")], capture_output=True, text=True,
-                       timeout=600, env=_env(**env))
+    r = bounds.run([sys.executable, "-m", "bgcb_jax.train", *TINY_ARGS, *extra,
+                    "--run-dir", str(tmp_path / "run")], 600, env=_env(**env))
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "run" / "checkpoints").is_dir()
     for d in dirs.values():

@@ -10,10 +10,10 @@ import json
 import os
 import re
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
+import bounds
 import chex
 import jax
 import numpy as np
@@ -28,9 +28,9 @@ from bgcb_jax.training import checkpoint, memory, runner, sharding
 from bgcb_jax.training.learner import init_state
 
 
-def _cli(*args, timeout=300, module="bgcb_jax.train"):
-    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True,
-                          text=True, timeout=timeout, env={**os.environ, "TQDM_DISABLE": "1"})
+def _cli(*args, seconds=300, module="bgcb_jax.train"):
+    return bounds.run([sys.executable, "-m", module, *args], seconds,
+                      env={**os.environ, "TQDM_DISABLE": "1"})
 
 
 def _run(cfg, run_dir, **kw):
@@ -86,13 +86,12 @@ def small_fs(tmp_path):
     mnt.mkdir()
     if os.geteuid() != 0:
         pytest.skip("mounting a small tmpfs needs root (test_injected_write_error runs instead)")
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(mnt)],
-                       capture_output=True, text=True)
+    r = bounds.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(mnt)], 60)
     if r.returncode != 0:
         pytest.skip(f"mount -t tmpfs not permitted here ({r.stderr.strip()}); "
                     "test_injected_write_error runs instead")
     yield mnt
-    subprocess.run(["umount", "-l", str(mnt)], check=False)
+    bounds.run(["umount", "-l", str(mnt)], 60)
 
 
 def _fill(fs: Path, leave: int) -> Path:
@@ -258,8 +257,7 @@ def test_eval_restore_verifies_and_falls_back(tmp_path):
 
     run = _two_chunks(tmp_path / "run")
     _truncate_all(run / "checkpoints" / "2", "policy")
-    r = subprocess.run([sys.executable, "-c", _LOAD_POLICY, str(run)], capture_output=True,
-                       text=True, timeout=120)
+    r = bounds.run([sys.executable, "-c", _LOAD_POLICY, str(run)], 120)
     assert r.returncode == 0, r.stderr[-3000:]
     got = json.loads(r.stdout.splitlines()[-1])
     assert got["step"] == 1 and got["skipped"] == [2]
@@ -294,7 +292,7 @@ def test_resume_step(tmp_path):
 def test_buffer_that_cannot_fit_is_refused_before_allocating(tmp_path):
     run = tmp_path / "run"
     r = _cli("--num-envs", "2", "--agent.hidden", "16", "--agent.batch-size", "8",
-             "--agent.buffer-size", str(10**11), "--run-dir", str(run), timeout=120)
+             "--agent.buffer-size", str(10**11), "--run-dir", str(run), seconds=120)
     assert r.returncode == 2, r.stderr[-3000:]
     assert "Traceback" not in r.stderr
     err = _errors(r.stderr)
@@ -367,8 +365,7 @@ raise SystemExit(train.main(sys.argv[1:]))
 
 def _no_execute(*args):
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
-    return subprocess.run([sys.executable, "-c", _NO_EXECUTE, *args], capture_output=True,
-                          text=True, timeout=120, env=env)
+    return bounds.run([sys.executable, "-c", _NO_EXECUTE, *args], 120, env=env)
 
 
 def test_deterministic_flag_appends_and_is_kept_on_resume(tmp_path):

@@ -1,9 +1,9 @@
 """The learner on the real arm: scan = Python loop, vmap = single run, checkpoints, eval."""
 
 import dataclasses
-import subprocess
 import sys
 
+import bounds
 import chex
 import jax
 import jax.numpy as jnp
@@ -135,8 +135,8 @@ def test_eval_from_checkpoint_in_fresh_process(env, trained, tmp_path):
     mngr.close()
     before = sorted(p.relative_to(run) for p in run.rglob("*"))
     out = tmp_path / "eval"
-    r = subprocess.run([sys.executable, "-m", "bgcb_jax.eval", str(run), "--pairs", "4",
-                        "--out", str(out)], capture_output=True, text=True, timeout=600)
+    r = bounds.run([sys.executable, "-m", "bgcb_jax.eval", str(run), "--pairs", "4",
+                    "--out", str(out)], 600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "pairs_4" in r.stdout and "final error" in r.stdout
     assert (out / "results.json").is_file() and (out / "trajectories.png").is_file()

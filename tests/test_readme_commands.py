@@ -17,6 +17,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import bounds
 import pytest
 from tiny import gl_ok
 
@@ -85,9 +86,8 @@ def _env() -> dict:
     return {**os.environ, "TQDM_DISABLE": "1"}
 
 
-def _run(args: list[str], timeout: int = 600) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env=_env())
+def _run(args: list[str], seconds: float = 600) -> subprocess.CompletedProcess:
+    return bounds.run([sys.executable, *args], seconds, cwd=ROOT, env=_env())
 
 
 def _placeholder(arg: str, run: Path) -> str:

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import os
 import shutil
-import subprocess
 import sys
 import tarfile
 import zipfile
 from pathlib import Path
 
+import bounds
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,8 +41,8 @@ def _run(tmp_path: Path, *args: str, wheels: bool = False):
         _wheel(checkout / ".whl")
     env = {k: v for k, v in os.environ.items() if k != "OUT"}
     env.update(PYTHON=sys.executable, SITE=str(tmp_path / "site"))
-    return subprocess.run(["bash", str(checkout / "experiments" / "tools" / SCRIPT.name), *args],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    return bounds.run(["bash", str(checkout / "experiments" / "tools" / SCRIPT.name), *args],
+                      120, cwd=tmp_path, env=env)
 
 
 def test_installs_the_carried_wheels_runs_the_command_and_copies_its_outputs(tmp_path):

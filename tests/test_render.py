@@ -4,10 +4,10 @@ back. The in-process rollout and the CLI's compile the same program, so the CLI 
 reads it from the persistent compilation cache (conftest.py)."""
 
 import os
-import subprocess
 import sys
 from pathlib import Path
 
+import bounds
 import numpy as np
 import pytest
 from tiny import gl_ok
@@ -92,10 +92,9 @@ def test_eval_cli_writes_a_video_that_reads_back(tmp_path, episodes):
     import imageio.v3 as iio
 
     out = tmp_path / "ep.mp4"
-    r = subprocess.run([sys.executable, "-m", "bgcb_jax.eval", str(RUN), "--pairs", "2",
-                        "--video", str(out), "--episodes", "1", "--video.frame-ms", "100",
-                        "--video.hold-frames", "3", "--out", str(tmp_path / "eval")],
-                       capture_output=True, text=True, timeout=300)
+    r = bounds.run([sys.executable, "-m", "bgcb_jax.eval", str(RUN), "--pairs", "2",
+                    "--video", str(out), "--episodes", "1", "--video.frame-ms", "100",
+                    "--video.hold-frames", "3", "--out", str(tmp_path / "eval")], 300)
     assert r.returncode == 0, r.stderr[-2000:]
     frames = np.stack(list(iio.imiter(out, plugin="FFMPEG")))
     steps = episodes[1]["env"].cfg.episode_steps
@@ -132,9 +131,9 @@ def test_bad_video_options_exit_2(tmp_path, capsys, args, field):
 def test_no_gl_backend_exits_2_with_what_to_install(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
     env["MUJOCO_GL"] = "glfw"
-    r = subprocess.run([sys.executable, "-m", "bgcb_jax.eval", str(RUN), "--pairs", "2",
-                        "--video", str(tmp_path / "x.mp4"), "--out", str(tmp_path / "e")],
-                       capture_output=True, text=True, timeout=120, env=env)
+    r = bounds.run([sys.executable, "-m", "bgcb_jax.eval", str(RUN), "--pairs", "2",
+                    "--video", str(tmp_path / "x.mp4"), "--out", str(tmp_path / "e")], 120,
+                   env=env)
     assert r.returncode == 2, r.stderr[-2000:]
     assert "MUJOCO_GL" in r.stderr and "osmesa" in r.stderr and "glfw" in r.stderr
     assert not (tmp_path / "x.mp4").exists()

@@ -12,11 +12,11 @@ import dataclasses
 import io
 import json
 import os
-import subprocess
 import sys
 import warnings
 from pathlib import Path
 
+import bounds
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -149,8 +149,8 @@ def two_devices(tmp_path_factory):
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "TQDM_DISABLE": "1",
            "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "")
                          + " --xla_force_host_platform_device_count=2").strip()}
-    r = subprocess.run([sys.executable, __file__, str(out)], env=env, capture_output=True,
-                       text=True, timeout=600, cwd=Path(__file__).resolve().parents[1])
+    r = bounds.run([sys.executable, __file__, str(out)], 600, env=env,
+                   cwd=Path(__file__).resolve().parents[1])
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
     return out, json.loads((out / "report.json").read_text())
 

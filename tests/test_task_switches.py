@@ -3,9 +3,9 @@ activations and the time left in s_t (env.obs_activations, env.obs_time), a term
 (env.deadline_terminal) and a bonus graded inside δ (env.graded_bonus)."""
 
 import dataclasses
-import subprocess
 import sys
 
+import bounds
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -58,8 +58,8 @@ def test_switches_default_off_and_deadline_needs_the_time():
 
 
 def test_bad_switch_exits_2_before_compiling():
-    p = subprocess.run([sys.executable, "-m", "bgcb_jax.train", "--env.deadline-terminal",
-                        "--run-dir", "/tmp/never-written"], capture_output=True, text=True)
+    p = bounds.run([sys.executable, "-m", "bgcb_jax.train", "--env.deadline-terminal",
+                    "--run-dir", "/tmp/never-written"], 120)
     assert p.returncode == 2 and "env.deadline_terminal" in p.stderr
 
 

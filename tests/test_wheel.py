@@ -12,12 +12,12 @@ import importlib.metadata
 import json
 import os
 import shutil
-import subprocess
 import sys
 import tomllib
 import zipfile
 from pathlib import Path
 
+import bounds
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,10 +56,9 @@ def wheel(tmp_path_factory) -> Path:
         shutil.copytree(ROOT / folder, src / folder,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     out = tmp_path_factory.mktemp("wheel")
-    done = subprocess.run(
+    done = bounds.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-         "-w", str(out), str(src)],
-        capture_output=True, text=True, timeout=300)
+         "-w", str(out), str(src)], 300)
     assert done.returncode == 0, done.stdout + done.stderr
     (whl,) = out.glob("bgcb_jax-*.whl")
     return whl
@@ -100,8 +99,8 @@ def test_unpacked_wheel_loads_the_arm_from_another_directory(wheel, tmp_path):
     cwd = tmp_path / "elsewhere"
     cwd.mkdir()
     env = {**os.environ, "PYTHONPATH": str(site)}
-    done = subprocess.run([sys.executable, "-c", _PROBE, str(PUBLISHED_POLICY)], cwd=cwd,
-                          env=env, capture_output=True, text=True, timeout=300)
+    done = bounds.run([sys.executable, "-c", _PROBE, str(PUBLISHED_POLICY)], 300, cwd=cwd,
+                      env=env)
     assert done.returncode == 0, done.stderr
     got = json.loads(done.stdout.strip().splitlines()[-1])
     assert Path(got["package"]).parent == site / "bgcb_jax"
