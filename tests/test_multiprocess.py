@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+import bounds
 import jax
 import numpy as np
 import pytest
@@ -35,7 +36,7 @@ ARGS = ["--num-envs", "4", "--updates-per-iter", "1", "--learning-starts", "16",
         "--total-env-steps", str(4 * 10 * 1000), "--iters-per-chunk", "10", "--eval-pairs",
         "0", "--checkpoint-every", "1", "--keep-checkpoints", "1000", "--agent.hidden", "16",
         "--agent.batch-size", "8", "--agent.buffer-size", "256", "--agent.recent-size", "128"]
-LIMIT_S = 900  # for each launch: compiling on two busy cores takes minutes, a hang forever
+LIMIT_S = bounds.scaled(180)  # for each launch: compiling on two busy cores takes minutes
 
 
 def _free_port() -> int:
