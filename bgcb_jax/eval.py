@@ -220,9 +220,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 3
     except Exception as e:
-        from bgcb_jax.training import checkpoint, runner
+        from bgcb_jax.training import checkpoint, memory
 
-        if not runner.is_out_of_memory(e):
+        if not memory.is_out_of_memory(e):
             raise
         print(f"error: memory: XLA ran out of device memory ({checkpoint.first_line(e)}); "
               "evaluate fewer pairs at a time (--pairs) or use a device with more memory",

@@ -177,9 +177,9 @@ def main(argv: list[str] | None = None) -> int:
         sharding.maybe_initialize_distributed()  # before anything touches a JAX backend
         import jax
 
-        from bgcb_jax.training import runner
+        from bgcb_jax.training import rundir, runner
 
-        started, run_dir = runner.prepare(launch.cfg, launch.run_dir, launch.resume,
+        started, run_dir = rundir.prepare(launch.cfg, launch.run_dir, launch.resume,
                                           resume_step=launch.resume_step)
         cfg = started.cfg
         if jax.process_index() == 0 and (not launch.resume or deterministic):
@@ -193,11 +193,11 @@ def main(argv: list[str] | None = None) -> int:
         _report_io_error(e, None if launch is None else launch.run_dir)
         return 3
     except Exception as e:
-        from bgcb_jax.training import runner
+        from bgcb_jax.training import memory
 
-        if not runner.is_out_of_memory(e):
+        if not memory.is_out_of_memory(e):
             raise
-        runner.report_out_of_memory(e, cfg)
+        memory.report_out_of_memory(e, cfg)
         return 4
     return 0
 

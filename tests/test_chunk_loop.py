@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from tiny import TINY
 
-from bgcb_jax.training import checkpoint, runner
+from bgcb_jax.training import checkpoint, rundir, runner
 from experiments.baselines import time_to_accuracy as tta
 
 
@@ -45,12 +45,12 @@ def test_runner_hooks_see_the_logged_rows_and_stop_with_a_checkpoint(tmp_path):
                       on_chunk=lambda c, state, row, elapsed: rows.append((c, row, elapsed)),
                       should_stop=lambda c, state, row, elapsed: row["chunk"] == 2)
     assert [c for c, _, _ in rows] == [0, 1] and last == rows[-1][1]
-    assert [r for _, r, _ in rows] == runner.read_jsonl(d / runner.METRICS)
-    timing = runner.read_jsonl(d / runner.TIMING)
+    assert [r for _, r, _ in rows] == rundir.read_jsonl(d / rundir.METRICS)
+    timing = rundir.read_jsonl(d / rundir.TIMING)
     assert [t["elapsed_s"] for t in timing] == [round(e, 3) for _, _, e in rows]
     assert checkpoint.latest_step(d) == 2
     runner.run(None, d, resume=True, progress=False, tensorboard=False)
-    assert [r["chunk"] for r in runner.read_jsonl(d / runner.METRICS)] == [1, 2, 3, 4]
+    assert [r["chunk"] for r in rundir.read_jsonl(d / rundir.METRICS)] == [1, 2, 3, 4]
 
 
 def test_the_terminal_tells_the_compile_and_ends_with_the_stop(tmp_path, capsys, monkeypatch):

@@ -24,7 +24,7 @@ from bgcb_jax import config as config_lib
 from bgcb_jax import train
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint, memory, runner, sharding
+from bgcb_jax.training import checkpoint, memory, rundir, runner, saving, sharding
 from bgcb_jax.training.learner import init_state
 
 
@@ -139,11 +139,11 @@ def test_disk_full_save_exits_3_and_keeps_older_checkpoints(small_fs):
     _assert_same(before, after)
 
     filler.unlink()  # room again: the resume the message gave finishes the run
-    with open(run / runner.METRICS, "a") as f:  # and a log line torn by a failed write
+    with open(run / rundir.METRICS, "a") as f:  # and a log line torn by a failed write
         f.write('{"chunk": 4, "actor_lo')
     _run(None, run, resume=True)
     assert checkpoint.latest_step(run) == 4
-    assert [r["chunk"] for r in runner.read_jsonl(run / runner.METRICS)] == [1, 2, 3, 4]
+    assert [r["chunk"] for r in rundir.read_jsonl(run / rundir.METRICS)] == [1, 2, 3, 4]
 
 
 def test_injected_write_error_exits_3(tmp_path, monkeypatch, capfd):
@@ -201,7 +201,7 @@ def test_corrupt_newest_checkpoint_falls_back_bit_for_bit(tmp_path):
     assert "Traceback" not in r.stderr, r.stderr[-3000:]
     said = [ln for ln in r.stderr.splitlines() if ln.startswith("resume:")]
     assert len(said) == 1 and "step 2" in said[0] and "resuming from step 1" in said[0], said
-    assert (bad / runner.SET_ASIDE / "2").is_dir()  # kept, out of the way
+    assert (bad / saving.SET_ASIDE / "2").is_dir()  # kept, out of the way
 
     # the same resume from step 1 of the intact copy, chosen by hand
     _run(None, good, resume=True, resume_step=1)
@@ -209,8 +209,8 @@ def test_corrupt_newest_checkpoint_falls_back_bit_for_bit(tmp_path):
     b, meta_b = _leaves(good)
     assert meta_a["step"] == meta_b["step"] == 4
     _assert_same(a, b)
-    rows_a = runner.read_jsonl(bad / runner.METRICS)
-    rows_b = runner.read_jsonl(good / runner.METRICS)
+    rows_a = rundir.read_jsonl(bad / rundir.METRICS)
+    rows_b = rundir.read_jsonl(good / rundir.METRICS)
     assert [r["chunk"] for r in rows_a] == [1, 2, 3, 4]
     assert rows_a[1]["resumed_from_step"] == 1 and rows_a[1]["skipped_bad_steps"] == [2]
     assert rows_b[1]["resumed_from_step"] == 1 and rows_b[1]["skipped_bad_steps"] == []
@@ -281,8 +281,8 @@ def test_resume_step(tmp_path):
     # a good value: continue from step 1, step 2 set aside (kept), then written again
     _run(None, run, resume=True, resume_step=1, max_chunks=1)
     assert checkpoint.all_steps(run) == [1, 2]
-    assert (run / runner.SET_ASIDE / "2").is_dir()
-    rows = runner.read_jsonl(run / runner.METRICS)
+    assert (run / saving.SET_ASIDE / "2").is_dir()
+    rows = rundir.read_jsonl(run / rundir.METRICS)
     assert [r["chunk"] for r in rows] == [1, 2] and rows[1]["resumed_from_step"] == 1
 
 

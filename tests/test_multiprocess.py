@@ -25,7 +25,7 @@ from tiny import TINY
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint, runner
+from bgcb_jax.training import checkpoint, rundir, runner
 from bgcb_jax.training.learner import init_state
 from bgcb_jax.training.saving import SET_ASIDE
 
@@ -123,7 +123,7 @@ def stopped(tmp_path_factory):
     run = tmp / "run"
     launch = Launch([*ARGS, "--run-dir", str(run)], tmp, "stopped")
     try:
-        _wait_for(lambda: _lines(run / runner.METRICS) >= 2, launch)
+        _wait_for(lambda: _lines(run / rundir.METRICS) >= 2, launch)
         launch.signal(signal.SIGTERM)
         assert launch.wait() == [0, 0], launch.output()
     finally:
@@ -133,10 +133,10 @@ def stopped(tmp_path_factory):
 
 def test_two_processes_write_one_run_and_stop_on_sigterm(stopped):
     run, launch = stopped
-    rows = runner.read_jsonl(run / runner.METRICS)
+    rows = rundir.read_jsonl(run / rundir.METRICS)
     chunks = [r["chunk"] for r in rows]
     assert chunks == list(range(1, len(rows) + 1)), chunks  # written once, by process 0
-    for name in (runner.METRICS, checkpoint.CKPT_DIR):  # one of each, in the run directory
+    for name in (rundir.METRICS, checkpoint.CKPT_DIR):  # one of each, in the run directory
         assert [p.relative_to(run.parent) for p in run.parent.rglob(name)] == [
             Path("run") / name]
     assert 2 <= len(rows) < 1000
@@ -169,8 +169,8 @@ def test_two_processes_resume_exactly(stopped, tmp_path):
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     # the log is cut back to the step resumed from, then continues as the first run did
-    got = (run / runner.METRICS).read_text().splitlines()
-    want = (first / runner.METRICS).read_text().splitlines()
+    got = (run / rundir.METRICS).read_text().splitlines()
+    want = (first / rundir.METRICS).read_text().splitlines()
     assert got[:-1] == want[:last - 1]
     g, w = json.loads(got[-1]), json.loads(want[last - 1])
     assert g.pop("resumed_from_step") == resumed_from and g.pop("skipped_bad_steps") == []
@@ -187,6 +187,6 @@ def test_a_signal_to_another_process_stops_this_one_at_the_same_chunk(tmp_path, 
     monkeypatch.setattr(runner.sharding, "any_process", with_another_signalled)
     run = tmp_path / "run"
     runner.run(TINY, run, progress=False, tensorboard=False)
-    assert [r["chunk"] for r in runner.read_jsonl(run / runner.METRICS)] == [1]
+    assert [r["chunk"] for r in rundir.read_jsonl(run / rundir.METRICS)] == [1]
     assert checkpoint.all_steps(run) == [1]
     assert "stopped by signal" in capsys.readouterr().out

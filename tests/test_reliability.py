@@ -17,7 +17,7 @@ from tiny import TINY
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint, runner
+from bgcb_jax.training import checkpoint, rundir, runner
 from bgcb_jax.training.learner import init_state, iteration
 
 
@@ -110,14 +110,14 @@ def test_incompatible_checkpoint_refused(straight, tmp_path):
     other = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, hidden=32))
     config_lib.save(other, d / "config.json")
     with pytest.raises(ConfigError, match="config"):
-        runner.prepare(None, d, resume=True)
+        rundir.prepare(None, d, resume=True)
     r = _cli("--resume", str(d))
     assert r.returncode == 2 and "resume" in r.stderr
 
 
 def test_existing_run_dir_refused(straight):
     with pytest.raises(ConfigError, match="already holds a run"):
-        runner.prepare(TINY, straight, resume=False)
+        rundir.prepare(TINY, straight, resume=False)
 
 
 def test_divergence_counted_and_kept_out_of_replay():

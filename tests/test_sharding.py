@@ -28,7 +28,7 @@ from bgcb_jax.agent import update as agent_lib
 from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig, ConfigError
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint, runner
+from bgcb_jax.training import checkpoint, rundir, runner
 from bgcb_jax.training import sharding as sh
 from bgcb_jax.training.learner import init_state, make_chunk
 
@@ -165,7 +165,7 @@ def one_device_run(tmp_path_factory):
 
 
 def _assert_same_metrics(dir_a: Path, dir_b: Path) -> None:
-    rows = [runner.read_jsonl(p / runner.METRICS) for p in (dir_a, dir_b)]
+    rows = [rundir.read_jsonl(p / rundir.METRICS) for p in (dir_a, dir_b)]
     assert [r["chunk"] for r in rows[1]] == [1, 2]
     for r1, r2 in zip(*rows, strict=True):
         for k, v in r1.items():

@@ -48,13 +48,8 @@ from bgcb_jax import compile_cache
 from bgcb_jax.config import TrainConfig
 from bgcb_jax.training import saving, selection, sharding
 from bgcb_jax.training.learner import make_chunk, make_eval, num_chunks
-from bgcb_jax.training.memory import is_out_of_memory, report_out_of_memory
-from bgcb_jax.training.rundir import METRICS, TIMING, Logger, prepare, read_jsonl
-from bgcb_jax.training.saving import SET_ASIDE
+from bgcb_jax.training.rundir import Logger, prepare
 from bgcb_jax.training.startup import Startup
-
-__all__ = ["METRICS", "SET_ASIDE", "TIMING", "chunk_loop", "execute", "fetch",
-           "is_out_of_memory", "prepare", "read_jsonl", "report_out_of_memory", "run"]
 
 
 def fetch(c: int, state, metrics):

@@ -1,7 +1,7 @@
 """A training job's start-up, done once: the config checked, the environment built, the state's
 shapes laid out over the devices and their memory checked, all before anything compiles.
 
-:func:`start` is what the train command (``runner.prepare``), the sweep and the benchmarks
+:func:`start` is what the train command (``rundir.prepare``), the sweep and the benchmarks
 build their runs on: every refusal it makes (a bad field, an arm the task cannot use, a
 layout the devices cannot split, a config that does not fit memory) is a ``ConfigError``
 raised before a compile or an allocation.

@@ -49,7 +49,7 @@ import numpy as np
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint, runner, startup
+from bgcb_jax.training import checkpoint, rundir, runner, startup
 from bgcb_jax.training.evaluation import eval_pairs, evaluate
 from bgcb_jax.training.learner import init_state, make_chunk
 from experiments.common import (
@@ -164,7 +164,7 @@ def score_run(run_dir: str, pairs: int) -> dict:
     steps = checkpoint.all_steps(run_dir)
     if not steps:
         raise ConfigError(f"score_run: {str(run_dir)!r} holds no checkpoint")
-    timing = {r["chunk"]: r for r in runner.read_jsonl(run_dir / runner.TIMING)}
+    timing = {r["chunk"]: r for r in rundir.read_jsonl(run_dir / rundir.TIMING)}
     cfg = config_lib.load(run_dir / "config.json")
     env = make_env(cfg.env)
     starts, targets = eval_pairs(env, pairs, seed=HELD_OUT_SEED)

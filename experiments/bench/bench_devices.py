@@ -32,7 +32,7 @@ import jax
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
-from bgcb_jax.training import runner
+from bgcb_jax.training import rundir, runner
 from experiments.common import Train, cli, hardware, parse
 
 
@@ -56,8 +56,8 @@ class BenchDevicesArgs:
 
 def read_run(run_dir: Path) -> dict:
     """Curve and throughput of a finished run directory (chunks after the first)."""
-    metrics = runner.read_jsonl(run_dir / runner.METRICS)
-    timing = runner.read_jsonl(run_dir / runner.TIMING)
+    metrics = rundir.read_jsonl(run_dir / rundir.METRICS)
+    timing = rundir.read_jsonl(run_dir / rundir.TIMING)
     if len(timing) < 2:
         raise ValueError(f"{run_dir}: {len(timing)} chunk(s); throughput needs 2 or more")
     dt = timing[-1]["elapsed_s"] - timing[0]["elapsed_s"]
