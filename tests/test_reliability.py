@@ -169,7 +169,7 @@ def test_sigterm_checkpoints_and_exits_0(tmp_path):
     assert shown[-1] == f"stopped by signal; checkpoint at chunk {step} is complete", shown[-3:]
     assert "step/s" in shown[-2]  # the closed bar, above the message
     assert [x[:30] for x in shown if x.startswith("compil")] == [
-        "compiling the training program", "compiled the training program i"]
+        "compiling the training program", "compiled the training program "]
 
 
 @pytest.mark.slow
