@@ -207,22 +207,6 @@ class AgentConfig:
     """Cerebellar correction of the actor's feature layers (eqs 14–18). Off: ablation."""
     critic_layernorm: bool = False
     """Departure from the paper: LayerNorm after each critic hidden layer."""
-    critic_atoms: int = 0
-    """Departure from the paper: 0 = the scalar critics Q_θi(s, a) of eqs 4–6; K ≥ 2 = each twin
-    critic outputs a categorical distribution over K fixed atoms z_1 … z_K spread evenly over
-    [`critic_v_min`, `critic_v_max`], learned by cross-entropy against the C51 projection of
-    the soft target distribution, with Q = Σ_k p_k z_k wherever a value is read (design.md §16;
-    FastTD3 uses 101)."""
-    critic_v_min: float = -1000.0
-    """Lowest atom z_1 of the categorical critic (`critic_atoms` ≥ 2); target mass below it is
-    clipped onto it. The default bounds the `cpu` preset's worst discounted return (a wrist
-    ≈ 0.3 m off and moving at 2 m/s costs ≈ 5 per step, −5/(1 − γ) = −500 at γ = 0.99) and
-    mirrors `critic_v_max`, so a fresh critic's near-uniform distribution is worth ≈ 0, where
-    a scalar critic starts (design.md §16)."""
-    critic_v_max: float = 1000.0
-    """Highest atom z_K of the categorical critic; target mass above it is clipped onto it. The
-    default is the `cpu` preset's best discounted return, bonus × reward_scale/(1 − γ) = 10/0.01
-    (holding the target forever); the paper's bonus of 1000 would need ≈ 1e5 (design.md §16)."""
     max_grad_norm: float = 0.0
     """Departure from the paper: clip each gradient to this global norm (0 = off)."""
     lr_decay_final: float = hparam(1.0)
@@ -407,12 +391,38 @@ def to_dict(cfg: TrainConfig) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
 
+_ANY = object()
+"""In :data:`REMOVED`: a field that only configured a removed option, dropped whatever it holds."""
+
+REMOVED: dict[str, dict[str, Any]] = {
+    "agent": {"critic_atoms": 0, "critic_v_min": _ANY, "critic_v_max": _ANY},
+}
+"""Options that were measured, not kept and then removed (docs/results.md, "Tried, measured,
+dropped", names the last commit that has each), by section, with the value that turned each
+off. Configs saved before the removal (run directories, published policies) still carry
+them; :func:`from_dict` drops them where they are off."""
+
+
+def _drop_removed(section: str, d: dict[str, Any]) -> dict[str, Any]:
+    """``d`` without the removed fields of ``section``; raises :class:`ConfigError` if one of
+    them is on (this code no longer has what it configured)."""
+    removed = REMOVED.get(section, {})
+    for name, off in removed.items():
+        if name in d and off is not _ANY and d[name] != off:
+            where = f"{section}.{name}" if section else name
+            raise ConfigError(f"{where}: got {d[name]!r}; this option was removed (docs/"
+                              f"results.md, \"Tried, measured, dropped\"); allowed: {off!r}")
+    return {k: v for k, v in d.items() if k not in removed}
+
+
 def from_dict(d: dict[str, Any]) -> TrainConfig:
-    d = dict(d)
-    env_d = dict(d.pop("env", {}))
+    """The config that :func:`to_dict` wrote; fields of removed options (:data:`REMOVED`) are
+    dropped where they hold their off value, refused where they do not."""
+    d = _drop_removed("", dict(d))
+    env_d = _drop_removed("env", dict(d.pop("env", {})))
     if env_d.get("center") is not None:
         env_d["center"] = tuple(env_d["center"])
-    agent = AgentConfig(**d.pop("agent", {}))
+    agent = AgentConfig(**_drop_removed("agent", dict(d.pop("agent", {}))))
     return TrainConfig(env=EnvConfig(**env_d), agent=agent, **d)
 
 
@@ -460,12 +470,6 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(a.iota >= 1, "agent.iota", a.iota, "a number ≥ 1")
     _require(a.kappa >= 1, "agent.kappa", a.kappa, "an integer ≥ 1")
     _require(a.sampling_ratio >= 1, "agent.sampling_ratio", a.sampling_ratio, "a number ≥ 1")
-    _require(isinstance(a.critic_atoms, int) and not isinstance(a.critic_atoms, bool)
-             and (a.critic_atoms == 0 or a.critic_atoms >= 2), "agent.critic_atoms",
-             a.critic_atoms, "0 (the scalar critic) or an integer ≥ 2")
-    _require(isinstance(a.critic_v_min, (int, float)) and isinstance(a.critic_v_max, (int, float))
-             and a.critic_v_min < a.critic_v_max, "agent.critic_v_max", a.critic_v_max,
-             f"a number > agent.critic_v_min = {a.critic_v_min}")
     _require(a.max_grad_norm >= 0, "agent.max_grad_norm", a.max_grad_norm, "≥ 0 (0 = off)")
     _require(0 < a.lr_decay_final <= 1, "agent.lr_decay_final", a.lr_decay_final,
              "0 < lr_decay_final ≤ 1 (1 = constant)")

@@ -78,7 +78,7 @@ def test_design_table_names_functions_the_code_defines():
 
 NAMES_NO_FILES = {"README.md"}
 """Docs that name no repository file in backticks; every other doc's case must check one."""
-NAMES_NO_RESULTS = {"arms.md", "reliability.md"}
+NAMES_NO_RESULTS = {"arms.md", "design.md", "reliability.md"}
 """Docs that name no ``experiments/results/`` path; every other doc's case must check one."""
 
 

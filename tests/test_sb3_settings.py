@@ -40,7 +40,6 @@ def test_the_cpu_preset_gives_sb3_its_departures_and_names_what_it_drops():
 
 @pytest.mark.parametrize("change, field", [
     ({"lr_critic": 3e-4}, "agent.lr_critic"),
-    ({"critic_atoms": 51}, "agent.critic_atoms"),
     ({"burst_sigma": 1.0}, "agent.burst_sigma"),
     ({"obs_norm": True}, "agent.obs_norm"),
 ])

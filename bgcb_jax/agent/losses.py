@@ -73,96 +73,28 @@ def td_target(actor_params, target_critic_params, batch, eps_next, alpha, discou
 
 
 def critic_loss(critic_params, target_critic_params, actor_params, batch, eps_next, alpha,
-                discount, support=None):
+                discount):
     """J_Q(θ1, θ2) (eqs 4–5) → (loss, (|δ| [B], Q [2, B])).
 
     loss = mean over the batch and both critics of ½(Q_θi(s, a) − ŷ)²; its gradient is eq 5.
     |δ| = ½ Σ_i |Q_θi(s, a) − ŷ| per sample (eq 30). ``discount`` is :func:`td_target`'s.
-    With categorical critics (``support`` = their atoms z, not None) it is
-    :func:`categorical_critic_loss` instead.
     """
-    if support is not None:
-        return categorical_critic_loss(critic_params, target_critic_params, actor_params, batch,
-                                       eps_next, alpha, discount, support)
     y = td_target(actor_params, target_critic_params, batch, eps_next, alpha, discount)
     q = nw.twin_q(critic_params, batch.obs, batch.action)
     delta = q - y[None]
     return jnp.mean(0.5 * delta**2), (jnp.mean(jnp.abs(delta), axis=0), q)
 
 
-# ----------------------------------------------------------------------------- categorical critics
-
-
-def project_onto_support(values, probs, support):
-    """The C51 projection Φ: mass ``probs`` [..., J] sitting at ``values`` [..., J], moved onto
-    the fixed atoms ``support`` z [K] (evenly spaced, Δz apart) → [..., K].
-
-    Each value is clipped to [z_1, z_K]; at b = (v − z_1)/Δz its mass goes to the two nearest
-    atoms, (1 − (b − ⌊b⌋)) to z_⌊b⌋ and b − ⌊b⌋ to z_⌊b⌋+1, all of it to z_b when b is a
-    whole number. Written as the hat function max(0, 1 − |b − k|) for atom k, which is exactly
-    that split (and needs no scatter, nor the ⌊b⌋ = ⌈b⌉ correction of the usual code); total
-    mass is kept, and so is the mean wherever no value was clipped.
-    """
-    k = support.shape[-1]
-    v_min, v_max = support[0], support[-1]
-    b = jnp.clip((jnp.clip(values, v_min, v_max) - v_min) / ((v_max - v_min) / (k - 1)),
-                 0.0, k - 1)
-    hat = jnp.maximum(0.0, 1.0 - jnp.abs(b[..., :, None] - jnp.arange(k, dtype=b.dtype)))
-    return jnp.einsum("...j,...jk->...k", probs, hat)
-
-
-def categorical_td_target(actor_params, target_critic_params, batch, eps_next, alpha, discount,
-                          support):
-    """The soft target distribution of categorical critics → (m [B, K], ŷ = Σ_k m_k z_k [B]).
-
-    Replaces eq 4's scalar ŷ (a departure from the paper, design.md §16): m = Φ(r + γ(1 −
-    terminal)(z − α ln π(a′|s′))) (:func:`project_onto_support`), the atoms z of the target
-    twin θ̄i with the smaller expected value Σ_k p_k z_k at (s′, a′), a′ = f_φ(s′, ε′), carrying
-    that twin's probabilities. So ŷ = r + γ(1 − terminal)(min_i Q_θ̄i(s′, a′) − α ln π(a′|s′)),
-    eq 4's target with the expected values, wherever no atom was clipped at the support's edges.
-    ``discount`` is :func:`td_target`'s (a scalar γ or each row's γ^m). Under stop_gradient.
-    """
-    a_next, logp_next = sample_action(actor_params, batch.next_obs, eps_next)
-    probs = jax.nn.softmax(nw.twin_logits(target_critic_params, batch.next_obs, a_next), axis=-1)
-    lower = jnp.argmin(probs @ support, axis=0)  # [B]: the twin whose target value is smaller
-    p_next = jnp.where((lower == 0)[:, None], probs[0], probs[1])
-    not_done = 1.0 - batch.terminal.astype(p_next.dtype)
-    scale = (discount * not_done)[:, None]
-    atoms = batch.reward[:, None] + scale * (support[None] - alpha * logp_next[:, None])
-    m = jax.lax.stop_gradient(project_onto_support(atoms, p_next, support))
-    return m, m @ support
-
-
-def categorical_critic_loss(critic_params, target_critic_params, actor_params, batch, eps_next,
-                            alpha, discount, support):
-    """J_Q(θ1, θ2) of categorical critics → (loss, (|δ| [B], Q [2, B])), replacing eqs 4–5's
-    squared error (a departure from the paper, design.md §16).
-
-    loss = mean over the batch and both critics of the cross-entropy −Σ_k m_k ln p_θi(z_k|s, a)
-    against :func:`categorical_td_target`'s m, each row with its own ``discount`` there. Q_θi =
-    Σ_k p_θi(z_k|s, a) z_k, and |δ| = ½ Σ_i |Q_θi − ŷ| (eq 30 on expected values, ŷ = m's mean),
-    the score DAER ranks by.
-    """
-    m, y = categorical_td_target(actor_params, target_critic_params, batch, eps_next, alpha,
-                                 discount, support)
-    log_p = jax.nn.log_softmax(nw.twin_logits(critic_params, batch.obs, batch.action), axis=-1)
-    cross_entropy = -jnp.sum(m[None] * log_p, axis=-1)  # [2, B]
-    q = jnp.exp(log_p) @ support
-    delta = q - y[None]
-    return jnp.mean(cross_entropy), (jnp.mean(jnp.abs(delta), axis=0), q)
-
-
 # ----------------------------------------------------------------------------- actor (eq 11)
 
 
-def actor_objective(actor_params, critic_params, obs, eps, alpha, support=None):
+def actor_objective(actor_params, critic_params, obs, eps, alpha):
     """J_π(φ) = E[α ln π(f_φ(s, ε)|s) − min_i Q_θi(s, f_φ(s, ε))] (eqs 11, 19) → (J, H(π)).
 
-    H(π) = the batch mean of −ln π(a|s) for the same actions (design.md §5). Categorical
-    critics (``support`` their atoms) enter with their expected values (:func:`nw.twin_q`).
+    H(π) = the batch mean of −ln π(a|s) for the same actions (design.md §5).
     """
     a, logp = sample_action(actor_params, obs, eps)
-    q = jnp.min(nw.twin_q(critic_params, obs, a, support), axis=0)
+    q = jnp.min(nw.twin_q(critic_params, obs, a), axis=0)
     return jnp.mean(alpha * logp - q), -jnp.mean(logp)
 
 
@@ -212,18 +144,17 @@ def cerebellar_step(actor_params, cb_params, s, lambda_nu, kind: str = "sgd", st
 
 
 def cerebellum_objective(cb_params, actor_params_pi, critic_params, obs, eps, alpha, lambda_nu,
-                         kind: str = "sgd", step_state=None, support=None):
+                         kind: str = "sgd", step_state=None):
     """ΔJ_π = tanh(J_π(φ) − J_π(φ_π)) (eq 17), φ = cerebellar_step(φ_π, ω) → (ΔJ, (φ, step state)).
 
     Same ε and critics in both terms. ∇_ω ΔJ (eq 18) flows through the cerebellar step (second
     order); J_π(φ_π) does not depend on ω and is the baseline. ``kind`` and ``step_state`` are
-    those of :func:`cerebellar_step`; the new step state is returned with φ. ``support`` is
-    :func:`actor_objective`'s.
+    those of :func:`cerebellar_step`; the new step state is returned with φ.
     """
     phi, step_state = cerebellar_step(actor_params_pi, cb_params, obs, lambda_nu, kind,
                                       step_state)
-    j_phi, _ = actor_objective(phi, critic_params, obs, eps, alpha, support)
-    j_pi, _ = actor_objective(actor_params_pi, critic_params, obs, eps, alpha, support)
+    j_phi, _ = actor_objective(phi, critic_params, obs, eps, alpha)
+    j_pi, _ = actor_objective(actor_params_pi, critic_params, obs, eps, alpha)
     return jnp.tanh(j_phi - jax.lax.stop_gradient(j_pi)), (phi, step_state)
 
 

@@ -18,9 +18,6 @@ Design choices where the paper is silent:
 * log σ is clipped to [LOG_STD_MIN, LOG_STD_MAX] = [−20, 2] (the SAC/Stable-Baselines3 range).
 * Critic LayerNorm (``AgentConfig.critic_layernorm``, a departure from the paper) sits between
   each hidden Dense layer and its ReLU, named ``VS1_ln`` / ``VS2_ln``.
-* The categorical critic (``AgentConfig.critic_atoms`` = K ≥ 2, a departure from the paper,
-  design.md §16) is the same network whose ``VS_out`` has K units, the logits of p_θi(z_k|s, a)
-  over fixed atoms z (:func:`critic_support`); its value Q_θi = Σ_k p_k z_k (:func:`twin_q`).
 
 The ``*_apply`` helpers below rebuild the module from the parameter shapes (static under jit), so
 the loss functions need only parameter pytrees, never a module or a config object.
@@ -83,12 +80,10 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """One basal-ganglia critic Q_θi(s, a) (eqs 4–6): a scalar per sample, or with ``atoms``
-    = K ≥ 2 the K logits of its categorical value distribution ([..., K])."""
+    """One basal-ganglia critic Q_θi(s, a) (eqs 4–6): a scalar per sample."""
 
     hidden: int = 256
     layernorm: bool = False
-    atoms: int = 0
 
     @nn.compact
     def __call__(self, s, a):
@@ -98,8 +93,6 @@ class Critic(nn.Module):
             if self.layernorm:
                 h = nn.LayerNorm(name=f"{name}_ln")(h)
             h = nn.relu(h)
-        if self.atoms:
-            return nn.Dense(self.atoms, name="VS_out")(h)
         return nn.Dense(1, name="VS_out")(h)[..., 0]
 
 
@@ -125,12 +118,11 @@ def init_actor(key, obs_dim: int, act_dim: int, hidden: int) -> Params:
     return Actor(act_dim, hidden).init(key, jnp.zeros((1, obs_dim)))["params"]
 
 
-def init_twin_critic(
-    key, obs_dim: int, act_dim: int, hidden: int, layernorm: bool = False, atoms: int = 0
-) -> Params:
-    """Twin critic parameters (θ1, θ2) stacked on a leading axis of 2, from two independent keys;
-    ``atoms`` = K ≥ 2 gives each a K-logit categorical head (0: a scalar one)."""
-    module = Critic(hidden, layernorm, atoms)
+def init_twin_critic(key, obs_dim: int, act_dim: int, hidden: int,
+                     layernorm: bool = False) -> Params:
+    """Twin critic parameters (θ1, θ2) stacked on a leading axis of 2, from two independent
+    keys."""
+    module = Critic(hidden, layernorm)
     s, a = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
     return jax.vmap(lambda k: module.init(k, s, a)["params"])(jax.random.split(key, 2))
 
@@ -180,35 +172,10 @@ def actor_features(params: Params, s):
     return module.apply({"params": params}, s, method=Actor.features)
 
 
-def critic_atoms(params: Params) -> int:
-    """K, the atoms of a categorical twin critic, read from its output layer; 0 for scalar
-    critics (one output unit)."""
-    k = params["VS_out"]["kernel"].shape[-1]
-    return 0 if k == 1 else k
-
-
-def critic_support(atoms: int, v_min: float, v_max: float):
-    """The fixed atoms z_1 … z_K of a categorical critic, evenly from v_min to v_max [K];
-    None for ``atoms`` = 0 (scalar critics)."""
-    return jnp.linspace(v_min, v_max, atoms, dtype=jnp.float32) if atoms else None
-
-
-def twin_logits(params: Params, s, a):
-    """Both categorical critics' logits in one fused call: [2, ..., K]."""
-    module = Critic(params["VS1"]["kernel"].shape[-1], "VS1_ln" in params, critic_atoms(params))
+def twin_q(params: Params, s, a):
+    """Both critics in one fused call: [2, ...] (eq 19 takes the minimum over the first axis)."""
+    module = Critic(params["VS1"]["kernel"].shape[-1], "VS1_ln" in params)
     return jax.vmap(lambda p: module.apply({"params": p}, s, a))(params)
-
-
-def twin_q(params: Params, s, a, support=None):
-    """Both critics in one fused call: [2, ...] (eq 19 takes the minimum over the first axis).
-
-    Categorical critics (``support`` = their atoms z [K], :func:`critic_support`) give their
-    expected values Σ_k softmax(logits)_k z_k."""
-    if critic_atoms(params):
-        if support is None:
-            raise ValueError("twin_q: a categorical critic needs its support (critic_support)")
-        return jax.nn.softmax(twin_logits(params, s, a), axis=-1) @ support
-    return twin_logits(params, s, a)
 
 
 def cerebellum_apply(params: Params, x):

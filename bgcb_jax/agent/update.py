@@ -37,10 +37,6 @@ Choices where the paper is silent:
 * ``cfg.obs_norm``: the minibatch's s and s′ are normalised with :attr:`AgentState.obs_stats`
   before every network reads them (critics, actor, cerebellum through ν_ψ); n-step rows
   (``batch.discount``) bootstrap with their own γ^m (design.md §12).
-* ``cfg.critic_atoms`` ≥ 2: categorical twin critics over :func:`support`'s atoms, learned by
-  cross-entropy against the projected soft target distribution (``losses.categorical_critic_loss``,
-  design.md §16); the actor, the cerebellum's ΔJ_π, DAER's |δ| and ``q_mean`` read their
-  expected values.
 * Non-finite guard: if any loss, gradient or resulting parameter of an update is not finite, the
   whole update is dropped (every parameter, optimiser state, log α, ρ and its counter, targets)
   and ``skipped_updates`` grows by one. ``num_updates`` counts every call, skipped ones included.
@@ -143,8 +139,7 @@ def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
     """Fresh parameters (flax default initialisers), Adam states, log α and ρ from ``cfg``."""
     k_actor, k_critic, k_cb = jax.random.split(key, 3)
     actor = nw.init_actor(k_actor, obs_dim, act_dim, cfg.hidden)
-    critic = nw.init_twin_critic(k_critic, obs_dim, act_dim, cfg.hidden, cfg.critic_layernorm,
-                                 cfg.critic_atoms)
+    critic = nw.init_twin_critic(k_critic, obs_dim, act_dim, cfg.hidden, cfg.critic_layernorm)
     cb = nw.init_cerebellum(k_cb, cfg.hidden, cfg.hidden)
     log_alpha = jnp.asarray(cfg.init_log_alpha, jnp.float32)
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
@@ -168,11 +163,6 @@ def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
         skipped_updates=i32(0),
         obs_stats=obs_norm.init(obs_dim) if cfg.obs_norm else None,
     )
-
-
-def support(cfg: AgentConfig):
-    """The categorical critics' atoms z [K] (``cfg.critic_atoms`` ≥ 2); None for scalar ones."""
-    return nw.critic_support(cfg.critic_atoms, cfg.critic_v_min, cfg.critic_v_max)
 
 
 def discount(batch, hp: HParams):
@@ -200,7 +190,6 @@ def update(
     eps_next = L.draw_noise(k_next, batch.next_obs, act_dim)
     eps = L.draw_noise(k_pi, batch.obs, act_dim)
     alpha = jnp.exp(state.log_alpha)
-    z = support(cfg)
 
     # 1. critics (eqs 4–6)
     (c_loss, (_, q)), g_c = jax.value_and_grad(L.critic_loss, has_aux=True)(
@@ -211,7 +200,6 @@ def update(
         eps_next,
         alpha,
         discount(batch, hp),
-        z,
     )
     clip = cfg.max_grad_norm
     critic, critic_opt = _opt_step(state.critic_params, g_c, state.critic_opt,
@@ -219,7 +207,7 @@ def update(
 
     # 2. actor, first update → φ_π (eqs 11–13)
     (a_loss, _), g_a = jax.value_and_grad(L.actor_objective, has_aux=True)(
-        state.actor_params, critic, batch.obs, eps, alpha, z
+        state.actor_params, critic, batch.obs, eps, alpha
     )
     actor_pi, actor_opt = _opt_step(state.actor_params, g_a, state.actor_opt,
                                     hp.lr_actor * lr_scale, clip)
@@ -229,7 +217,7 @@ def update(
         (cb_loss, (actor, psi_opt)), g_w = jax.value_and_grad(
             L.cerebellum_objective, has_aux=True
         )(state.cerebellum_params, actor_pi, critic, batch.obs, eps, alpha, hp.lambda_nu,
-          cfg.cerebellum_step, state.psi_opt, z)
+          cfg.cerebellum_step, state.psi_opt)
         cb, cb_opt = _opt_step(state.cerebellum_params, g_w, state.cerebellum_opt,
                                hp.lr_cerebellum * lr_scale, clip)
     else:
@@ -301,11 +289,8 @@ def update(
     return new, metrics
 
 
-def td_abs(state: AgentState, batch, key, hp: HParams, z=None) -> jnp.ndarray:
-    """Per-sample |δ| (eq 30) under the current critics, targets, actor and α; DAER's td_fn.
-
-    Categorical critics (``z`` = :func:`support`'s atoms) give the expected-value |δ| of
-    ``losses.categorical_critic_loss``."""
+def td_abs(state: AgentState, batch, key, hp: HParams) -> jnp.ndarray:
+    """Per-sample |δ| (eq 30) under the current critics, targets, actor and α; DAER's td_fn."""
     batch = obs_norm.normalize_batch(state.obs_stats, batch)
     eps_next = L.draw_noise(key, batch.next_obs, nw.action_dim(state.actor_params))
     _, (td, _) = L.critic_loss(
@@ -316,7 +301,6 @@ def td_abs(state: AgentState, batch, key, hp: HParams, z=None) -> jnp.ndarray:
         eps_next,
         jnp.exp(state.log_alpha),
         discount(batch, hp),
-        z,
     )
     return td
 

@@ -89,8 +89,7 @@ def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
         k_sample, k_td = jax.random.split(key)
 
         def td_fn(batch):  # the 2m DAER candidates are scored data-parallel too
-            return agent_lib.td_abs(agent, sharding_lib.constrain_batch(batch, mesh), k_td, hp,
-                                    agent_lib.support(a))
+            return agent_lib.td_abs(agent, sharding_lib.constrain_batch(batch, mesh), k_td, hp)
 
         return replay.sample_daer(buf, k_sample, a.batch_size, agent.rho, a.recent_size,
                                   a.sampling_ratio, td_fn)

@@ -180,9 +180,6 @@ def sb3_settings(cfg: TrainConfig) -> dict:
     if a.lr_critic != a.lr_actor:
         raise ConfigError(f"agent.lr_critic: {a.lr_critic} differs from agent.lr_actor = "
                           f"{a.lr_actor}; allowed with SB3: the same rate (SB3 SAC has one)")
-    if a.critic_atoms:
-        raise ConfigError(f"agent.critic_atoms: {a.critic_atoms}; allowed with SB3: 0 "
-                          "(SB3 SAC has scalar critics)")
     default = type(a)()
     for name in _SB3_LEVERS:
         if getattr(a, name) != getattr(default, name):
