@@ -231,11 +231,6 @@ class AgentConfig:
     reached, as the one-step target does). The transitions are built as they are written to
     the replay, so DAER ranks and samples whole n-step transitions (design.md §12; 1 = the
     paper's one-step target)."""
-    obs_norm: bool = False
-    """Departure from the paper: normalise the inputs of the actor, critics and cerebellum by
-    the running mean and variance of every observation the environments have produced (exact
-    counts); the replay keeps raw observations, and the saved policy carries the mean and
-    scale, so evaluation applies them (design.md §12; off = raw inputs, the paper)."""
 
 
 @dataclass(frozen=True)
@@ -395,7 +390,7 @@ _ANY = object()
 """In :data:`REMOVED`: a field that only configured a removed option, dropped whatever it holds."""
 
 REMOVED: dict[str, dict[str, Any]] = {
-    "agent": {"critic_atoms": 0, "critic_v_min": _ANY, "critic_v_max": _ANY},
+    "agent": {"critic_atoms": 0, "critic_v_min": _ANY, "critic_v_max": _ANY, "obs_norm": False},
 }
 """Options that were measured, not kept and then removed (docs/results.md, "Tried, measured,
 dropped", names the last commit that has each), by section, with the value that turned each
@@ -479,7 +474,6 @@ def validate(cfg: TrainConfig) -> TrainConfig:
              "0 ≤ explore_scale_min ≤ 1 (1 = off)")
     _require(isinstance(a.n_step, int) and not isinstance(a.n_step, bool) and a.n_step >= 1,
              "agent.n_step", a.n_step, "an integer ≥ 1 (1 = one-step targets)")
-    _require(isinstance(a.obs_norm, bool), "agent.obs_norm", a.obs_norm, "True or False")
     _require(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "an integer ≥ 1")
     _require(a.n_step * cfg.num_envs <= a.buffer_size, "agent.n_step", a.n_step,
              f"at most agent.buffer_size / num_envs = {a.buffer_size // max(cfg.num_envs, 1)}")

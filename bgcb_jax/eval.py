@@ -39,18 +39,15 @@ from bgcb_jax.training.evaluation import BurstWindow, NoiseReading
 
 
 def abstract_policy(meta: dict):
-    """The actor parameters the config in a checkpoint's ``meta`` builds, with the observation
-    normaliser when ``agent.obs_norm`` is on, as shapes and dtypes only (what
-    :func:`checkpoint.load_policy` checks a stored policy against)."""
-    from bgcb_jax.agent import obs_norm
+    """The actor parameters the config in a checkpoint's ``meta`` builds, as shapes and dtypes
+    only (what :func:`checkpoint.load_policy` checks a stored policy against)."""
     from bgcb_jax.agent.networks import init_actor
     from bgcb_jax.env import make_env
 
     cfg = config_lib.from_dict(meta["config"])
     env = make_env(cfg.env)
-    stats = obs_norm.init(env.obs_dim) if cfg.agent.obs_norm else None  # design.md §12
-    return jax.eval_shape(lambda: obs_norm.attach(init_actor(
-        jax.random.PRNGKey(0), env.obs_dim, env.action_dim, cfg.agent.hidden), stats))
+    return jax.eval_shape(lambda: init_actor(
+        jax.random.PRNGKey(0), env.obs_dim, env.action_dim, cfg.agent.hidden))
 
 
 def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),

@@ -46,9 +46,6 @@ def at_log_std_bound(log_std, tol: float = 1e-3):
 
 PSI_LAYERS: tuple[str, ...] = ("DS", "GPe", "STN")
 """Names of the actor's feature-extractor layers ν_ψ; their parameters are ψ (eqs 14–16)."""
-OBS_NORM = "obs_norm"
-"""Key of a policy's observation normaliser ({"mean", "scale"}, ``agent.obs_norm``,
-design.md §12): present, the actor reads (s − mean)/scale instead of s."""
 
 
 class Actor(nn.Module):
@@ -144,30 +141,13 @@ def _actor_module(params: Params) -> Actor:
     return Actor(action_dim(params), params["DS"]["kernel"].shape[-1])
 
 
-def normalize_input(s, mean, scale):
-    """(s − mean)/scale: the observation normaliser's arithmetic (``agent.obs_norm``)."""
-    return (s - mean) / scale
-
-
-def _input(params: Params, s):
-    """(the actor's layers, its input): a policy that carries an observation normaliser
-    (:data:`OBS_NORM`) applies it to s."""
-    if OBS_NORM not in params:
-        return params, s
-    norm = params[OBS_NORM]
-    return ({k: v for k, v in params.items() if k != OBS_NORM},
-            normalize_input(s, norm["mean"], norm["scale"]))
-
-
 def actor_apply(params: Params, s):
     """(χ_φ(s), log σ_φ(s)), each [..., |A|]."""
-    params, s = _input(params, s)
     return _actor_module(params).apply({"params": params}, s)
 
 
 def actor_features(params: Params, s):
     """x = ν_ψ(s) [..., hidden]; depends on ψ only."""
-    params, s = _input(params, s)
     module = _actor_module(params)
     return module.apply({"params": params}, s, method=Actor.features)
 

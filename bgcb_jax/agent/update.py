@@ -34,9 +34,7 @@ Choices where the paper is silent:
 * ``cfg.cerebellum_step = "adam"``: the cerebellar step's Adam moments (:attr:`AgentState.psi_opt`)
   advance once per update; ∇_ω (eq 18) flows through this update's moments, the earlier ones
   are constants. The step is neither clipped nor scaled by ``lr_scale``.
-* ``cfg.obs_norm``: the minibatch's s and s′ are normalised with :attr:`AgentState.obs_stats`
-  before every network reads them (critics, actor, cerebellum through ν_ψ); n-step rows
-  (``batch.discount``) bootstrap with their own γ^m (design.md §12).
+* n-step rows (``batch.discount``) bootstrap with their own γ^m (design.md §12).
 * Non-finite guard: if any loss, gradient or resulting parameter of an update is not finite, the
   whole update is dropped (every parameter, optimiser state, log α, ρ and its counter, targets)
   and ``skipped_updates`` grows by one. ``num_updates`` counts every call, skipped ones included.
@@ -53,7 +51,6 @@ from flax import struct
 
 from bgcb_jax.agent import losses as L
 from bgcb_jax.agent import networks as nw
-from bgcb_jax.agent import obs_norm
 from bgcb_jax.agent.entropy import target_entropy, update_rho
 from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig
@@ -124,15 +121,11 @@ class AgentState:
     """Calls to :func:`update` (int32), skipped ones included."""
     skipped_updates: jnp.ndarray
     """Updates dropped by the non-finite guard (int32)."""
-    obs_stats: obs_norm.ObsStats | None = None
-    """Running observation statistics the networks' inputs are normalised with
-    (``agent.obs_norm``, design.md §12); None when off."""
 
     @property
     def policy(self):
-        """The actor parameters that evaluation and published policies use, on raw
-        observations (with the observation normaliser, if any: ``obs_norm.attach``)."""
-        return obs_norm.attach(self.actor_ema_params, self.obs_stats)
+        """The actor parameters that evaluation and published policies use."""
+        return self.actor_ema_params
 
 
 def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
@@ -161,7 +154,6 @@ def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
         rho_counter=i32(0),
         num_updates=i32(0),
         skipped_updates=i32(0),
-        obs_stats=obs_norm.init(obs_dim) if cfg.obs_norm else None,
     )
 
 
@@ -185,7 +177,6 @@ def update(
     when the non-finite guard dropped this update, and the loss metrics then show why).
     """
     act_dim = nw.action_dim(state.actor_params)
-    batch = obs_norm.normalize_batch(state.obs_stats, batch)
     k_next, k_pi = jax.random.split(key)
     eps_next = L.draw_noise(k_next, batch.next_obs, act_dim)
     eps = L.draw_noise(k_pi, batch.obs, act_dim)
@@ -291,7 +282,6 @@ def update(
 
 def td_abs(state: AgentState, batch, key, hp: HParams) -> jnp.ndarray:
     """Per-sample |δ| (eq 30) under the current critics, targets, actor and α; DAER's td_fn."""
-    batch = obs_norm.normalize_batch(state.obs_stats, batch)
     eps_next = L.draw_noise(key, batch.next_obs, nw.action_dim(state.actor_params))
     _, (td, _) = L.critic_loss(
         state.critic_params,

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import optax
 from jax.sharding import Mesh
 
-from bgcb_jax.agent import nstep, obs_norm, replay
+from bgcb_jax.agent import nstep, replay
 from bgcb_jax.agent import update as agent_lib
 from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.agent.losses import draw_noise, sample_action
@@ -155,8 +155,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     hp = state.hparams
     eps = draw_noise(k_act, obs, env.action_dim)
     eps = eps * explore_scales(cfg.num_envs, hp.explore_scale_min)[:, None]
-    stats = state.agent.obs_stats
-    policy_a, _ = sample_action(state.agent.actor_params, obs_norm.normalize(stats, obs), eps)
+    policy_a, _ = sample_action(state.agent.actor_params, obs, eps)
     t = state.env_state.t
     burst = (t >= state.burst_start) & (t < state.burst_start + state.burst_len)
     noise = jax.random.normal(jax.random.fold_in(k_act, 1), policy_a.shape) * hp.burst_sigma
@@ -175,9 +174,6 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     buf = replay.insert(state.buffer, new, store)
     inserted = state.inserted + jnp.sum(store).astype(jnp.int32)
     ready = (inserted >= cfg.learning_starts) & (buf.size >= cfg.agent.batch_size)
-    if stats is not None:  # this step's observations join the statistics before the updates
-        state = state.replace(agent=state.agent.replace(
-            obs_stats=obs_norm.update(stats, tr.obs, tr.valid)))
 
     agent, upd = jax.lax.cond(
         ready,

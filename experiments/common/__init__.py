@@ -163,7 +163,7 @@ SB3_NOT_CARRIED = ("agent.use_cerebellum", "agent.use_daer", "agent.kappa",
                    "agent.adaptive_entropy (the dopamine target-entropy schedule)")
 # The trainer's levers SB3 has no counterpart for: refused unless at their defaults.
 _SB3_LEVERS = ("max_grad_norm", "lr_decay_final", "explore_scale_min", "burst_sigma",
-               "obs_norm", "init_log_alpha")
+               "init_log_alpha")
 
 
 def sb3_settings(cfg: TrainConfig) -> dict:

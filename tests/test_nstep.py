@@ -1,6 +1,5 @@
-"""Two precision levers of the learner's inputs (design.md §11): n-step returns built at write
-time (``agent.n_step``) and running observation normalisation (``agent.obs_norm``); the train
-step on the real arm with both on, the statistics against numpy, and a saved policy."""
+"""n-step returns built at write time (``agent.n_step``, design.md §12): against a Python
+reference, the one-step path unchanged, and the train step on the real arm."""
 
 import dataclasses
 
@@ -11,10 +10,9 @@ import pytest
 
 from bgcb_jax.agent import losses as L
 from bgcb_jax.agent import networks as nw
-from bgcb_jax.agent import nstep, obs_norm
+from bgcb_jax.agent import nstep
 from bgcb_jax.agent.replay import Transition
 from bgcb_jax.config import ConfigError, validate
-from bgcb_jax.env import observe_batch
 from bgcb_jax.training.learner import init_state, iteration
 from tests.tiny import TINY, random_batch
 
@@ -94,18 +92,14 @@ def test_nstep_returns_match_a_python_reference_across_resets(n):
 
 
 def test_one_step_path_keeps_the_state_and_the_critic_loss(env):
-    """n = 1 keeps the state's structure (no queue, no discount column, no statistics:
-    checkpoints written before these levers restore), and a per-row discount γ gives the
-    scalar γ's critic loss and |δ| exactly."""
+    """n = 1 keeps the state's structure (no queue, no discount column: checkpoints written
+    before n-step returns restore), and a per-row discount γ gives the scalar γ's critic loss
+    and |δ| exactly."""
     state = jax.eval_shape(lambda: init_state(TINY, env, jax.random.PRNGKey(0)))
     assert state.nstep is None and state.buffer.discount is None
-    assert state.agent.obs_stats is None and state.agent.policy is state.agent.actor_ema_params
-    on = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, n_step=2,
-                                                              obs_norm=True))
-    state, policy = jax.eval_shape(lambda: (lambda s: (s, s.agent.policy))(
-        init_state(on, env, jax.random.PRNGKey(0))))
+    on = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, n_step=2))
+    state = jax.eval_shape(lambda: init_state(on, env, jax.random.PRNGKey(0)))
     assert state.nstep.open.shape == (2, 1) and state.buffer.discount.shape == (256,)
-    assert policy[nw.OBS_NORM]["scale"].shape == (env.obs_dim,)
     k = jax.random.split(jax.random.PRNGKey(1), 3)
     actor = nw.init_actor(k[0], env.obs_dim, env.action_dim, 16)
     critic = nw.init_twin_critic(k[1], env.obs_dim, env.action_dim, 16, True)
@@ -120,54 +114,29 @@ def test_one_step_path_keeps_the_state_and_the_critic_loss(env):
 
 def test_bad_values_are_refused():
     for agent, field in ((dict(n_step=0), "agent.n_step"), (dict(n_step=2.5), "agent.n_step"),
-                         (dict(n_step=200), "agent.n_step"), (dict(obs_norm=1), "agent.obs_norm")):
+                         (dict(n_step=200), "agent.n_step")):
         cfg = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, **agent))
         with pytest.raises(ConfigError, match=field):
             validate(cfg)
 
 
-def test_statistics_and_the_policy_that_carries_them():
-    rng = np.random.default_rng(1)
-    seen = rng.normal(3.0, [0.01, 1.0, 50.0], size=(64, 3)).astype(np.float32)
-    stats = obs_norm.init(3)
-    for part in np.split(seen, [5, 6, 40]):  # uneven batches, and a masked row each time
-        stats = obs_norm.update(stats, np.concatenate([part, np.full((1, 3), 1e9)]),
-                                np.append(np.ones(len(part), bool), False))
-    assert int(stats.count) == 64
-    np.testing.assert_allclose(stats.mean, seen.mean(0), rtol=1e-5)
-    np.testing.assert_allclose(obs_norm.variance(stats), seen.var(0), rtol=1e-4)
-    actor = nw.init_actor(jax.random.PRNGKey(0), 3, 2, 8)
-    s = jnp.asarray(seen[:10])
-    policy = obs_norm.attach(actor, stats)
-    np.testing.assert_array_equal(L.deterministic_action(policy, s),
-                                  L.deterministic_action(actor, obs_norm.normalize(stats, s)))
-    np.testing.assert_array_equal(nw.actor_features(policy, s),
-                                  nw.actor_features(actor, obs_norm.normalize(stats, s)))
-    assert obs_norm.attach(actor, None) is actor
-    empty = obs_norm.init(3)  # before any observation: the identity up to ε
-    np.testing.assert_allclose(obs_norm.normalize(empty, s), s, rtol=1e-7)
-
-
 @pytest.fixture(scope="module")
 def trained(env):
-    """The tiny learner with n = 3 and obs_norm on, 30 iterations on the arm (updates from
-    iteration 10), with every observation the environments produced. One compile of the
-    whole iteration, minutes on 2 shared cores: its tests are marked slow."""
-    cfg = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, n_step=3,
-                                                               obs_norm=True))
+    """The tiny learner with n = 3, 30 iterations on the arm (updates from iteration 10). One
+    compile of the whole iteration, minutes on 2 shared cores: its tests are marked slow."""
+    cfg = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, n_step=3))
     state = init_state(cfg, env, jax.random.PRNGKey(0))
     step = jax.jit(lambda s: iteration(cfg, env, s))
-    seen, metrics = [], []
+    metrics = []
     for _ in range(30):
-        seen.append(np.asarray(observe_batch(env, state.env_state)))
         state, m = step(state)
         metrics.append(m)
-    return cfg, state, np.concatenate(seen), metrics
+    return state, metrics
 
 
 @pytest.mark.slow
-def test_nstep_obs_norm_train_step_is_finite_and_counts_the_observations(trained):
-    cfg, state, seen, metrics = trained
+def test_nstep_train_step_is_finite_and_stores_whole_windows(trained):
+    state, metrics = trained
     # 2 transitions an iteration from the third on: 16 stored after iteration 10
     assert [float(m["learning"]) for m in metrics] == [0.0] * 9 + [1.0] * 21
     for m in metrics:
@@ -178,29 +147,3 @@ def test_nstep_obs_norm_train_step_is_finite_and_counts_the_observations(trained
     n = int(state.buffer.size)
     assert n == int(state.inserted) == 30 * 2 - 2 * 2
     np.testing.assert_allclose(state.buffer.discount[:n], 0.99**3, rtol=1e-6)
-    # the statistics are those of every observation the environments produced
-    stats = state.agent.obs_stats
-    assert int(stats.count) == seen.shape[0] == 60
-    np.testing.assert_allclose(stats.mean, seen.astype(np.float64).mean(0), rtol=1e-5,
-                               atol=1e-6)
-    np.testing.assert_allclose(obs_norm.variance(stats), seen.astype(np.float64).var(0),
-                               rtol=1e-3, atol=1e-9)
-
-
-@pytest.mark.slow
-def test_saved_policy_with_obs_norm_acts_as_in_training(trained, tmp_path):
-    from bgcb_jax.eval import abstract_policy
-    from bgcb_jax.training import checkpoint
-
-    cfg, state, seen, _ = trained
-    mngr = checkpoint.manager(tmp_path)
-    checkpoint.save(mngr, 1, state, cfg)
-    checkpoint.close(mngr)
-    params, meta, skipped = checkpoint.load_policy(tmp_path, abstract_policy)
-    assert not skipped and meta["config"]["agent"]["obs_norm"] is True
-    s = jnp.asarray(seen)
-    trained_actions = L.deterministic_action(state.agent.actor_ema_params,
-                                             obs_norm.normalize(state.agent.obs_stats, s))
-    np.testing.assert_array_equal(L.deterministic_action(params, s), trained_actions)
-    raw = L.deterministic_action(state.agent.actor_ema_params, s)
-    assert np.max(np.abs(raw - trained_actions)) > 1e-2  # the statistics matter here
