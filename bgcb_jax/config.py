@@ -109,19 +109,6 @@ class EnvConfig:
     """Departure from the paper: multiply the reward by this before it is stored (1 = paper)."""
     solver_iterations: int = 1
     """Constraint-solver iterations; only joint limits constrain the arm, so 1 suffices."""
-    action_repeat: int = 1
-    """Departure from the paper: the policy acts every k 1 ms physics steps and its command is
-    held in between; one environment step is k physics steps and its reward the sum of the k
-    steps' rewards. `episode_steps` still counts physics steps (a multiple of k), and so does
-    `TrainConfig.total_env_steps` (design.md §13). 1 = a decision every 1 ms, the paper."""
-    failure_sampling: float = hparam(0.0)
-    """Departure from the paper: the probability that a training episode's (start, target)
-    pair is drawn from the agent's memory of the last `failure_memory` failed pairs (final
-    error above `threshold`) instead of uniformly, when that memory holds any (design.md §14).
-    Evaluation pairs are not affected. 0 = always uniform, the paper."""
-    failure_memory: int = 64
-    """Capacity of the failed-pair memory that `failure_sampling` draws from (a ring: the
-    newest failures replace the oldest)."""
     obs_activations: bool = False
     """Departure from the paper: append the muscles' activations (MuJoCo's ``act``, one per
     muscle, in [0, 1]) to s_t. They are state of the arm's dynamics that s_t otherwise lacks
@@ -268,8 +255,8 @@ class TrainConfig:
 
     @property
     def env_steps_per_iter(self) -> int:
-        """Physics steps one learner iteration makes: N environments × ``env.action_repeat``."""
-        return self.num_envs * self.env.action_repeat
+        """Physics steps one learner iteration makes: one for each of the N environments."""
+        return self.num_envs
 
     @property
     def num_iterations(self) -> int:
@@ -390,6 +377,7 @@ _ANY = object()
 """In :data:`REMOVED`: a field that only configured a removed option, dropped whatever it holds."""
 
 REMOVED: dict[str, dict[str, Any]] = {
+    "env": {"action_repeat": 1, "failure_sampling": 0.0, "failure_memory": _ANY},
     "agent": {"critic_atoms": 0, "critic_v_min": _ANY, "critic_v_max": _ANY, "obs_norm": False},
 }
 """Options that were measured, not kept and then removed (docs/results.md, "Tried, measured,
@@ -480,18 +468,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(cfg.updates_per_iter >= 1, "updates_per_iter", cfg.updates_per_iter,
              "an integer ≥ 1")
     _require(cfg.learning_starts >= 0, "learning_starts", cfg.learning_starts, "≥ 0")
-    _require(isinstance(e.action_repeat, int) and e.action_repeat >= 1, "env.action_repeat",
-             e.action_repeat, "an integer ≥ 1 (1 = off)")
-    _require(e.episode_steps % e.action_repeat == 0, "env.action_repeat", e.action_repeat,
-             f"a divisor of env.episode_steps = {e.episode_steps} (each episode is a whole "
-             "number of decisions)")
-    _require(0 <= e.failure_sampling <= 1, "env.failure_sampling", e.failure_sampling,
-             "0 ≤ failure_sampling ≤ 1 (0 = off)")
-    _require(isinstance(e.failure_memory, int) and e.failure_memory >= 1, "env.failure_memory",
-             e.failure_memory, "an integer ≥ 1")
     _require(cfg.total_env_steps >= cfg.env_steps_per_iter, "total_env_steps",
-             cfg.total_env_steps, f"at least num_envs × env.action_repeat = "
-             f"{cfg.env_steps_per_iter}")
+             cfg.total_env_steps, f"at least num_envs = {cfg.env_steps_per_iter}")
     _require(cfg.iters_per_chunk >= 1, "iters_per_chunk", cfg.iters_per_chunk, "≥ 1")
     _require(cfg.checkpoint_every >= 1, "checkpoint_every", cfg.checkpoint_every, "≥ 1")
     _require(cfg.keep_checkpoints >= 1, "keep_checkpoints", cfg.keep_checkpoints, "≥ 1")

@@ -30,7 +30,7 @@ def _with(env, **kw):
 def _episode(env, action):
     """One whole episode under a constant command: the stacked transitions."""
     s = reset_to(env, START, TARGET, jax.random.PRNGKey(0))
-    steps = env.cfg.episode_steps // env.cfg.action_repeat
+    steps = env.cfg.episode_steps
     one = jax.jit(lambda s: step(env, s, action))
     out = []
     for _ in range(steps):

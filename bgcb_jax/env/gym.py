@@ -4,8 +4,7 @@ Same asset, observation, reward, reset and time limit as the batched MJX task in
 :mod:`bgcb_jax.env.task` (tested equal within float32 tolerance in ``tests/test_gym_env.py``):
 
 - Model: ``load_arm(cfg).mj_model`` (so ``cfg.solver_iterations`` applies), one ``mj_step``
-  (1 ms) per ``step``, or ``cfg.action_repeat`` of them with the command held and their
-  rewards summed. ``cfg.failure_sampling`` is the learner's and plays no part here.
+  (1 ms) per ``step``.
 - Action a ∈ [−1, 1]^9, muscle control u = clip((a + 1)/2, 0, 1).
 - Observation (11 numbers, float32): q, q̇, x*, x, x* − x, ‖u_{t−1}‖²; scaled as in the MJX
   env when ``cfg.obs_scaling`` is on. x is the planar kinematics of the new q (after
@@ -115,12 +114,9 @@ class ArmReachEnv(gymnasium.Env):
         a = np.asarray(action, np.float64)
         u = np.clip((a + 1.0) * 0.5, 0.0, 1.0)
         self.data.ctrl[:] = u
-        r = 0.0
-        for _ in range(self.cfg.action_repeat):  # the command held, rewards summed
-            mujoco.mj_step(self.model, self.data)
-            r_i, dist = self._reward(u)
-            r += r_i
-        self.t += self.cfg.action_repeat
+        mujoco.mj_step(self.model, self.data)
+        r, dist = self._reward(u)
+        self.t += 1
         obs = self._observe()
         finite = (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))
                   and np.all(np.isfinite(self.data.act)) and np.all(np.isfinite(obs))

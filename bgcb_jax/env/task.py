@@ -14,9 +14,6 @@ Decisions where the paper is silent:
   both resolved to numbers (computed from the arm's reach where they are None).
 - A reset costs no physics call: q from inverse kinematics, q̇ = 0, activation and control 0;
   the next step's forward pass recomputes everything else from those.
-- With ``cfg.action_repeat`` = k > 1 one step is k physics steps under the same command and
-  rewards the sum of their rewards (design.md §13); ``t`` and ``episode_steps`` stay in 1 ms
-  physics steps.
 """
 
 from __future__ import annotations
@@ -209,26 +206,9 @@ def _finite(data) -> jnp.ndarray:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
-def _held(env: Env, data, target, u, bonus, graded_bonus):
-    """``cfg.action_repeat`` physics steps with the command u held: (data after the last,
-    the sum of their rewards, every one finite)."""
-
-    def one(carry, _):
-        d, r_sum, ok = carry
-        d = mjx.step(env.arm.mjx_model, d)
-        r = reward(env, d, target, u, bonus, graded_bonus)
-        return (d, r_sum + r, ok & _finite(d)), None
-
-    init = (data.replace(ctrl=u), jnp.zeros((), jnp.float32), jnp.ones((), bool))
-    (new_data, r, ok), _ = jax.lax.scan(one, init, None, env.cfg.action_repeat)
-    return new_data, r, ok
-
-
 def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
          reward_scale=None, graded_bonus=None) -> tuple[EnvState, Transition]:
-    """Apply a ∈ [−1, 1]^|A| as u = (a + 1)/2 for one 1 ms physics step, or, with
-    ``cfg.action_repeat`` = k > 1, for k physics steps with u held; the reward is then the sum
-    of the k steps' rewards and ``t`` advances by k (design.md §13).
+    """Apply a ∈ [−1, 1]^|A| as u = (a + 1)/2 for one 1 ms physics step.
 
     ``bonus``, ``reward_scale`` and ``graded_bonus`` override the config's (per-agent values
     in a sweep); the episode return accumulates the unscaled reward. With
@@ -240,13 +220,10 @@ def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
     """
     obs = observe(env, state.data, state.target, state.t)
     u = jnp.clip((action + 1.0) * 0.5, 0.0, 1.0)
-    t = state.t + env.cfg.action_repeat
-    if env.cfg.action_repeat == 1:
-        new_data = mjx.step(env.arm.mjx_model, state.data.replace(ctrl=u))
-        valid = _finite(new_data)
-        r = reward(env, new_data, state.target, u, bonus, graded_bonus)
-    else:
-        new_data, r, valid = _held(env, state.data, state.target, u, bonus, graded_bonus)
+    t = state.t + 1
+    new_data = mjx.step(env.arm.mjx_model, state.data.replace(ctrl=u))
+    valid = _finite(new_data)
+    r = reward(env, new_data, state.target, u, bonus, graded_bonus)
     next_obs = observe(env, new_data, state.target, t)
     valid = (valid & jnp.all(jnp.isfinite(obs)) & jnp.all(jnp.isfinite(next_obs))
              & jnp.isfinite(r) & jnp.all(jnp.isfinite(action)))

@@ -2,14 +2,11 @@
 
 Only the actor runs, a = tanh(χ_φ(s)). The error is the wrist-to-target distance at the end of
 the 500 ms episode. Pairs come from a fixed evaluation seed, independent of the training seed,
-so every checkpoint of every run is scored on the same pairs. With ``env.action_repeat`` = k
-(read, like every task field, from the run's config) the policy acts every k ms and its command,
-noise burst included, is held in between, as in training.
+so every checkpoint of every run is scored on the same pairs.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from typing import Literal, NamedTuple, get_args
 
@@ -167,14 +164,9 @@ def evaluate_policy(
     noise_reading = _code(noise_reading, NOISE_READINGS, "reading")
     noise_window = _code(noise_window, BURST_WINDOWS, "window")
     steps = env.cfg.episode_steps
-    k = env.cfg.action_repeat
     n = starts.shape[0]
     if noise_key is None:
         noise_key = jax.random.PRNGKey(0)
-    # Stepped 1 ms at a time so every millisecond is recorded; with k > 1 the command is chosen
-    # at t = 0, k, 2k, … and held, which is what one k-step environment step does (tested).
-    env_ms = env if k == 1 else dataclasses.replace(
-        env, cfg=dataclasses.replace(env.cfg, action_repeat=1))
 
     def one(start, target, key):
         state = reset_to(env, start, target, jax.random.PRNGKey(0))
@@ -182,21 +174,15 @@ def evaluate_policy(
                                   noise_window)
         x0 = wrist(env, state.data)
 
-        def body(carry, inp):  # the policy acts at t = 0, k, 2k, …; its command is held
-            s, ret, held_pi, held = carry
-            e, t = inp
-            choose = t % k == 0
-            a_pi = jnp.where(choose, policy(observe(env, s.data, s.target, s.t)), held_pi)
-            a = jnp.where(choose, noisy_command(a_pi, e), held)
-            s2, tr = step(env_ms, s, a)
+        def body(carry, e):
+            s, ret = carry
+            a_pi = policy(observe(env, s.data, s.target, s.t))
+            a = noisy_command(a_pi, e)
+            s2, tr = step(env, s, a)
             states = (s.data.qpos, s.data.act, a_pi, a) if record_states else ()
-            return (s2, ret + tr.reward, a_pi, a), (tr.final_distance, tr.wrist, states)
+            return (s2, ret + tr.reward), (tr.final_distance, tr.wrist, states)
 
-        # the burst flag of a millisecond: whether its held command carries noise
-        on = on[(jnp.arange(steps) // k) * k]
-        zero = jnp.zeros(env.action_dim)
-        (_, ret, _, _), (dist, path, states) = jax.lax.scan(
-            body, (state, jnp.zeros(()), zero, zero), (noise, jnp.arange(steps)))
+        (_, ret), (dist, path, states) = jax.lax.scan(body, (state, jnp.zeros(())), noise)
         if record_states:  # a zero-σ burst is no burst
             states = (*states, on & (jnp.asarray(noise_sigma) > 0))
         return dist[-1], ret, jnp.concatenate([x0[None], path]), states

@@ -27,7 +27,6 @@ from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.agent.losses import draw_noise, sample_action
 from bgcb_jax.config import TrainConfig
 from bgcb_jax.env import Env, make_env, observe_batch, reset_batch, step_batch
-from bgcb_jax.training import curriculum
 from bgcb_jax.training import sharding as sharding_lib
 from bgcb_jax.training.evaluation import burst_window, eval_pairs, evaluate
 from bgcb_jax.training.state import TrainState
@@ -40,14 +39,12 @@ def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
     The N environments start at staggered times within their first episode (environment i
     at step ⌊i·T/N⌋), so episodes end spread over the iterations instead of all at once: in
     lockstep, every minibatch of DAER's recent set would come from one phase of the episode.
-    With ``env.action_repeat`` = k the start steps are multiples of k.
     """
     hp = HParams.from_config(cfg.agent, cfg.env) if hp is None else hp
     key, k_agent, k_env = jax.random.split(key, 3)
     i32 = lambda: jnp.zeros((), jnp.int32)  # noqa: E731
     env_state = reset_batch(env, k_env, cfg.num_envs)
-    k = env.cfg.action_repeat
-    t0 = (jnp.arange(cfg.num_envs) * (env.cfg.episode_steps // k)) // cfg.num_envs * k
+    t0 = (jnp.arange(cfg.num_envs) * env.cfg.episode_steps) // cfg.num_envs
     agent = agent_lib.init_agent(k_agent, cfg.agent, env.obs_dim, env.action_dim)
     burst_start, burst_len = _bursts(env, jax.random.fold_in(k_env, 1), cfg.num_envs)
     n = cfg.agent.n_step
@@ -64,7 +61,6 @@ def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
         episodes=i32(),
         burst_start=burst_start,
         burst_len=burst_len,
-        failures=curriculum.init(env.cfg.failure_memory),
         nstep=nstep.init(n, cfg.num_envs, env.obs_dim, env.action_dim) if n > 1 else None,
     )
 
@@ -181,12 +177,6 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
         lambda: (state.agent, _update_metrics_template(cfg, state, buf)),
     )
     done = tr.done & tr.valid
-    # Failure-weighted pairs (design.md §14): remember this step's failed episodes, then move
-    # resets to remembered pairs with probability hp.failure_sampling (at 0: none moves).
-    failures = curriculum.record(state.failures, state.env_state.start, state.env_state.target,
-                                 done & (tr.final_distance > env.cfg.threshold))
-    env_state = curriculum.resample(env, env_state, failures, tr.done, hp.failure_sampling,
-                                    jax.random.fold_in(k_act, 3))
     new_start, new_len = _bursts(env, jax.random.fold_in(k_act, 2), cfg.num_envs)
     n_done = jnp.sum(done)
     n_diverged = jnp.sum(~tr.valid).astype(jnp.int32)
@@ -211,7 +201,6 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
         episodes=state.episodes + n_done.astype(jnp.int32),
         burst_start=jnp.where(tr.done, new_start, state.burst_start),
         burst_len=jnp.where(tr.done, new_len, state.burst_len),
-        failures=failures,
         nstep=queue,
     )
     if mesh is not None:

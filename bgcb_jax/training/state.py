@@ -10,7 +10,6 @@ from bgcb_jax.agent.nstep import NStepQueue
 from bgcb_jax.agent.replay import ReplayBuffer
 from bgcb_jax.agent.update import AgentState
 from bgcb_jax.env import EnvState
-from bgcb_jax.training.curriculum import FailureMemory
 
 
 @struct.dataclass
@@ -30,5 +29,4 @@ class TrainState:
     episodes: jnp.ndarray  # int32 episodes finished
     burst_start: jnp.ndarray  # int32 [N] step of this episode's training noise burst
     burst_len: jnp.ndarray  # int32 [N] its length (used when agent.burst_sigma > 0)
-    failures: FailureMemory  # recently failed training pairs (drawn when env.failure_sampling > 0)
     nstep: NStepQueue | None = None  # open n-step windows (agent.n_step > 1), else None

@@ -108,7 +108,7 @@ class BenchTrainArgs:
 def learner_config(base: config_lib.TrainConfig, n: int) -> config_lib.TrainConfig:
     """``base`` with N = n environments and a budget of at least one chunk."""
     cfg = dataclasses.replace(base, num_envs=n, total_env_steps=max(
-        n * base.env.action_repeat * base.iters_per_chunk, base.total_env_steps))
+        n * base.iters_per_chunk, base.total_env_steps))
     return config_lib.validate(cfg)
 
 

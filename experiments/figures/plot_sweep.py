@@ -62,8 +62,7 @@ class PlotSweepArgs:
 def _x_per_chunk(info: dict, x: str) -> int:
     """Environment steps or updates (every iteration's n_g, learning starts ignored) per
     agent and chunk."""
-    repeat = info.get("config", {}).get("env", {}).get("action_repeat", 1)
-    steps = info["iters_per_chunk"] * info["num_envs"] * repeat
+    steps = info["iters_per_chunk"] * info["num_envs"]
     return steps if x == "env_steps" else info["iters_per_chunk"] * info["updates_per_iter"]
 
 
