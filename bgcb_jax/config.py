@@ -113,13 +113,6 @@ class EnvConfig:
     """Departure from the paper: append the muscles' activations (MuJoCo's ``act``, one per
     muscle, in [0, 1]) to s_t. They are state of the arm's dynamics that s_t otherwise lacks
     (design.md §17). Off = the paper's 11 numbers; on in the `cpu` and `gpu` presets."""
-    obs_time: bool = False
-    """Departure from the paper: append the time left in the episode, 1 − t/T (1 at the start,
-    0 at the deadline), to s_t (design.md §17)."""
-    deadline_terminal: bool = False
-    """Departure from the paper: the step that reaches the 500 ms deadline is stored as a
-    terminal transition (no bootstrap past it) instead of a truncation. Needs `obs_time`, so
-    that the state shows how close the end is (design.md §17). Off = truncation, the paper."""
     graded_bonus: float = hparam(0.0)
     """Departure from the paper: extra reward per step inside the threshold δ, graded from
     this value at the target down to 0 at δ: graded_bonus·(1 − ‖x* − x‖/δ), so a wrist nearer
@@ -377,7 +370,8 @@ _ANY = object()
 """In :data:`REMOVED`: a field that only configured a removed option, dropped whatever it holds."""
 
 REMOVED: dict[str, dict[str, Any]] = {
-    "env": {"action_repeat": 1, "failure_sampling": 0.0, "failure_memory": _ANY},
+    "env": {"action_repeat": 1, "failure_sampling": 0.0, "failure_memory": _ANY,
+            "obs_time": False, "deadline_terminal": False},
     "agent": {"critic_atoms": 0, "critic_v_min": _ANY, "critic_v_max": _ANY, "obs_norm": False},
 }
 """Options that were measured, not kept and then removed (docs/results.md, "Tried, measured,
@@ -476,10 +470,6 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(cfg.eval_pairs >= 0, "eval_pairs", cfg.eval_pairs, "≥ 0")
     _require(cfg.select_pairs >= 0, "select_pairs", cfg.select_pairs, "≥ 0")
     _require(e.episode_steps >= 1, "env.episode_steps", e.episode_steps, "≥ 1")
-    _require(e.obs_time or not e.deadline_terminal, "env.deadline_terminal",
-             e.deadline_terminal, "False unless env.obs_time is True (a terminal deadline "
-             "the state does not show makes the values depend on a time the learner cannot "
-             "see)")
     _require(e.graded_bonus >= 0, "env.graded_bonus", e.graded_bonus, "a number ≥ 0")
     _require(e.radius is None or (isinstance(e.radius, (int, float)) and e.radius > 0),
              "env.radius", e.radius, "a number > 0, or None (computed from the arm's reach)")

@@ -58,10 +58,10 @@ def test_options_are_the_train_commands_over_the_preset():
 def test_config_diff_names_what_differs_from_the_preset():
     cfg = preset("cpu")
     changed = dataclasses.replace(cfg, num_envs=4, env=dataclasses.replace(cfg.env,
-                                                                          obs_time=True))
+                                                                          solver_iterations=2))
     assert sweep.config_diff(config_lib.to_dict(cfg)) == {}
     assert sweep.config_diff(config_lib.to_dict(changed)) == {"num_envs": 4,
-                                                              "env.obs_time": True}
+                                                              "env.solver_iterations": 2}
 
 
 def test_batched_hparams_variant_major_with_config_defaults():

@@ -1,6 +1,5 @@
 """The task-side switches of design.md §17 on the real arm, each neutral when off: the muscles'
-activations and the time left in s_t (env.obs_activations, env.obs_time), a terminal deadline
-(env.deadline_terminal) and a bonus graded inside δ (env.graded_bonus)."""
+activations in s_t (env.obs_activations) and a bonus graded inside δ (env.graded_bonus)."""
 
 import dataclasses
 import subprocess
@@ -19,7 +18,7 @@ from bgcb_jax.env.task import OBS_DIM, reward_terms
 from bgcb_jax.training.learner import init_state, make_chunk
 
 START, TARGET = jnp.asarray([0.15, 0.45]), jnp.asarray([0.20, 0.50])
-ALL_ON = {"obs_activations": True, "obs_time": True, "deadline_terminal": True}
+ALL_ON = {"obs_activations": True}
 
 
 def _with(env, **kw):
@@ -27,69 +26,36 @@ def _with(env, **kw):
     return dataclasses.replace(env, cfg=dataclasses.replace(env.cfg, **kw))
 
 
-def _episode(env, action):
-    """One whole episode under a constant command: the stacked transitions."""
-    s = reset_to(env, START, TARGET, jax.random.PRNGKey(0))
-    steps = env.cfg.episode_steps
-    one = jax.jit(lambda s: step(env, s, action))
-    out = []
-    for _ in range(steps):
-        s, tr = one(s)
-        out.append(tr)
-    return jax.tree.map(lambda *x: np.stack(x), *out)
-
-
-def test_switches_default_off_and_deadline_needs_the_time():
+def test_switches_default_off_and_the_presets_that_take_them():
     e = EnvConfig()
-    assert not (e.obs_activations or e.obs_time or e.deadline_terminal) and e.graded_bonus == 0
+    assert not e.obs_activations and e.graded_bonus == 0
     paper = config_lib.preset("paper").env
-    assert paper == dataclasses.replace(paper, obs_activations=False, obs_time=False,
-                                        deadline_terminal=False, graded_bonus=0.0)
-    for name in ("cpu", "gpu"):  # the two the presets adopted; the other two stay off
+    assert paper == dataclasses.replace(paper, obs_activations=False, graded_bonus=0.0)
+    for name in ("cpu", "gpu"):
         env = config_lib.preset(name).env
         assert env.obs_activations and env.graded_bonus == 10.0
-        assert not (env.obs_time or env.deadline_terminal)
-    bad = dataclasses.replace(TINY, env=EnvConfig(deadline_terminal=True))
-    with pytest.raises(ConfigError, match="env.deadline_terminal"):
-        config_lib.validate(bad)
     with pytest.raises(ConfigError, match="env.graded_bonus"):
         config_lib.validate(dataclasses.replace(TINY, env=EnvConfig(graded_bonus=-1.0)))
     config_lib.validate(dataclasses.replace(TINY, env=EnvConfig(**ALL_ON)))
 
 
 def test_bad_switch_exits_2_before_compiling():
-    p = subprocess.run([sys.executable, "-m", "bgcb_jax.train", "--env.deadline-terminal",
+    p = subprocess.run([sys.executable, "-m", "bgcb_jax.train", "--env.graded-bonus", "-1",
                         "--run-dir", "/tmp/never-written"], capture_output=True, text=True)
-    assert p.returncode == 2 and "env.deadline_terminal" in p.stderr
+    assert p.returncode == 2 and "env.graded_bonus" in p.stderr
 
 
-def test_observation_gains_activations_and_time_left(env):
-    on = _with(env, obs_activations=True, obs_time=True)
-    assert env.obs_dim == OBS_DIM and on.obs_dim == OBS_DIM + 9 + 1
+def test_observation_gains_the_activations(env):
+    on = _with(env, obs_activations=True)
+    assert env.obs_dim == OBS_DIM and on.obs_dim == OBS_DIM + 9
     s = reset_to(on, START, TARGET, jax.random.PRNGKey(0))
     s1, tr = jax.jit(lambda s: step(on, s, jnp.full(9, 0.6)))(s)
     base_obs = observe(env, s.data, s.target)
     np.testing.assert_allclose(tr.obs[:OBS_DIM], base_obs, atol=1e-6)  # the paper's part
-    np.testing.assert_array_equal(tr.obs[OBS_DIM:OBS_DIM + 9], 0.0)  # activations start at 0
-    assert tr.obs[-1] == 1.0  # the whole episode ahead
-    # after one 1 ms step under a command of 0.8 the activations have risen, and 1 ms is gone
-    np.testing.assert_array_equal(tr.next_obs[OBS_DIM:OBS_DIM + 9], s1.data.act)
+    np.testing.assert_array_equal(tr.obs[OBS_DIM:], 0.0)  # activations start at 0
+    # after one 1 ms step under a command of 0.8 the activations have risen
+    np.testing.assert_array_equal(tr.next_obs[OBS_DIM:], s1.data.act)
     assert (s1.data.act > 0).all()
-    np.testing.assert_allclose(tr.next_obs[-1], 1.0 - 1.0 / env.cfg.episode_steps, rtol=1e-6)
-    with pytest.raises(ValueError, match="obs_time"):
-        observe(on, s.data, s.target)
-
-
-def test_deadline_is_terminal_only_when_switched_on(env):
-    short = _with(env, episode_steps=20)
-    a = jnp.zeros(9)
-    off = _episode(short, a)
-    on = _episode(_with(short, obs_time=True, deadline_terminal=True), a)
-    assert not off.terminal.any() and off.done[-1]
-    assert on.terminal[-1] and not on.terminal[:-1].any()
-    np.testing.assert_array_equal(on.done, off.done)
-    np.testing.assert_array_equal(on.reward, off.reward)
-    np.testing.assert_allclose(on.next_obs[:, -1], 1.0 - np.arange(1, 21) / 20, atol=1e-6)
 
 
 def test_graded_bonus_pays_for_margin_inside_the_threshold():
@@ -113,10 +79,10 @@ def test_gym_env_sees_the_same_switched_observation(env):
     cfg = dataclasses.replace(env.cfg, episode_steps=4, **ALL_ON)
     g = gymnasium.make(arm_gym.ENV_ID, cfg=cfg).unwrapped
     obs, _ = g.reset(seed=0, options={"start": np.asarray(START), "target": np.asarray(TARGET)})
-    assert obs.shape == (OBS_DIM + 10,) == g.observation_space.shape
-    assert obs[-1] == 1.0
+    assert obs.shape == (OBS_DIM + 9,) == g.observation_space.shape
+    np.testing.assert_array_equal(obs[OBS_DIM:], 0.0)
     ends = [g.step(np.zeros(9, np.float32))[2:4] for _ in range(4)]
-    assert ends == [(False, False)] * 3 + [(True, False)]
+    assert ends == [(False, False)] * 3 + [(False, True)]  # the deadline truncates
 
 
 def test_learner_trains_with_every_switch_on(env):
@@ -125,8 +91,8 @@ def test_learner_trains_with_every_switch_on(env):
     tenv = make_env(cfg.env)
     state = init_state(cfg, tenv, jax.random.PRNGKey(0))
     state, m = jax.jit(make_chunk(cfg, tenv, with_eval=False))(state)
-    assert state.buffer.obs.shape[-1] == OBS_DIM + 10
+    assert state.buffer.obs.shape[-1] == OBS_DIM + 9
     n = int(state.buffer.size)
-    # one terminal transition per finished episode of 10 steps
-    assert int(state.buffer.terminal[:n].sum()) == int(state.episodes) > 0
+    # episodes of 10 steps end by truncation: no terminal transition
+    assert int(state.episodes) > 0 and not state.buffer.terminal[:n].any()
     assert all(np.isfinite(float(v)) for v in jax.tree.leaves(m))

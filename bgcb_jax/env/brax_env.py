@@ -68,7 +68,7 @@ class BraxArmReach(BraxEnv):
         return "mjx"
 
     def _state(self, s: EnvState, reward, done, metrics) -> State:
-        return State(pipeline_state=s, obs=task.observe(self.task, s.data, s.target, s.t),
+        return State(pipeline_state=s, obs=task.observe(self.task, s.data, s.target),
                      reward=reward, done=done, metrics=metrics)
 
     def _zero_metrics(self) -> dict:
@@ -97,7 +97,7 @@ class BraxArmReach(BraxEnv):
             "diverged": (~tr.valid).astype(jnp.float32),
         }
         state.metrics.update(metrics)  # other keys (and info) are the wrappers'
-        return state.replace(pipeline_state=s, obs=task.observe(self.task, s.data, s.target, s.t),
+        return state.replace(pipeline_state=s, obs=task.observe(self.task, s.data, s.target),
                              reward=tr.reward, done=(~tr.valid).astype(jnp.float32))
 
 

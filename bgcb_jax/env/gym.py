@@ -80,7 +80,7 @@ class ArmReachEnv(gymnasium.Env):
         x = forward_kinematics(self.geometry, q, np)
         energy = np.array([np.sum(self.data.ctrl**2)])
         return observation(self.cfg, q, qd, x, self.target, energy, np,
-                           act=self.data.act.copy(), t=self.t)
+                           act=self.data.act.copy())
 
     def _reward(self, u: np.ndarray) -> tuple[float, float]:
         q, qd = self._q()
@@ -126,10 +126,8 @@ class ArmReachEnv(gymnasium.Env):
             # The info of any step, with no distance known (a failure) and no wrist.
             info = self._info(float("inf"), diverged=True) | {"wrist": np.zeros(2)}
             return obs, 0.0, False, True, info
-        deadline = self.t >= self.cfg.episode_steps
-        # with env.deadline_terminal the deadline is the task's end, not a truncation
-        terminated = deadline and self.cfg.deadline_terminal
-        return obs, float(r), terminated, deadline and not terminated, self._info(dist)
+        deadline = self.t >= self.cfg.episode_steps  # a truncation: the task has no terminal
+        return obs, float(r), False, deadline, self._info(dist)
 
 
 if ENV_ID not in gymnasium.registry:

@@ -40,9 +40,8 @@ OBS_DIM = 11
 
 def obs_dim(cfg: EnvConfig, num_act: int) -> int:
     """Size of s_t under ``cfg``: the paper's 11 numbers, then the arm's ``num_act``
-    activation states (MuJoCo's ``na``, one per muscle; ``obs_activations``) and the time
-    left (``obs_time``)."""
-    return OBS_DIM + (num_act if cfg.obs_activations else 0) + (1 if cfg.obs_time else 0)
+    activation states (MuJoCo's ``na``, one per muscle; ``obs_activations``)."""
+    return OBS_DIM + (num_act if cfg.obs_activations else 0)
 
 
 @struct.dataclass
@@ -65,7 +64,7 @@ class Transition:
     action: jnp.ndarray
     reward: jnp.ndarray
     next_obs: jnp.ndarray
-    terminal: jnp.ndarray  # True only at the deadline with ``deadline_terminal``, else False
+    terminal: jnp.ndarray  # always False: the time limit is a truncation (design.md §2)
     valid: jnp.ndarray  # False when the physics diverged; never stored or learned from
     done: jnp.ndarray  # episode ended at this step (time limit or divergence)
     final_distance: jnp.ndarray  # ‖x* − x‖ at this step (the final error when done)
@@ -115,11 +114,10 @@ def _qdot(env: Env, data):
     return data.qvel[jnp.asarray(env.arm.dof_adr)]
 
 
-def observation(cfg: EnvConfig, q, qd, x, target, energy, xp=jnp, act=None, t=None):
+def observation(cfg: EnvConfig, q, qd, x, target, energy, xp=jnp, act=None):
     """s_t from its pieces: q, q̇, x*, x, x* − x, ‖u_{t−1}‖² (11 numbers), optionally scaled
-    (config switch), then the activations ``act`` (``obs_activations``) and the time left
-    1 − t/T (``obs_time``, t the step within the episode). ``xp`` is the array module
-    (``numpy`` for the Gymnasium env)."""
+    (config switch), then the activations ``act`` (``obs_activations``). ``xp`` is the array
+    module (``numpy`` for the Gymnasium env)."""
     if cfg.obs_scaling:
         c = xp.asarray(cfg.center, target.dtype)
         r = cfg.radius
@@ -128,8 +126,6 @@ def observation(cfg: EnvConfig, q, qd, x, target, energy, xp=jnp, act=None, t=No
         parts = [q, qd, target, x, target - x, energy]
     if cfg.obs_activations:
         parts.append(act)
-    if cfg.obs_time:
-        parts.append(xp.reshape(1.0 - xp.asarray(t, q.dtype) / cfg.episode_steps, (1,)))
     return xp.concatenate(parts).astype(xp.float32)
 
 
@@ -151,15 +147,11 @@ def reward_terms(cfg: EnvConfig, dist, speed, u, bonus=None, xp=jnp, graded_bonu
     return r + xp.where(inside, graded * (1.0 - dist / cfg.threshold), 0.0)
 
 
-def observe(env: Env, data, target: jnp.ndarray, t=None) -> jnp.ndarray:
-    """s_t of one environment (:func:`observation` of its MJX data) at step ``t`` of its
-    episode (needed with ``obs_time`` only)."""
-    if env.cfg.obs_time and t is None:
-        raise ValueError("observe: env.obs_time needs the step t within the episode")
+def observe(env: Env, data, target: jnp.ndarray) -> jnp.ndarray:
+    """s_t of one environment (:func:`observation` of its MJX data)."""
     q, qd = _q(env, data), _qdot(env, data)
     x = forward_kinematics(env.arm.geometry, q)
-    return observation(env.cfg, q, qd, x, target, jnp.sum(data.ctrl**2)[None], act=data.act,
-                       t=t)
+    return observation(env.cfg, q, qd, x, target, jnp.sum(data.ctrl**2)[None], act=data.act)
 
 
 def reward(env: Env, data, target: jnp.ndarray, u: jnp.ndarray, bonus=None,
@@ -211,20 +203,19 @@ def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
     """Apply a ∈ [−1, 1]^|A| as u = (a + 1)/2 for one 1 ms physics step.
 
     ``bonus``, ``reward_scale`` and ``graded_bonus`` override the config's (per-agent values
-    in a sweep); the episode return accumulates the unscaled reward. With
-    ``deadline_terminal`` the step that reaches the deadline is a terminal transition.
+    in a sweep); the episode return accumulates the unscaled reward.
 
     Auto-resets at the time limit and whenever the new physics state is not finite; a
     diverged step is marked ``valid = False`` and its numbers are zeroed so nothing
     non-finite leaves this function.
     """
-    obs = observe(env, state.data, state.target, state.t)
+    obs = observe(env, state.data, state.target)
     u = jnp.clip((action + 1.0) * 0.5, 0.0, 1.0)
     t = state.t + 1
     new_data = mjx.step(env.arm.mjx_model, state.data.replace(ctrl=u))
     valid = _finite(new_data)
     r = reward(env, new_data, state.target, u, bonus, graded_bonus)
-    next_obs = observe(env, new_data, state.target, t)
+    next_obs = observe(env, new_data, state.target)
     valid = (valid & jnp.all(jnp.isfinite(obs)) & jnp.all(jnp.isfinite(next_obs))
              & jnp.isfinite(r) & jnp.all(jnp.isfinite(action)))
     obs = jnp.where(valid, obs, 0.0)
@@ -246,7 +237,7 @@ def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
         action=action,
         reward=r * (env.cfg.reward_scale if reward_scale is None else reward_scale),
         next_obs=next_obs,
-        terminal=(deadline & valid) if env.cfg.deadline_terminal else jnp.zeros((), bool),
+        terminal=jnp.zeros((), bool),
         valid=valid,
         done=done,
         final_distance=dist,
@@ -267,4 +258,4 @@ def step_batch(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
 
 
 def observe_batch(env: Env, state: EnvState) -> jnp.ndarray:
-    return jax.vmap(lambda d, x, t: observe(env, d, x, t))(state.data, state.target, state.t)
+    return jax.vmap(lambda d, x: observe(env, d, x))(state.data, state.target)

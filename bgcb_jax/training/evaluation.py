@@ -176,7 +176,7 @@ def evaluate_policy(
 
         def body(carry, e):
             s, ret = carry
-            a_pi = policy(observe(env, s.data, s.target, s.t))
+            a_pi = policy(observe(env, s.data, s.target))
             a = noisy_command(a_pi, e)
             s2, tr = step(env, s, a)
             states = (s.data.qpos, s.data.act, a_pi, a) if record_states else ()
