@@ -187,24 +187,9 @@ class AgentConfig:
     """Cerebellar correction of the actor's feature layers (eqs 14–18). Off: ablation."""
     critic_layernorm: bool = False
     """Departure from the paper: LayerNorm after each critic hidden layer."""
-    max_grad_norm: float = 0.0
-    """Departure from the paper: clip each gradient to this global norm (0 = off)."""
-    lr_decay_final: float = hparam(1.0)
-    """Departure from the paper: the critic, actor and cerebellum learning rates follow a cosine
-    decay over the training budget's updates down to this fraction of their value (1 = constant,
-    the paper)."""
     actor_ema: float = hparam(0.0)
     """Departure from the paper: Polyak rate r of a copy of the actor, r·copy + (1 − r)·φ after
     every update, which evaluation and published policies use (0 = the actor itself)."""
-    explore_scale_min: float = hparam(1.0)
-    """Departure from the paper: environment i of N draws its actions with the policy's noise ε
-    scaled by s_i, spread evenly over [explore_scale_min, 1] (1 = every environment at the
-    policy's own noise, the paper)."""
-    burst_sigma: float = hparam(0.0)
-    """Departure from the paper: train under the robustness protocol's noise. Each training
-    episode of each environment gets one burst of N(0, σ²) noise on the command, 10–100 steps
-    long at a random time, added before the clip to [−1, 1]; the noisy command is what the
-    replay stores (0 = off, the paper)."""
     n_step: int = 1
     """Departure from the paper: n-step TD targets, ŷ = Σ_{k<n} γ^k r_{t+k} + γ^n(1 − done)
     V(s_{t+n}), the window cut at episode ends (a time limit bootstraps from the state it
@@ -372,7 +357,9 @@ _ANY = object()
 REMOVED: dict[str, dict[str, Any]] = {
     "env": {"action_repeat": 1, "failure_sampling": 0.0, "failure_memory": _ANY,
             "obs_time": False, "deadline_terminal": False},
-    "agent": {"critic_atoms": 0, "critic_v_min": _ANY, "critic_v_max": _ANY, "obs_norm": False},
+    "agent": {"critic_atoms": 0, "critic_v_min": _ANY, "critic_v_max": _ANY, "obs_norm": False,
+              "max_grad_norm": 0.0, "lr_decay_final": 1.0, "explore_scale_min": 1.0,
+              "burst_sigma": 0.0},
 }
 """Options that were measured, not kept and then removed (docs/results.md, "Tried, measured,
 dropped", names the last commit that has each), by section, with the value that turned each
@@ -447,13 +434,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(a.iota >= 1, "agent.iota", a.iota, "a number ≥ 1")
     _require(a.kappa >= 1, "agent.kappa", a.kappa, "an integer ≥ 1")
     _require(a.sampling_ratio >= 1, "agent.sampling_ratio", a.sampling_ratio, "a number ≥ 1")
-    _require(a.max_grad_norm >= 0, "agent.max_grad_norm", a.max_grad_norm, "≥ 0 (0 = off)")
-    _require(0 < a.lr_decay_final <= 1, "agent.lr_decay_final", a.lr_decay_final,
-             "0 < lr_decay_final ≤ 1 (1 = constant)")
     _require(0 <= a.actor_ema < 1, "agent.actor_ema", a.actor_ema, "0 ≤ actor_ema < 1 (0 = off)")
-    _require(a.burst_sigma >= 0, "agent.burst_sigma", a.burst_sigma, "≥ 0 (0 = off)")
-    _require(0 <= a.explore_scale_min <= 1, "agent.explore_scale_min", a.explore_scale_min,
-             "0 ≤ explore_scale_min ≤ 1 (1 = off)")
     _require(isinstance(a.n_step, int) and not isinstance(a.n_step, bool) and a.n_step >= 1,
              "agent.n_step", a.n_step, "an integer ≥ 1 (1 = one-step targets)")
     _require(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "an integer ≥ 1")

@@ -1,8 +1,8 @@
 """One agent update (design.md §4): shapes, jit, the non-finite guard, ablations, learning.
 
-Compilation dominates on a CPU, so the tests share two compiled updates: ``_update`` (full model,
-gradient clipping on but numerically inactive) and a vmapped update of ``NOCB`` (no cerebellum,
-fixed target entropy, no clipping), which covers both the ablation switches and the HParams sweep.
+Compilation dominates on a CPU, so the tests share two compiled updates: ``_update`` (full model)
+and a vmapped update of ``NOCB`` (no cerebellum, fixed target entropy), which covers both the
+ablation switches and the HParams sweep.
 """
 
 import dataclasses
@@ -21,9 +21,8 @@ from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig
 
 OBS, ACT, B = 11, 9, 8
-CFG = AgentConfig(hidden=16, batch_size=B, kappa=50, max_grad_norm=1e4)
-NOCB = dataclasses.replace(CFG, use_cerebellum=False, adaptive_entropy=False, max_grad_norm=0.0,
-                           target_entropy=-4.0)
+CFG = AgentConfig(hidden=16, batch_size=B, kappa=50)
+NOCB = dataclasses.replace(CFG, use_cerebellum=False, adaptive_entropy=False, target_entropy=-4.0)
 HP = HParams.from_config(CFG)
 
 _TRACES = []
@@ -31,13 +30,9 @@ _TRACES = []
 
 @jax.jit
 @chex.assert_max_traces(n=1)
-def _update_scaled(s, b, k, hp, lr_scale):
+def _update(s, b, k, hp):
     _TRACES.append(1)
-    return ag.update(s, b, k, hp, CFG, lr_scale)
-
-
-def _update(s, b, k, hp, lr_scale=1.0):
-    return _update_scaled(s, b, k, hp, jnp.float32(lr_scale))
+    return ag.update(s, b, k, hp, CFG)
 
 
 
@@ -177,15 +172,9 @@ def test_optimizer_is_adam_then_the_injected_learning_rate():
     want = jax.tree.map(lambda x, d: x - lr * d, p, u)
     got, _ = ag._opt_step(p, g, ag.optimizer(0.0).init(p), lr)
     assert _leaves_equal(got, want)
-    # Clipping to 1.3 is the same step on g scaled to norm 1.3 (Adam's first step is sign-like,
-    # so compare the second moment estimates, which see the clipped gradient).
-    _, st_clip = ag._opt_step(p, g, ag.optimizer(0.0, 1.3).init(p), lr, 1.3)
-    scaled = jax.tree.map(lambda x: x * 0.1, g)
-    _, st_ref = ag._opt_step(p, scaled, ag.optimizer(0.0).init(p), lr)
-    chex.assert_trees_all_close(st_clip, st_ref, rtol=1e-5)
 
 
-def test_actor_ema_and_lr_scale():
+def test_actor_ema():
     s, batch, key = _state(), _batch(), jax.random.PRNGKey(0)
     # r = 0: the evaluated policy is the actor itself, bit for bit.
     new, _ = _update(s, batch, key, HP)
@@ -195,13 +184,6 @@ def test_actor_ema_and_lr_scale():
     want = jax.tree.map(lambda e, p: 0.5 * e + 0.5 * p, s.actor_ema_params, new_h.actor_params)
     chex.assert_trees_all_close(new_h.policy, want, rtol=1e-6)
     assert not _leaves_equal(new_h.policy, new_h.actor_params)
-    # lr_scale 0 freezes critics, actor and cerebellum; the temperature still learns.
-    frozen, _ = _update(s, batch, key, HP, 0.0)
-    for f in ("critic_params", "cerebellum_params"):
-        assert _leaves_equal(getattr(frozen, f), getattr(s, f)), f
-    assert not _leaves_equal(frozen.actor_params, s.actor_params)  # the cerebellar step moves ψ
-    assert _leaves_equal(frozen.actor_params["SNr_GPi"], s.actor_params["SNr_GPi"])
-    assert float(frozen.log_alpha) != float(s.log_alpha)
 
 
 def test_td_abs_and_policy_action():

@@ -40,7 +40,7 @@ def test_the_cpu_preset_gives_sb3_its_departures_and_names_what_it_drops():
 
 @pytest.mark.parametrize("change, field", [
     ({"lr_critic": 3e-4}, "agent.lr_critic"),
-    ({"burst_sigma": 1.0}, "agent.burst_sigma"),
+    ({"init_log_alpha": 1.0}, "agent.init_log_alpha"),
 ])
 def test_what_sb3_cannot_express_is_refused_by_name(change, field):
     cfg = config_lib.preset("cpu")

@@ -132,7 +132,7 @@ def test_actor_step_uses_the_new_critics_and_eq12s_gradient():
     assert _rel(stale, want) > 0.05 and _rel(cut, want) > 0.05
     assert _rel(applied, want) < 1e-5, (_rel(applied, want), _rel(applied, stale))
     # And φ_π is that gradient's Adam step (the actor's output layer is not touched later).
-    pi, _ = ag._opt_step(s.actor_params, applied, s.actor_opt, hp.lr_actor, CFG.max_grad_norm)
+    pi, _ = ag._opt_step(s.actor_params, applied, s.actor_opt, hp.lr_actor)
     np.testing.assert_allclose(new.actor_params["SNr_GPi"]["kernel"], pi["SNr_GPi"]["kernel"],
                                rtol=1e-6, atol=1e-7)
 
@@ -160,8 +160,7 @@ def test_temperature_and_rho_measure_the_entropy_of_phi():
     assert float(m["skipped"]) == 0.0
     eps = _policy_noise(key, batch)
     phi = new.actor_params
-    pi, _ = ag._opt_step(s.actor_params, _first_grad(new.actor_opt), s.actor_opt, hp.lr_actor,
-                         CFG.max_grad_norm)
+    pi, _ = ag._opt_step(s.actor_params, _first_grad(new.actor_opt), s.actor_opt, hp.lr_actor)
     h_phi, h_pi = _entropy(phi, batch.obs, eps), _entropy(pi, batch.obs, eps)
     assert abs(h_phi - h_pi) > 10 * CFG.xi, (h_phi, h_pi)
     assert float(m["policy_entropy"]) == pytest.approx(h_phi, abs=1e-4)
@@ -271,8 +270,7 @@ def test_adam_cerebellar_step_carries_its_moments():
     new, m = _update_adam(s, batch, key, HP)
     assert float(m["skipped"]) == 0.0 and int(new.psi_opt.count) == 1
     # φ − φ_π on ψ is −λ_ν·m̂/(√v̂ + ε) of the carried moments; the rest of φ is φ_π.
-    pi, _ = ag._opt_step(s.actor_params, _first_grad(new.actor_opt), s.actor_opt, HP.lr_actor,
-                         CFG.max_grad_norm)
+    pi, _ = ag._opt_step(s.actor_params, _first_grad(new.actor_opt), s.actor_opt, HP.lr_actor)
     g = jax.tree.map(lambda mu: mu / (1.0 - B1), new.psi_opt.mu)
     direction, _ = optax.scale_by_adam(eps_root=L.PSI_ADAM_EPS_ROOT).update(
         g, optax.scale_by_adam().init(g))

@@ -22,18 +22,14 @@ Choices where the paper is silent:
   will act next, with the same ε (one extra actor forward pass).
 * Learning rates, λ_ν, γ and τ come from :class:`~bgcb_jax.agent.hparams.HParams` at run time (so
   ``jax.vmap`` can sweep them). Each of the four optimisers is the optax chain of
-  :func:`optimizer`: optional global-norm clipping, Adam (β = 0.9, 0.999, ε = 1e-8) and the
-  learning rate, injected as a traced value at every step (so it needs no optimiser state).
-* ``cfg.max_grad_norm > 0`` clips the critic, actor and cerebellum gradients (each its own global
-  norm) before Adam; the scalar log α gradient is not clipped.
-* ``lr_scale`` (from the learner's learning-rate schedule; 1 in the paper) multiplies the
-  critic, actor and cerebellum learning rates, not λ_ν nor λ_α.
+  :func:`optimizer`: Adam (β = 0.9, 0.999, ε = 1e-8) and the learning rate, injected as a
+  traced value at every step (so it needs no optimiser state).
 * ``hp.actor_ema`` > 0 keeps a Polyak copy of the acting actor φ, ``r·copy + (1 − r)·φ`` after
   each update, which evaluation and the published policy use (:attr:`AgentState.policy`); at 0
   the copy equals φ exactly.
 * ``cfg.cerebellum_step = "adam"``: the cerebellar step's Adam moments (:attr:`AgentState.psi_opt`)
   advance once per update; ∇_ω (eq 18) flows through this update's moments, the earlier ones
-  are constants. The step is neither clipped nor scaled by ``lr_scale``.
+  are constants.
 * n-step rows (``batch.discount``) bootstrap with their own γ^m (design.md §12).
 * Non-finite guard: if any loss, gradient or resulting parameter of an update is not finite, the
   whole update is dropped (every parameter, optimiser state, log α, ρ and its counter, targets)
@@ -56,15 +52,14 @@ from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig
 
 
-def optimizer(lr, max_grad_norm: float = 0.0) -> optax.GradientTransformation:
-    """Clipping (``max_grad_norm`` > 0), Adam, then the step −lr·update; ``lr`` may be traced."""
-    clip = optax.clip_by_global_norm(max_grad_norm) if max_grad_norm > 0 else optax.identity()
-    return optax.chain(clip, optax.scale_by_adam(), optax.scale_by_learning_rate(lr))
+def optimizer(lr) -> optax.GradientTransformation:
+    """Adam, then the step −lr·update; ``lr`` may be traced."""
+    return optax.chain(optax.scale_by_adam(), optax.scale_by_learning_rate(lr))
 
 
-def _opt_step(params, grads, opt_state, lr, max_grad_norm: float = 0.0):
+def _opt_step(params, grads, opt_state, lr):
     """One optax step of :func:`optimizer`: (new params, new optimiser state)."""
-    updates, opt_state = optimizer(lr, max_grad_norm).update(grads, opt_state, params)
+    updates, opt_state = optimizer(lr).update(grads, opt_state, params)
     return optax.apply_updates(params, updates), opt_state
 
 
@@ -136,7 +131,7 @@ def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
     cb = nw.init_cerebellum(k_cb, cfg.hidden, cfg.hidden)
     log_alpha = jnp.asarray(cfg.init_log_alpha, jnp.float32)
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
-    opt = optimizer(0.0, cfg.max_grad_norm)  # the learning rate holds no state
+    opt = optimizer(0.0)  # the learning rate holds no state
     return AgentState(
         actor_params=actor,
         actor_ema_params=jax.tree.map(jnp.copy, actor),
@@ -169,7 +164,7 @@ def _all_finite(*trees) -> jnp.ndarray:
 
 
 def update(
-    state: AgentState, batch, key, hp: HParams, cfg: AgentConfig, lr_scale=1.0
+    state: AgentState, batch, key, hp: HParams, cfg: AgentConfig
 ) -> tuple[AgentState, dict[str, jnp.ndarray]]:
     """One gradient update of every learner (design.md §4) on a minibatch; ``cfg`` is static.
 
@@ -192,16 +187,13 @@ def update(
         alpha,
         discount(batch, hp),
     )
-    clip = cfg.max_grad_norm
-    critic, critic_opt = _opt_step(state.critic_params, g_c, state.critic_opt,
-                                   hp.lr_critic * lr_scale, clip)
+    critic, critic_opt = _opt_step(state.critic_params, g_c, state.critic_opt, hp.lr_critic)
 
     # 2. actor, first update → φ_π (eqs 11–13)
     (a_loss, _), g_a = jax.value_and_grad(L.actor_objective, has_aux=True)(
         state.actor_params, critic, batch.obs, eps, alpha
     )
-    actor_pi, actor_opt = _opt_step(state.actor_params, g_a, state.actor_opt,
-                                    hp.lr_actor * lr_scale, clip)
+    actor_pi, actor_opt = _opt_step(state.actor_params, g_a, state.actor_opt, hp.lr_actor)
 
     # 3–4. cerebellar correction φ_π → φ (eqs 14–16) and cerebellum learning (eqs 17–18)
     if cfg.use_cerebellum:
@@ -210,7 +202,7 @@ def update(
         )(state.cerebellum_params, actor_pi, critic, batch.obs, eps, alpha, hp.lambda_nu,
           cfg.cerebellum_step, state.psi_opt)
         cb, cb_opt = _opt_step(state.cerebellum_params, g_w, state.cerebellum_opt,
-                               hp.lr_cerebellum * lr_scale, clip)
+                               hp.lr_cerebellum)
     else:
         cb_loss, actor, g_w, psi_opt = jnp.zeros(()), actor_pi, None, state.psi_opt
         cb, cb_opt = state.cerebellum_params, state.cerebellum_opt

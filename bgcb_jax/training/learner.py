@@ -18,7 +18,6 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
-import optax
 from jax.sharding import Mesh
 
 from bgcb_jax.agent import nstep, replay
@@ -28,7 +27,7 @@ from bgcb_jax.agent.losses import draw_noise, sample_action
 from bgcb_jax.config import TrainConfig
 from bgcb_jax.env import Env, make_env, observe_batch, reset_batch, step_batch
 from bgcb_jax.training import sharding as sharding_lib
-from bgcb_jax.training.evaluation import burst_window, eval_pairs, evaluate
+from bgcb_jax.training.evaluation import eval_pairs, evaluate
 from bgcb_jax.training.state import TrainState
 
 
@@ -46,7 +45,6 @@ def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
     env_state = reset_batch(env, k_env, cfg.num_envs)
     t0 = (jnp.arange(cfg.num_envs) * env.cfg.episode_steps) // cfg.num_envs
     agent = agent_lib.init_agent(k_agent, cfg.agent, env.obs_dim, env.action_dim)
-    burst_start, burst_len = _bursts(env, jax.random.fold_in(k_env, 1), cfg.num_envs)
     n = cfg.agent.n_step
     return TrainState(
         agent=agent.replace(rho=jnp.asarray(hp.rho_init, jnp.float32)),
@@ -59,17 +57,8 @@ def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
         inserted=i32(),
         diverged_resets=i32(),
         episodes=i32(),
-        burst_start=burst_start,
-        burst_len=burst_len,
         nstep=nstep.init(n, cfg.num_envs, env.obs_dim, env.action_dim) if n > 1 else None,
     )
-
-
-def _bursts(env: Env, key, n: int):
-    """Training noise bursts for ``n`` new episodes: ([n] starts, [n] lengths)."""
-    k_len, k_start = jax.random.split(key)
-    return jax.vmap(lambda a, b: burst_window(a, b, env.cfg.episode_steps))(
-        jax.random.split(k_len, n), jax.random.split(k_start, n))
 
 
 def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
@@ -97,37 +86,13 @@ def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
     return sharding_lib.constrain_batch(batch, mesh)
 
 
-def budget_updates(cfg: TrainConfig) -> int:
-    """The updates the training budget holds: n_g per iteration from the iteration whose
-    insertion brings ``learning_starts`` transitions in (the span of the learning-rate
-    schedule)."""
-    first = max(0, -(-cfg.learning_starts // cfg.num_envs) - 1)
-    return max(1, (cfg.num_iterations - first) * cfg.updates_per_iter)
-
-
-def lr_scale(cfg: TrainConfig, hp: HParams, num_updates) -> jnp.ndarray:
-    """Factor on the critic, actor and cerebellum learning rates after ``num_updates`` updates:
-    a cosine decay over :func:`budget_updates` from 1 to ``hp.lr_decay_final`` (exactly 1
-    throughout when that is 1)."""
-    return optax.cosine_decay_schedule(1.0, budget_updates(cfg), alpha=hp.lr_decay_final)(
-        num_updates)
-
-
-def explore_scales(num_envs: int, scale_min) -> jnp.ndarray:
-    """Per-environment factors on the policy's noise ε, evenly from 1 down to ``scale_min``
-    (all exactly 1 when ``scale_min`` is 1)."""
-    frac = jnp.arange(num_envs, dtype=jnp.float32) / max(num_envs - 1, 1)
-    return 1.0 - (1.0 - scale_min) * frac
-
-
 def _updates(cfg: TrainConfig, state: TrainState, buf, key, mesh: Mesh | None = None):
     """n_g updates on minibatches from ``buf``: (agent state, mean metrics)."""
 
     def one(agent, k):
         k_batch, k_update = jax.random.split(k)
         batch = _sample_batch(cfg, buf, agent, state.hparams, k_batch, mesh)
-        scale = lr_scale(cfg, state.hparams, agent.num_updates)
-        return agent_lib.update(agent, batch, k_update, state.hparams, cfg.agent, scale)
+        return agent_lib.update(agent, batch, k_update, state.hparams, cfg.agent)
 
     agent, metrics = jax.lax.scan(one, state.agent, jax.random.split(key, cfg.updates_per_iter))
     return agent, jax.tree.map(jnp.mean, metrics)
@@ -150,12 +115,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     warm = state.inserted >= cfg.learning_starts
     hp = state.hparams
     eps = draw_noise(k_act, obs, env.action_dim)
-    eps = eps * explore_scales(cfg.num_envs, hp.explore_scale_min)[:, None]
     policy_a, _ = sample_action(state.agent.actor_params, obs, eps)
-    t = state.env_state.t
-    burst = (t >= state.burst_start) & (t < state.burst_start + state.burst_len)
-    noise = jax.random.normal(jax.random.fold_in(k_act, 1), policy_a.shape) * hp.burst_sigma
-    policy_a = jnp.where(burst[:, None], jnp.clip(policy_a + noise, -1.0, 1.0), policy_a)
     random_a = jax.random.uniform(k_rand, policy_a.shape, minval=-1.0, maxval=1.0)
     action = jnp.where(warm, policy_a, random_a)
 
@@ -177,7 +137,6 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
         lambda: (state.agent, _update_metrics_template(cfg, state, buf)),
     )
     done = tr.done & tr.valid
-    new_start, new_len = _bursts(env, jax.random.fold_in(k_act, 2), cfg.num_envs)
     n_done = jnp.sum(done)
     n_diverged = jnp.sum(~tr.valid).astype(jnp.int32)
     metrics = {
@@ -199,8 +158,6 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
         inserted=inserted,
         diverged_resets=state.diverged_resets + n_diverged,
         episodes=state.episodes + n_done.astype(jnp.int32),
-        burst_start=jnp.where(tr.done, new_start, state.burst_start),
-        burst_len=jnp.where(tr.done, new_len, state.burst_len),
         nstep=queue,
     )
     if mesh is not None:

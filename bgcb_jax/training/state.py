@@ -27,6 +27,4 @@ class TrainState:
     inserted: jnp.ndarray  # int32 valid transitions ever inserted (≥ buffer.size)
     diverged_resets: jnp.ndarray  # int32 environments reset because physics went non-finite
     episodes: jnp.ndarray  # int32 episodes finished
-    burst_start: jnp.ndarray  # int32 [N] step of this episode's training noise burst
-    burst_len: jnp.ndarray  # int32 [N] its length (used when agent.burst_sigma > 0)
     nstep: NStepQueue | None = None  # open n-step windows (agent.n_step > 1), else None

@@ -162,8 +162,7 @@ def prepare_c(env, n: int, steps: int, nthread: int, chunk: int, seed: int = 0):
 SB3_NOT_CARRIED = ("agent.use_cerebellum", "agent.use_daer", "agent.kappa",
                    "agent.adaptive_entropy (the dopamine target-entropy schedule)")
 # The trainer's levers SB3 has no counterpart for: refused unless at their defaults.
-_SB3_LEVERS = ("max_grad_norm", "lr_decay_final", "explore_scale_min", "burst_sigma",
-               "init_log_alpha")
+_SB3_LEVERS = ("init_log_alpha",)
 
 
 def sb3_settings(cfg: TrainConfig) -> dict:
