@@ -109,30 +109,10 @@ class EnvConfig:
     """Departure from the paper: multiply the reward by this before it is stored (1 = paper)."""
     solver_iterations: int = 1
     """Constraint-solver iterations; only joint limits constrain the arm, so 1 suffices."""
-    action_repeat: int = 1
-    """Departure from the paper: the policy acts every k 1 ms physics steps and its command is
-    held in between; one environment step is k physics steps and its reward the sum of the k
-    steps' rewards. `episode_steps` still counts physics steps (a multiple of k), and so does
-    `TrainConfig.total_env_steps` (design.md §13). 1 = a decision every 1 ms, the paper."""
-    failure_sampling: float = hparam(0.0)
-    """Departure from the paper: the probability that a training episode's (start, target)
-    pair is drawn from the agent's memory of the last `failure_memory` failed pairs (final
-    error above `threshold`) instead of uniformly, when that memory holds any (design.md §14).
-    Evaluation pairs are not affected. 0 = always uniform, the paper."""
-    failure_memory: int = 64
-    """Capacity of the failed-pair memory that `failure_sampling` draws from (a ring: the
-    newest failures replace the oldest)."""
     obs_activations: bool = False
     """Departure from the paper: append the muscles' activations (MuJoCo's ``act``, one per
     muscle, in [0, 1]) to s_t. They are state of the arm's dynamics that s_t otherwise lacks
     (design.md §17). Off = the paper's 11 numbers; on in the `cpu` and `gpu` presets."""
-    obs_time: bool = False
-    """Departure from the paper: append the time left in the episode, 1 − t/T (1 at the start,
-    0 at the deadline), to s_t (design.md §17)."""
-    deadline_terminal: bool = False
-    """Departure from the paper: the step that reaches the 500 ms deadline is stored as a
-    terminal transition (no bootstrap past it) instead of a truncation. Needs `obs_time`, so
-    that the state shows how close the end is (design.md §17). Off = truncation, the paper."""
     graded_bonus: float = hparam(0.0)
     """Departure from the paper: extra reward per step inside the threshold δ, graded from
     this value at the target down to 0 at δ: graded_bonus·(1 − ‖x* − x‖/δ), so a wrist nearer
@@ -213,51 +193,15 @@ class AgentConfig:
     """Cerebellar correction of the actor's feature layers (eqs 14–18). Off: ablation."""
     critic_layernorm: bool = False
     """Departure from the paper: LayerNorm after each critic hidden layer."""
-    critic_atoms: int = 0
-    """Departure from the paper: 0 = the scalar critics Q_θi(s, a) of eqs 4–6; K ≥ 2 = each twin
-    critic outputs a categorical distribution over K fixed atoms z_1 … z_K spread evenly over
-    [`critic_v_min`, `critic_v_max`], learned by cross-entropy against the C51 projection of
-    the soft target distribution, with Q = Σ_k p_k z_k wherever a value is read (design.md §16;
-    FastTD3 uses 101)."""
-    critic_v_min: float = -1000.0
-    """Lowest atom z_1 of the categorical critic (`critic_atoms` ≥ 2); target mass below it is
-    clipped onto it. The default bounds the `cpu` preset's worst discounted return (a wrist
-    ≈ 0.3 m off and moving at 2 m/s costs ≈ 5 per step, −5/(1 − γ) = −500 at γ = 0.99) and
-    mirrors `critic_v_max`, so a fresh critic's near-uniform distribution is worth ≈ 0, where
-    a scalar critic starts (design.md §16)."""
-    critic_v_max: float = 1000.0
-    """Highest atom z_K of the categorical critic; target mass above it is clipped onto it. The
-    default is the `cpu` preset's best discounted return, bonus × reward_scale/(1 − γ) = 10/0.01
-    (holding the target forever); the paper's bonus of 1000 would need ≈ 1e5 (design.md §16)."""
-    max_grad_norm: float = 0.0
-    """Departure from the paper: clip each gradient to this global norm (0 = off)."""
-    lr_decay_final: float = hparam(1.0)
-    """Departure from the paper: the critic, actor and cerebellum learning rates follow a cosine
-    decay over the training budget's updates down to this fraction of their value (1 = constant,
-    the paper)."""
     actor_ema: float = hparam(0.0)
     """Departure from the paper: Polyak rate r of a copy of the actor, r·copy + (1 − r)·φ after
     every update, which evaluation and published policies use (0 = the actor itself)."""
-    explore_scale_min: float = hparam(1.0)
-    """Departure from the paper: environment i of N draws its actions with the policy's noise ε
-    scaled by s_i, spread evenly over [explore_scale_min, 1] (1 = every environment at the
-    policy's own noise, the paper)."""
-    burst_sigma: float = hparam(0.0)
-    """Departure from the paper: train under the robustness protocol's noise. Each training
-    episode of each environment gets one burst of N(0, σ²) noise on the command, 10–100 steps
-    long at a random time, added before the clip to [−1, 1]; the noisy command is what the
-    replay stores (0 = off, the paper)."""
     n_step: int = 1
     """Departure from the paper: n-step TD targets, ŷ = Σ_{k<n} γ^k r_{t+k} + γ^n(1 − done)
     V(s_{t+n}), the window cut at episode ends (a time limit bootstraps from the state it
     reached, as the one-step target does). The transitions are built as they are written to
     the replay, so DAER ranks and samples whole n-step transitions (design.md §12; 1 = the
     paper's one-step target)."""
-    obs_norm: bool = False
-    """Departure from the paper: normalise the inputs of the actor, critics and cerebellum by
-    the running mean and variance of every observation the environments have produced (exact
-    counts); the replay keeps raw observations, and the saved policy carries the mean and
-    scale, so evaluation applies them (design.md §12; off = raw inputs, the paper)."""
 
 
 @dataclass(frozen=True)
@@ -295,8 +239,8 @@ class TrainConfig:
 
     @property
     def env_steps_per_iter(self) -> int:
-        """Physics steps one learner iteration makes: N environments × ``env.action_repeat``."""
-        return self.num_envs * self.env.action_repeat
+        """Physics steps one learner iteration makes: one for each of the N environments."""
+        return self.num_envs
 
     @property
     def num_iterations(self) -> int:
@@ -413,12 +357,42 @@ def to_dict(cfg: TrainConfig) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
 
+_ANY = object()
+"""In :data:`REMOVED`: a field that only configured a removed option, dropped whatever it holds."""
+
+REMOVED: dict[str, dict[str, Any]] = {
+    "env": {"action_repeat": 1, "failure_sampling": 0.0, "failure_memory": _ANY,
+            "obs_time": False, "deadline_terminal": False},
+    "agent": {"critic_atoms": 0, "critic_v_min": _ANY, "critic_v_max": _ANY, "obs_norm": False,
+              "max_grad_norm": 0.0, "lr_decay_final": 1.0, "explore_scale_min": 1.0,
+              "burst_sigma": 0.0},
+}
+"""Options that were measured, not kept and then removed (docs/results.md, "Tried, measured,
+dropped", names the last commit that has each), by section, with the value that turned each
+off. Configs saved before the removal (run directories, published policies) still carry
+them; :func:`from_dict` drops them where they are off."""
+
+
+def _drop_removed(section: str, d: dict[str, Any]) -> dict[str, Any]:
+    """``d`` without the removed fields of ``section``; raises :class:`ConfigError` if one of
+    them is on (this code no longer has what it configured)."""
+    removed = REMOVED.get(section, {})
+    for name, off in removed.items():
+        if name in d and off is not _ANY and d[name] != off:
+            where = f"{section}.{name}" if section else name
+            raise ConfigError(f"{where}: got {d[name]!r}; this option was removed (docs/"
+                              f"results.md, \"Tried, measured, dropped\"); allowed: {off!r}")
+    return {k: v for k, v in d.items() if k not in removed}
+
+
 def from_dict(d: dict[str, Any]) -> TrainConfig:
-    d = dict(d)
-    env_d = dict(d.pop("env", {}))
+    """The config that :func:`to_dict` wrote; fields of removed options (:data:`REMOVED`) are
+    dropped where they hold their off value, refused where they do not."""
+    d = _drop_removed("", dict(d))
+    env_d = _drop_removed("env", dict(d.pop("env", {})))
     if env_d.get("center") is not None:
         env_d["center"] = tuple(env_d["center"])
-    agent = AgentConfig(**d.pop("agent", {}))
+    agent = AgentConfig(**_drop_removed("agent", dict(d.pop("agent", {}))))
     return TrainConfig(env=EnvConfig(**env_d), agent=agent, **d)
 
 
@@ -466,50 +440,23 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(a.iota >= 1, "agent.iota", a.iota, "a number ≥ 1")
     _require(a.kappa >= 1, "agent.kappa", a.kappa, "an integer ≥ 1")
     _require(a.sampling_ratio >= 1, "agent.sampling_ratio", a.sampling_ratio, "a number ≥ 1")
-    _require(isinstance(a.critic_atoms, int) and not isinstance(a.critic_atoms, bool)
-             and (a.critic_atoms == 0 or a.critic_atoms >= 2), "agent.critic_atoms",
-             a.critic_atoms, "0 (the scalar critic) or an integer ≥ 2")
-    _require(isinstance(a.critic_v_min, (int, float)) and isinstance(a.critic_v_max, (int, float))
-             and a.critic_v_min < a.critic_v_max, "agent.critic_v_max", a.critic_v_max,
-             f"a number > agent.critic_v_min = {a.critic_v_min}")
-    _require(a.max_grad_norm >= 0, "agent.max_grad_norm", a.max_grad_norm, "≥ 0 (0 = off)")
-    _require(0 < a.lr_decay_final <= 1, "agent.lr_decay_final", a.lr_decay_final,
-             "0 < lr_decay_final ≤ 1 (1 = constant)")
     _require(0 <= a.actor_ema < 1, "agent.actor_ema", a.actor_ema, "0 ≤ actor_ema < 1 (0 = off)")
-    _require(a.burst_sigma >= 0, "agent.burst_sigma", a.burst_sigma, "≥ 0 (0 = off)")
-    _require(0 <= a.explore_scale_min <= 1, "agent.explore_scale_min", a.explore_scale_min,
-             "0 ≤ explore_scale_min ≤ 1 (1 = off)")
     _require(isinstance(a.n_step, int) and not isinstance(a.n_step, bool) and a.n_step >= 1,
              "agent.n_step", a.n_step, "an integer ≥ 1 (1 = one-step targets)")
-    _require(isinstance(a.obs_norm, bool), "agent.obs_norm", a.obs_norm, "True or False")
     _require(cfg.num_envs >= 1, "num_envs", cfg.num_envs, "an integer ≥ 1")
     _require(a.n_step * cfg.num_envs <= a.buffer_size, "agent.n_step", a.n_step,
              f"at most agent.buffer_size / num_envs = {a.buffer_size // max(cfg.num_envs, 1)}")
     _require(cfg.updates_per_iter >= 1, "updates_per_iter", cfg.updates_per_iter,
              "an integer ≥ 1")
     _require(cfg.learning_starts >= 0, "learning_starts", cfg.learning_starts, "≥ 0")
-    _require(isinstance(e.action_repeat, int) and e.action_repeat >= 1, "env.action_repeat",
-             e.action_repeat, "an integer ≥ 1 (1 = off)")
-    _require(e.episode_steps % e.action_repeat == 0, "env.action_repeat", e.action_repeat,
-             f"a divisor of env.episode_steps = {e.episode_steps} (each episode is a whole "
-             "number of decisions)")
-    _require(0 <= e.failure_sampling <= 1, "env.failure_sampling", e.failure_sampling,
-             "0 ≤ failure_sampling ≤ 1 (0 = off)")
-    _require(isinstance(e.failure_memory, int) and e.failure_memory >= 1, "env.failure_memory",
-             e.failure_memory, "an integer ≥ 1")
     _require(cfg.total_env_steps >= cfg.env_steps_per_iter, "total_env_steps",
-             cfg.total_env_steps, f"at least num_envs × env.action_repeat = "
-             f"{cfg.env_steps_per_iter}")
+             cfg.total_env_steps, f"at least num_envs = {cfg.env_steps_per_iter}")
     _require(cfg.iters_per_chunk >= 1, "iters_per_chunk", cfg.iters_per_chunk, "≥ 1")
     _require(cfg.checkpoint_every >= 1, "checkpoint_every", cfg.checkpoint_every, "≥ 1")
     _require(cfg.keep_checkpoints >= 1, "keep_checkpoints", cfg.keep_checkpoints, "≥ 1")
     _require(cfg.eval_pairs >= 0, "eval_pairs", cfg.eval_pairs, "≥ 0")
     _require(cfg.select_pairs >= 0, "select_pairs", cfg.select_pairs, "≥ 0")
     _require(e.episode_steps >= 1, "env.episode_steps", e.episode_steps, "≥ 1")
-    _require(e.obs_time or not e.deadline_terminal, "env.deadline_terminal",
-             e.deadline_terminal, "False unless env.obs_time is True (a terminal deadline "
-             "the state does not show makes the values depend on a time the learner cannot "
-             "see)")
     _require(e.graded_bonus >= 0, "env.graded_bonus", e.graded_bonus, "a number ≥ 0")
     _require(e.radius is None or (isinstance(e.radius, (int, float)) and e.radius > 0),
              "env.radius", e.radius, "a number > 0, or None (computed from the arm's reach)")

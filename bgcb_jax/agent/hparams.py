@@ -52,20 +52,12 @@ class HParams:
     """``agent.rho_init``, ρ at the start."""
     use_daer: jnp.ndarray
     """``agent.use_daer``: 1 samples by DAER, 0 uniformly (where the config has DAER on)."""
-    lr_decay_final: jnp.ndarray
-    """``agent.lr_decay_final``."""
     actor_ema: jnp.ndarray
     """``agent.actor_ema``."""
-    explore_scale_min: jnp.ndarray
-    """``agent.explore_scale_min``."""
-    burst_sigma: jnp.ndarray
-    """``agent.burst_sigma``."""
     bonus: jnp.ndarray
     """``env.bonus``, b."""
     reward_scale: jnp.ndarray
     """``env.reward_scale``."""
-    failure_sampling: jnp.ndarray
-    """``env.failure_sampling``."""
     graded_bonus: jnp.ndarray
     """``env.graded_bonus``."""
 

@@ -22,25 +22,15 @@ Choices where the paper is silent:
   will act next, with the same ε (one extra actor forward pass).
 * Learning rates, λ_ν, γ and τ come from :class:`~bgcb_jax.agent.hparams.HParams` at run time (so
   ``jax.vmap`` can sweep them). Each of the four optimisers is the optax chain of
-  :func:`optimizer`: optional global-norm clipping, Adam (β = 0.9, 0.999, ε = 1e-8) and the
-  learning rate, injected as a traced value at every step (so it needs no optimiser state).
-* ``cfg.max_grad_norm > 0`` clips the critic, actor and cerebellum gradients (each its own global
-  norm) before Adam; the scalar log α gradient is not clipped.
-* ``lr_scale`` (from the learner's learning-rate schedule; 1 in the paper) multiplies the
-  critic, actor and cerebellum learning rates, not λ_ν nor λ_α.
+  :func:`optimizer`: Adam (β = 0.9, 0.999, ε = 1e-8) and the learning rate, injected as a
+  traced value at every step (so it needs no optimiser state).
 * ``hp.actor_ema`` > 0 keeps a Polyak copy of the acting actor φ, ``r·copy + (1 − r)·φ`` after
   each update, which evaluation and the published policy use (:attr:`AgentState.policy`); at 0
   the copy equals φ exactly.
 * ``cfg.cerebellum_step = "adam"``: the cerebellar step's Adam moments (:attr:`AgentState.psi_opt`)
   advance once per update; ∇_ω (eq 18) flows through this update's moments, the earlier ones
-  are constants. The step is neither clipped nor scaled by ``lr_scale``.
-* ``cfg.obs_norm``: the minibatch's s and s′ are normalised with :attr:`AgentState.obs_stats`
-  before every network reads them (critics, actor, cerebellum through ν_ψ); n-step rows
-  (``batch.discount``) bootstrap with their own γ^m (design.md §12).
-* ``cfg.critic_atoms`` ≥ 2: categorical twin critics over :func:`support`'s atoms, learned by
-  cross-entropy against the projected soft target distribution (``losses.categorical_critic_loss``,
-  design.md §16); the actor, the cerebellum's ΔJ_π, DAER's |δ| and ``q_mean`` read their
-  expected values.
+  are constants.
+* n-step rows (``batch.discount``) bootstrap with their own γ^m (design.md §12).
 * Non-finite guard: if any loss, gradient or resulting parameter of an update is not finite, the
   whole update is dropped (every parameter, optimiser state, log α, ρ and its counter, targets)
   and ``skipped_updates`` grows by one. ``num_updates`` counts every call, skipped ones included.
@@ -57,21 +47,19 @@ from flax import struct
 
 from bgcb_jax.agent import losses as L
 from bgcb_jax.agent import networks as nw
-from bgcb_jax.agent import obs_norm
 from bgcb_jax.agent.entropy import target_entropy, update_rho
 from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig
 
 
-def optimizer(lr, max_grad_norm: float = 0.0) -> optax.GradientTransformation:
-    """Clipping (``max_grad_norm`` > 0), Adam, then the step −lr·update; ``lr`` may be traced."""
-    clip = optax.clip_by_global_norm(max_grad_norm) if max_grad_norm > 0 else optax.identity()
-    return optax.chain(clip, optax.scale_by_adam(), optax.scale_by_learning_rate(lr))
+def optimizer(lr) -> optax.GradientTransformation:
+    """Adam, then the step −lr·update; ``lr`` may be traced."""
+    return optax.chain(optax.scale_by_adam(), optax.scale_by_learning_rate(lr))
 
 
-def _opt_step(params, grads, opt_state, lr, max_grad_norm: float = 0.0):
+def _opt_step(params, grads, opt_state, lr):
     """One optax step of :func:`optimizer`: (new params, new optimiser state)."""
-    updates, opt_state = optimizer(lr, max_grad_norm).update(grads, opt_state, params)
+    updates, opt_state = optimizer(lr).update(grads, opt_state, params)
     return optax.apply_updates(params, updates), opt_state
 
 
@@ -128,27 +116,22 @@ class AgentState:
     """Calls to :func:`update` (int32), skipped ones included."""
     skipped_updates: jnp.ndarray
     """Updates dropped by the non-finite guard (int32)."""
-    obs_stats: obs_norm.ObsStats | None = None
-    """Running observation statistics the networks' inputs are normalised with
-    (``agent.obs_norm``, design.md §12); None when off."""
 
     @property
     def policy(self):
-        """The actor parameters that evaluation and published policies use, on raw
-        observations (with the observation normaliser, if any: ``obs_norm.attach``)."""
-        return obs_norm.attach(self.actor_ema_params, self.obs_stats)
+        """The actor parameters that evaluation and published policies use."""
+        return self.actor_ema_params
 
 
 def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
     """Fresh parameters (flax default initialisers), Adam states, log α and ρ from ``cfg``."""
     k_actor, k_critic, k_cb = jax.random.split(key, 3)
     actor = nw.init_actor(k_actor, obs_dim, act_dim, cfg.hidden)
-    critic = nw.init_twin_critic(k_critic, obs_dim, act_dim, cfg.hidden, cfg.critic_layernorm,
-                                 cfg.critic_atoms)
+    critic = nw.init_twin_critic(k_critic, obs_dim, act_dim, cfg.hidden, cfg.critic_layernorm)
     cb = nw.init_cerebellum(k_cb, cfg.hidden, cfg.hidden)
     log_alpha = jnp.asarray(cfg.init_log_alpha, jnp.float32)
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
-    opt = optimizer(0.0, cfg.max_grad_norm)  # the learning rate holds no state
+    opt = optimizer(0.0)  # the learning rate holds no state
     return AgentState(
         actor_params=actor,
         actor_ema_params=jax.tree.map(jnp.copy, actor),
@@ -166,13 +149,7 @@ def init_agent(key, cfg: AgentConfig, obs_dim: int, act_dim: int) -> AgentState:
         rho_counter=i32(0),
         num_updates=i32(0),
         skipped_updates=i32(0),
-        obs_stats=obs_norm.init(obs_dim) if cfg.obs_norm else None,
     )
-
-
-def support(cfg: AgentConfig):
-    """The categorical critics' atoms z [K] (``cfg.critic_atoms`` ≥ 2); None for scalar ones."""
-    return nw.critic_support(cfg.critic_atoms, cfg.critic_v_min, cfg.critic_v_max)
 
 
 def discount(batch, hp: HParams):
@@ -187,7 +164,7 @@ def _all_finite(*trees) -> jnp.ndarray:
 
 
 def update(
-    state: AgentState, batch, key, hp: HParams, cfg: AgentConfig, lr_scale=1.0
+    state: AgentState, batch, key, hp: HParams, cfg: AgentConfig
 ) -> tuple[AgentState, dict[str, jnp.ndarray]]:
     """One gradient update of every learner (design.md §4) on a minibatch; ``cfg`` is static.
 
@@ -195,12 +172,10 @@ def update(
     when the non-finite guard dropped this update, and the loss metrics then show why).
     """
     act_dim = nw.action_dim(state.actor_params)
-    batch = obs_norm.normalize_batch(state.obs_stats, batch)
     k_next, k_pi = jax.random.split(key)
     eps_next = L.draw_noise(k_next, batch.next_obs, act_dim)
     eps = L.draw_noise(k_pi, batch.obs, act_dim)
     alpha = jnp.exp(state.log_alpha)
-    z = support(cfg)
 
     # 1. critics (eqs 4–6)
     (c_loss, (_, q)), g_c = jax.value_and_grad(L.critic_loss, has_aux=True)(
@@ -211,27 +186,23 @@ def update(
         eps_next,
         alpha,
         discount(batch, hp),
-        z,
     )
-    clip = cfg.max_grad_norm
-    critic, critic_opt = _opt_step(state.critic_params, g_c, state.critic_opt,
-                                   hp.lr_critic * lr_scale, clip)
+    critic, critic_opt = _opt_step(state.critic_params, g_c, state.critic_opt, hp.lr_critic)
 
     # 2. actor, first update → φ_π (eqs 11–13)
     (a_loss, _), g_a = jax.value_and_grad(L.actor_objective, has_aux=True)(
-        state.actor_params, critic, batch.obs, eps, alpha, z
+        state.actor_params, critic, batch.obs, eps, alpha
     )
-    actor_pi, actor_opt = _opt_step(state.actor_params, g_a, state.actor_opt,
-                                    hp.lr_actor * lr_scale, clip)
+    actor_pi, actor_opt = _opt_step(state.actor_params, g_a, state.actor_opt, hp.lr_actor)
 
     # 3–4. cerebellar correction φ_π → φ (eqs 14–16) and cerebellum learning (eqs 17–18)
     if cfg.use_cerebellum:
         (cb_loss, (actor, psi_opt)), g_w = jax.value_and_grad(
             L.cerebellum_objective, has_aux=True
         )(state.cerebellum_params, actor_pi, critic, batch.obs, eps, alpha, hp.lambda_nu,
-          cfg.cerebellum_step, state.psi_opt, z)
+          cfg.cerebellum_step, state.psi_opt)
         cb, cb_opt = _opt_step(state.cerebellum_params, g_w, state.cerebellum_opt,
-                               hp.lr_cerebellum * lr_scale, clip)
+                               hp.lr_cerebellum)
     else:
         cb_loss, actor, g_w, psi_opt = jnp.zeros(()), actor_pi, None, state.psi_opt
         cb, cb_opt = state.cerebellum_params, state.cerebellum_opt
@@ -301,12 +272,8 @@ def update(
     return new, metrics
 
 
-def td_abs(state: AgentState, batch, key, hp: HParams, z=None) -> jnp.ndarray:
-    """Per-sample |δ| (eq 30) under the current critics, targets, actor and α; DAER's td_fn.
-
-    Categorical critics (``z`` = :func:`support`'s atoms) give the expected-value |δ| of
-    ``losses.categorical_critic_loss``."""
-    batch = obs_norm.normalize_batch(state.obs_stats, batch)
+def td_abs(state: AgentState, batch, key, hp: HParams) -> jnp.ndarray:
+    """Per-sample |δ| (eq 30) under the current critics, targets, actor and α; DAER's td_fn."""
     eps_next = L.draw_noise(key, batch.next_obs, nw.action_dim(state.actor_params))
     _, (td, _) = L.critic_loss(
         state.critic_params,
@@ -316,7 +283,6 @@ def td_abs(state: AgentState, batch, key, hp: HParams, z=None) -> jnp.ndarray:
         eps_next,
         jnp.exp(state.log_alpha),
         discount(batch, hp),
-        z,
     )
     return td
 

@@ -162,8 +162,7 @@ def prepare_c(env, n: int, steps: int, nthread: int, chunk: int, seed: int = 0):
 SB3_NOT_CARRIED = ("agent.use_cerebellum", "agent.use_daer", "agent.kappa",
                    "agent.adaptive_entropy (the dopamine target-entropy schedule)")
 # The trainer's levers SB3 has no counterpart for: refused unless at their defaults.
-_SB3_LEVERS = ("max_grad_norm", "lr_decay_final", "explore_scale_min", "burst_sigma",
-               "obs_norm", "init_log_alpha")
+_SB3_LEVERS = ("init_log_alpha",)
 
 
 def sb3_settings(cfg: TrainConfig) -> dict:
@@ -180,9 +179,6 @@ def sb3_settings(cfg: TrainConfig) -> dict:
     if a.lr_critic != a.lr_actor:
         raise ConfigError(f"agent.lr_critic: {a.lr_critic} differs from agent.lr_actor = "
                           f"{a.lr_actor}; allowed with SB3: the same rate (SB3 SAC has one)")
-    if a.critic_atoms:
-        raise ConfigError(f"agent.critic_atoms: {a.critic_atoms}; allowed with SB3: 0 "
-                          "(SB3 SAC has scalar critics)")
     default = type(a)()
     for name in _SB3_LEVERS:
         if getattr(a, name) != getattr(default, name):
