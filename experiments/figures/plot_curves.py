@@ -38,7 +38,7 @@ import tyro  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
 from bgcb_jax.config import ConfigError  # noqa: E402
-from bgcb_jax.training.runner import read_jsonl  # noqa: E402
+from bgcb_jax.training.rundir import read_jsonl  # noqa: E402
 from experiments.common import at_least_one, cli, parse  # noqa: E402
 from experiments.tools import results_data  # noqa: E402
 
