@@ -130,6 +130,9 @@ CerebellumStep = Literal["sgd", "adam"]
 """The readings of :attr:`AgentConfig.cerebellum_step` (a ``Literal``, so ``--help`` lists
 them)."""
 CEREBELLUM_STEPS = get_args(CerebellumStep)
+EntropyMax = Literal["uniform", "squashed"]
+"""The readings of :attr:`AgentConfig.entropy_max`."""
+ENTROPY_MAXES = get_args(EntropyMax)
 """Allowed values of :attr:`AgentConfig.cerebellum_step`."""
 
 
@@ -171,7 +174,7 @@ class AgentConfig:
     """ρ grows at least once every κ updates."""
     adaptive_entropy: bool = True
     """Dopamine-modulated target entropy (§3.3). Off: fixed target `target_entropy`."""
-    entropy_max: Literal["uniform", "squashed"] = "uniform"
+    entropy_max: EntropyMax = "uniform"
     """Reading of H*_max, the target entropy at ρ = 0 (eqs 24–26): "uniform", |A| ln 2, the
     uniform policy on [−1, 1]^|A| as the paper writes it; "squashed", the largest entropy the
     tanh-squashed Gaussian policy can reach, |A| × 0.6836 (``agent.entropy``)."""
@@ -291,7 +294,7 @@ def _paper() -> TrainConfig:
         total_env_steps=1_000_000,
         iters_per_chunk=2_000,
         # eq 15 as printed (the plain step): the Adam reading collapses the policy's entropy
-        # (docs/results.md, "The paper's preset").
+        # (results.md §6, "Why the Adam reading diverges").
         agent=AgentConfig(cerebellum_step="sgd"),
         preset="paper",
     )
@@ -425,8 +428,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _require(a.lambda_nu >= 0, "agent.lambda_nu", a.lambda_nu, "a number ≥ 0")
     _require(a.cerebellum_step in CEREBELLUM_STEPS, "agent.cerebellum_step", a.cerebellum_step,
              " | ".join(CEREBELLUM_STEPS))
-    _require(a.entropy_max in ("uniform", "squashed"), "agent.entropy_max", a.entropy_max,
-             "'uniform' or 'squashed'")
+    _require(a.entropy_max in ENTROPY_MAXES, "agent.entropy_max", a.entropy_max,
+             " | ".join(ENTROPY_MAXES))
     _require(0 < a.gamma < 1, "agent.gamma", a.gamma, "0 < gamma < 1")
     _require(0 < a.tau <= 1, "agent.tau", a.tau, "0 < tau ≤ 1")
     _require(a.hidden >= 1, "agent.hidden", a.hidden, "an integer ≥ 1")

@@ -38,7 +38,6 @@ LOG_STD_MIN = -20.0
 LOG_STD_MAX = 2.0
 
 
-
 def at_log_std_bound(log_std, tol: float = 1e-3):
     """Where log σ lies within ``tol`` of LOG_STD_MIN or LOG_STD_MAX (bool, same shape)."""
     return (log_std >= LOG_STD_MAX - tol) | (log_std <= LOG_STD_MIN + tol)

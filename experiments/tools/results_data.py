@@ -160,8 +160,9 @@ def run_curves(run_dir: str | Path, study: str, run: str, variant: str,
     ``config.json`` and the device it ran on."""
     run_dir = Path(run_dir)
     cfg = json.loads((run_dir / "config.json").read_text())
-    rows = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()
-            if ln.strip()]
+    from bgcb_jax.training.rundir import METRICS, read_jsonl  # JAX with it: only to add runs
+
+    rows = read_jsonl(run_dir / METRICS)
     return [{"study": study, "run": run, "agent": None, "variant": variant,
              "seed": cfg["seed"], "device": device, **r} for r in rows]
 
