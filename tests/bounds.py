@@ -15,6 +15,7 @@ import os
 import signal
 import subprocess
 import time
+import warnings
 from collections.abc import Callable, Iterator
 
 ENV_VAR = "BGCB_TEST_TIMEOUT_SCALE"
@@ -72,7 +73,12 @@ def started(args: list[str], **kw) -> Iterator[subprocess.Popen]:
     """``subprocess.Popen(args, **kw)`` in a process group of its own, ended on the way out
     however the test leaves (a failed assertion, a timeout, Ctrl-C): a test never leaves a
     child running."""
-    p = subprocess.Popen(args, start_new_session=True, **kw)
+    with warnings.catch_warnings():
+        # JAX warns about any fork in a process that loaded it; Popen's fork is followed by an
+        # exec at once, which the warning does not concern.
+        warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called",
+                                category=RuntimeWarning)
+        p = subprocess.Popen(args, start_new_session=True, **kw)
     try:
         yield p
     finally:
