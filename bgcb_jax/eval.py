@@ -6,11 +6,13 @@ policy, prints mean ± std final error in mm and the success rate, and writes ``
 and a trajectory plot like the paper's Fig. 8 (``trajectories.png``) into ``--out``. The run
 directory is only read, never written, so this works while training still writes there.
 
-``--video out.mp4`` (or ``.gif``) also renders the first ``--episodes`` episodes of the first
-protocol (of the first ``--noise`` protocol when given, the burst shown on screen) with MuJoCo's
-renderer (``bgcb_jax.env.render``; GL backend ``MUJOCO_GL``, OSMesa by default; docs/video.md),
-its frames set by ``--video.width``, ``--video.fps``, ... (``config.RenderConfig``). The options are
-:class:`EvalArgs`, parsed by tyro as the train command's are (``bgcb_jax.cli``).
+``--video out.mp4`` (or ``.gif``) instead renders the first ``--episodes`` episodes of the
+first protocol (of the first ``--noise`` protocol when given, the burst shown on screen) with
+MuJoCo's renderer (``bgcb_jax.env.render``; GL backend ``MUJOCO_GL``, OSMesa by default;
+docs/video.md), its frames set by ``--video.width``, ``--video.fps``, ... (``config.RenderConfig``).
+It runs only that protocol and writes only the video, into ``--out`` when given a bare file
+name; ``--score`` runs and writes every protocol as well. The options are :class:`EvalArgs`,
+parsed by tyro as the train command's are (``bgcb_jax.cli``).
 
 What it restores is checked: every leaf of the policy must have the shape and dtype the
 checkpoint's config implies. Given a run directory, a newest step that does not restore is
@@ -170,7 +172,12 @@ class EvalArgs:
     out: str | None = None
     """Output folder (default eval-<run>-<step> in the working directory)."""
     video: str | None = None
-    """Also render evaluation episodes to this .mp4 or .gif file (docs/video.md)."""
+    """Render evaluation episodes to this .mp4 or .gif file (docs/video.md): a bare file name
+    goes into the output folder, a path with a folder is used as given. Only the episodes'
+    protocol runs, and results.json is not written, unless --score is given."""
+    score: bool = False
+    """With --video: also run every protocol and write results.json and trajectories.png
+    (without --video they are always written)."""
     episodes: int | None = None
     """Episodes in the video: the first K pairs of the first --pairs protocol (of the first
     --noise protocol when given); default 4, or all its pairs if fewer."""
@@ -196,8 +203,11 @@ def main(argv: list[str] | None = None) -> int:
         checked = video.check(args.video, args.episodes, args.pairs[0] if args.pairs else 0,
                               args.render)  # None without --video; before anything compiles
         rcfg, episodes = checked if checked is not None else (None, 0)
+        scored = rcfg is None or args.score
         args.cache.configure()  # starts JAX: after every check of the command line
-        results, paths = evaluate_checkpoint(ckpt, tuple(args.pairs), tuple(args.noise),
+        pairs, noise = ((tuple(args.pairs), tuple(args.noise)) if scored else
+                        (tuple(args.pairs[:1]), tuple(args.noise[:1])))
+        results, paths = evaluate_checkpoint(ckpt, pairs, noise,
                                              record_states=rcfg is not None,
                                              noise_reading=args.noise_reading,
                                              noise_window=args.noise_window)
@@ -207,9 +217,10 @@ def main(argv: list[str] | None = None) -> int:
         run_name = run_name.name
         out = Path(args.out or f"eval-{run_name}-{results['step']}")
         out.mkdir(parents=True, exist_ok=True)
-        (out / "results.json").write_text(json.dumps(results, indent=2))
-        plot_trajectories(paths, out / "trajectories.png",
-                          f"{run_name}: {results['env_steps']:,} env steps")
+        if scored:
+            (out / "results.json").write_text(json.dumps(results, indent=2))
+            plot_trajectories(paths, out / "trajectories.png",
+                              f"{run_name}: {results['env_steps']:,} env steps")
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -230,9 +241,10 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(v, dict) and "mean_mm" in v:
             print(f"  {k:12s} final error {v['mean_mm']:.3f} ± {v['std_mm']:.3f} mm "
                   f"(median {v['median_mm']:.3f}), success ≤ 3 mm {100 * v['success_rate']:.1f}%")
-    print(f"wrote {out / 'results.json'} and {out / 'trajectories.png'}")
+    if scored:
+        print(f"wrote {out / 'results.json'} and {out / 'trajectories.png'}")
     if rcfg is not None:
-        video.write(paths["states"], args.video, episodes, rcfg, run_name)
+        video.write(paths["states"], video.place(args.video, out), episodes, rcfg, run_name)
     return 0
 
 

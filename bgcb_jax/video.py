@@ -37,11 +37,18 @@ def check(video: str | None, episodes: int | None, pairs: int,
     return rcfg, episodes
 
 
+def place(video: str, out: Path) -> Path:
+    """Where ``--video`` writes: a bare file name inside the output folder ``out``, a path with
+    a folder as given."""
+    return out / video if Path(video).name == video else Path(video)
+
+
 def write(states: dict, path: str | Path, episodes: int, rcfg: RenderConfig,
           label: str) -> dict:
     """Render the first ``episodes`` recorded episodes to ``path``, print and return what was
-    written (frames, size, rendering ms per frame, GL backend)."""
-    from bgcb_jax.env.render import backend, render_episodes, write_video
+    written: the frames the file holds (a GIF merges repeated frames into one, held longer),
+    those rendered, size, rendering ms per frame, GL backend."""
+    from bgcb_jax.env.render import backend, read_video, render_episodes, write_video
 
     env, k = states["env"], episodes
     noise = ((f"noise {states.get('reading', 'std')} {states['sigma']:g}",)
@@ -51,9 +58,13 @@ def write(states: dict, path: str | Path, episodes: int, rcfg: RenderConfig,
     frames = render_episodes(env.arm, env.cfg, rcfg, states["qpos"][:k], states["act"][:k],
                              states["targets"][:k], states["noise_on"][:k], titles)
     ms = 1e3 * (time.perf_counter() - t0) / len(frames)
-    write_video(path, frames, rcfg.fps)
-    info = {"path": str(path), "frames": int(len(frames)), "width": rcfg.width,
-            "height": rcfg.height, "ms_per_frame": round(ms, 2), "gl": backend()}
-    print(f"wrote {path}: {k} episodes, {info['frames']} frames {rcfg.width}x{rcfg.height} "
-          f"at {rcfg.fps} fps ({ms:.1f} ms/frame to render, MUJOCO_GL backend {info['gl']})")
+    path = write_video(path, frames, rcfg.fps)
+    info = {"path": str(path), "frames": len(read_video(path)), "rendered": int(len(frames)),
+            "width": rcfg.width, "height": rcfg.height, "ms_per_frame": round(ms, 2),
+            "gl": backend()}
+    merged = (f" ({info['rendered']} rendered, repeats merged)"
+              if info["frames"] != info["rendered"] else "")
+    print(f"wrote {path}: {k} episode{'s' if k != 1 else ''}, {info['frames']} frames{merged} "
+          f"{rcfg.width}x{rcfg.height} at {rcfg.fps} fps ({ms:.1f} ms/frame to render, "
+          f"MUJOCO_GL backend {info['gl']})")
     return info

@@ -89,29 +89,45 @@ def test_noise_burst_is_shown(episodes):
 
 
 def test_eval_cli_writes_a_video_that_reads_back(tmp_path, episodes):
-    import imageio.v3 as iio
-
     out = tmp_path / "ep.mp4"
     r = bounds.run([sys.executable, "-m", "bgcb_jax.eval", str(RUN), "--pairs", "2",
                     "--video", str(out), "--episodes", "1", "--video.frame-ms", "100",
                     "--video.hold-frames", "3", "--out", str(tmp_path / "eval")], 300)
     assert r.returncode == 0, r.stderr[-2000:]
-    frames = np.stack(list(iio.imiter(out, plugin="FFMPEG")))
+    frames = render.read_video(out)
     steps = episodes[1]["env"].cfg.episode_steps
     assert frames.shape == (len(range(0, steps, 100)) + 1 + 3, 240, 320, 3)
     assert frames[0].std() > 10 and np.abs(frames[-1].astype(int) - frames[0]).mean() > 0.5
-    assert f"wrote {out}" in r.stdout
+    assert f"wrote {out}: 1 episode, {len(frames)} frames 320x240" in r.stdout
+    # The video alone: the first protocol's score is printed, nothing else is written.
+    assert "pairs_2 " in r.stdout and not (tmp_path / "eval" / "results.json").exists()
+    assert list((tmp_path / "eval").iterdir()) == []
+
+
+def test_bare_video_name_lands_in_the_eval_folder_with_score(tmp_path, capsys, monkeypatch):
+    """A bare name goes into --out; --score also writes the protocols' results; a GIF merges
+    repeated frames, and the message counts the frames the file holds."""
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "eval"
+    assert main([str(RUN), "--pairs", "2", "3", "--video", "ep.gif", "--episodes", "1",
+                 "--video.frame-ms", "100", "--video.hold-frames", "3", "--score",
+                 "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    held = len(render.read_video(out / "ep.gif"))
+    assert held < 5 + 1 + 3  # the held last frames are one in the file
+    assert f"1 episode, {held} frames ({5 + 1 + 3} rendered, repeats merged)" in printed
+    results = (out / "results.json").read_text()
+    assert '"pairs_2"' in results and '"pairs_3"' in results
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["eval"]
 
 
 def test_gif_output(tmp_path, episodes):
-    import imageio.v3 as iio
-
     _, st = episodes
     env = st["env"]
     frames = render.render_episodes(env.arm, env.cfg, RenderConfig(frame_ms=100, hold_frames=0),
                                     st["qpos"], st["act"], st["targets"], st["noise_on"])
     path = render.write_video(tmp_path / "ep.gif", frames, fps=10)
-    back = iio.imread(path)
+    back = render.read_video(path)
     assert back.shape[1:3] == (240, 320) and back.shape[0] == len(frames) == 2 * 6
 
 

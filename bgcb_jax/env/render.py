@@ -25,6 +25,7 @@ imageio), videos are written with imageio: ``.mp4`` through imageio-ffmpeg's bun
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import ctypes.util
 import os
@@ -304,14 +305,31 @@ def write_video(path: str | Path, frames: np.ndarray, fps: int) -> Path:
     if p.suffix.lower() == ".gif":
         iio.imwrite(p, frames, plugin="pillow", duration=1000.0 / fps, loop=0)
         return p
-    with warnings.catch_warnings():
-        # imageio-ffmpeg starts ffmpeg with subprocess (fork + exec at once); JAX warns about
-        # any fork in a process that loaded it, which does not apply to an immediate exec.
-        warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called",
-                                category=RuntimeWarning)
+    with _ffmpeg_child():
         iio.imwrite(p, frames, plugin="FFMPEG", fps=fps, codec="libx264",
                     pixelformat="yuv420p", macro_block_size=2)
     return p
+
+
+@contextlib.contextmanager
+def _ffmpeg_child():
+    """imageio-ffmpeg starts ffmpeg with subprocess (fork + exec at once); JAX warns about any
+    fork in a process that loaded it, which does not apply to an immediate exec."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called",
+                                category=RuntimeWarning)
+        yield
+
+
+def read_video(path: str | Path) -> np.ndarray:
+    """(F, H, W, 3) uint8: the frames a written ``.mp4`` or ``.gif`` holds, read back."""
+    import imageio.v3 as iio
+
+    p = Path(path)
+    if p.suffix.lower() == ".gif":
+        return np.asarray(iio.imread(p, plugin="pillow", index=None, mode="RGB"))
+    with _ffmpeg_child():
+        return np.stack(list(iio.imiter(p, plugin="FFMPEG")))
 
 
 def render_episodes(arm: Arm, cfg: EnvConfig, rcfg: RenderConfig, qpos, act, targets,
