@@ -12,6 +12,7 @@ Configs are never edited after creation; derive variants with :func:`dataclasses
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.resources
 import json
 from dataclasses import dataclass, field
@@ -419,8 +420,22 @@ def validate(cfg: TrainConfig) -> TrainConfig:
 
     Raises :class:`ConfigError` naming the field, the value and what is allowed. The model
     file itself (existence, MJCF, joint and site names, hinge axes, the task circle's reach
-    and holdability) is checked by ``env.arm.check_arm``.
+    and holdability) is checked by ``env.arm.check_arm``. A config that passed is remembered
+    (configs are frozen), so the command line's check and the start-up's are one check.
     """
+    try:
+        hash(cfg)
+    except TypeError:  # a mutable field value given from Python: checked, not remembered
+        return _check(cfg)
+    return _remembered(cfg)
+
+
+@functools.lru_cache(maxsize=64)
+def _remembered(cfg: TrainConfig) -> TrainConfig:
+    return _check(cfg)
+
+
+def _check(cfg: TrainConfig) -> TrainConfig:
     a, e = cfg.agent, cfg.env
     for name in ("lr_critic", "lr_actor", "lr_cerebellum", "lr_alpha"):
         v = getattr(a, name)

@@ -262,6 +262,26 @@ def test_config_rejects_an_unknown_cerebellum_step():
     validate(TrainConfig(agent=ADAM))
 
 
+def test_a_config_is_checked_once():
+    """The command line's check and the start-up's are one: a config that passed is
+    remembered; one that failed is checked again; a mutable field is checked, not kept."""
+    from bgcb_jax import config as config_lib
+
+    cfg = TrainConfig(agent=dataclasses.replace(CFG, lambda_nu=0.123))
+    before = config_lib._remembered.cache_info()
+    assert validate(cfg) is cfg and validate(cfg) is cfg
+    after = config_lib._remembered.cache_info()
+    assert (after.misses - before.misses, after.hits - before.hits) == (1, 1)
+    bad = TrainConfig(agent=dataclasses.replace(CFG, lambda_nu=-1.0))
+    for _ in range(2):
+        with pytest.raises(ConfigError, match="agent.lambda_nu"):
+            validate(bad)
+    listed = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, center=[0.1, 0.2]))
+    assert validate(listed) is listed
+    with pytest.raises(ConfigError, match="env.center"):
+        validate(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, center=[0.1])))
+
+
 def test_adam_cerebellar_step_carries_its_moments():
     s, batch, key = _state(ADAM), _batch(13), jax.random.PRNGKey(7)
     psi_shapes = jax.tree.map(jnp.shape, nw.split_psi(s.actor_params)[0])
