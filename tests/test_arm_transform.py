@@ -136,7 +136,7 @@ def _p7():
     from bgcb_jax import config as config_lib
     from bgcb_jax.training import checkpoint
 
-    params, meta = checkpoint.restore_policy(RESULTS / "policies" / "p7.msgpack")
+    params, meta = checkpoint.restore_policy(RESULTS / "policies" / "cpu_onestep_seed0.msgpack")
     return params, config_lib.from_dict(meta["config"]).env
 
 

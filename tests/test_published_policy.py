@@ -1,14 +1,14 @@
 """The policies behind the README's accuracy claims still score them.
 
 ``experiments/results/policies/`` holds one file per published policy (the actor's parameters
-and the checkpoint's meta, ``checkpoint.export_policy``): ``cpu.msgpack`` and ``gpu.msgpack``
-(the presets as they are, seed 0, trained on an H200 and an H100), ``levers.msgpack`` (the
-``cpu`` preset before the actor average, seed 0, H100), ``p7.msgpack`` (P7, the old ``cpu``
-preset with one-step targets, seed 0), ``p9.msgpack`` (P9, the ``cpu`` preset with 3-step
-returns, seed 0), ``p12.msgpack`` (P12, the same, seed 3, 30 minutes on a 2.0 GHz Xeon) and
-``g2.msgpack``/``g3.msgpack`` (G2/G3, ``time_to_accuracy gpu`` on an H200, seeds 0
-and 1, stopped below 3 mm) and ``paper_seed0_2026-12-23.msgpack`` (the `paper` preset, seed 0,
-540 k steps on an H100). ``experiments/results/evals.csv`` holds what ``python -m
+and the checkpoint's meta, ``checkpoint.export_policy``), named by preset, what differs and
+seed: ``cpu.msgpack`` and ``gpu.msgpack`` (the presets as they are, seed 0, trained on an H200
+and an H100), ``cpu_no_average_seed0`` (the ``cpu`` preset before the actor average, H100),
+``cpu_onestep_seed0`` (an earlier ``cpu`` preset with one-step targets), ``cpu_nstep3_seed0``
+and ``cpu_nstep3_seed3`` (the ``cpu`` preset with 3-step returns; seed 3 stopped at 30 minutes
+on a 2.0 GHz Xeon), ``gpu_tta_seed0`` and ``gpu_tta_seed1`` (``time_to_accuracy gpu`` on an
+H200, stopped below 3 mm) and ``paper_seed0_2026-12-23`` (the `paper` preset, 540 k steps on
+an H100). ``experiments/results/evals.csv`` holds what ``python -m
 bgcb_jax.eval`` gave for each on the 2-core CPU (docs/results.md). This restores each as the
 CLI does and re-runs the paper's 20-pair protocol (and, marked slow, the 1000 pairs). The
 evaluation is deterministic, but a 500-step closed loop amplifies float differences between
@@ -34,19 +34,20 @@ POLICIES = RESULTS / "policies"
 # policy file, its name in evals.csv, (step, env steps) of its checkpoint
 PUBLISHED = {
     "cpu": ("cpu.msgpack", "cpu", (150, 2_400_000)),
-    "levers": ("levers.msgpack", "levers", (150, 2_400_000)),
+    "cpu_no_average_seed0": ("cpu_no_average_seed0.msgpack", "levers", (150, 2_400_000)),
     "gpu": ("gpu.msgpack", "gpu", (125, 4_000_000)),
-    "G2": ("g2.msgpack", "g2", (64, 2_048_000)),
-    "G3": ("g3.msgpack", "g3", (78, 2_496_000)),
-    "P7": ("p7.msgpack", "cpu_lr_seed0", (150, 2_400_000)),
-    "P9": ("p9.msgpack", "p9", (150, 2_400_000)),
-    "P12": ("p12.msgpack", "cpu_nstep3_2026-12-18/seed3", (71, 1_136_000)),
+    "gpu_tta_seed0": ("gpu_tta_seed0.msgpack", "g2", (64, 2_048_000)),
+    "gpu_tta_seed1": ("gpu_tta_seed1.msgpack", "g3", (78, 2_496_000)),
+    "cpu_onestep_seed0": ("cpu_onestep_seed0.msgpack", "cpu_lr_seed0", (150, 2_400_000)),
+    "cpu_nstep3_seed0": ("cpu_nstep3_seed0.msgpack", "p9", (150, 2_400_000)),
+    "cpu_nstep3_seed3": ("cpu_nstep3_seed3.msgpack", "cpu_nstep3_2026-12-18/seed3",
+                         (71, 1_136_000)),
     "paper": ("paper_seed0_2026-12-23.msgpack", "paper_seed0_2026-12-23", (108, 540_000)),
 }
 NOT_PRECISE = {"paper"}
 """Published to be checked, not for their precision: the `paper` preset's seed 0 at the last
 checkpoint of its 540 k-step run (docs/results.md §6), still ≈ 0.15 m off."""
-POLICY = POLICIES / PUBLISHED["G3"][0]
+POLICY = POLICIES / PUBLISHED["gpu_tta_seed1"][0]
 
 
 def _orbax_run(tmp_path: Path, policy: Path = POLICY, elapsed_s: float = 100.0) -> Path:
@@ -114,7 +115,7 @@ def test_exported_policy_evaluates_bit_identically_to_its_orbax_step(tmp_path):
     """``export_policy`` of an orbax step writes one file that ``load_policy`` reads back to
     the same leaves, and the eval protocol on the real arm gives bit-identical episodes."""
     run = _orbax_run(tmp_path)
-    out = tmp_path / "pol" / "g3.msgpack"
+    out = tmp_path / "pol" / "gpu_tta_seed1.msgpack"
     meta = checkpoint.export_policy(run, out)
     assert out.is_file() and not list(out.parent.glob("*.tmp"))
     a, pa = evaluate_checkpoint(run, pairs=(20,))
@@ -228,7 +229,7 @@ def test_failure_modes_splits_the_pairs_of_a_real_policy():
     classes = out["classes"]
     assert sum(c["share"] for c in classes.values()) == pytest.approx(1.0)
     assert sum(c["part_of_mean_mm"] for c in classes.values()) == pytest.approx(out["mean_mm"])
-    want = _recorded("G3", 20)
+    want = _recorded("gpu_tta_seed1", 20)
     assert classes["success"]["share"] == pytest.approx(want["success_rate"], abs=0.051)
     assert out["mean_mm"] == pytest.approx(want["mean_mm"], rel=0.25)
     for key in ("by_start_sector", "by_target_sector"):

@@ -16,7 +16,8 @@ from bgcb_jax.config import RenderConfig
 from bgcb_jax.env import render
 from bgcb_jax.eval import evaluate_checkpoint, main
 
-RUN = Path(__file__).resolve().parents[1] / "experiments" / "results" / "policies" / "g3.msgpack"
+RUN = (Path(__file__).resolve().parents[1] / "experiments" / "results" / "policies"
+       / "gpu_tta_seed1.msgpack")
 RCFG = RenderConfig(frame_ms=50, hold_frames=2)
 
 

@@ -21,7 +21,7 @@ import bounds
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PUBLISHED_POLICY = ROOT / "experiments" / "results" / "policies" / "p7.msgpack"
+PUBLISHED_POLICY = ROOT / "experiments" / "results" / "policies" / "cpu_onestep_seed0.msgpack"
 
 
 def _source_packages() -> set[str]:

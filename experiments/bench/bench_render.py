@@ -37,7 +37,7 @@ def _per_frame(fn, n: int, repeats: int) -> list[float]:
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    run: str = str(REPO / "experiments" / "results" / "policies" / "g3.msgpack")
+    run: str = str(REPO / "experiments" / "results" / "policies" / "gpu_tta_seed1.msgpack")
     """Run directory whose policy is rendered."""
     width: int = RenderConfig.width
     """Frame width in pixels."""

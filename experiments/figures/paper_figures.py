@@ -109,7 +109,7 @@ class PaperFiguresArgs:
         *("paper preset, 540 k steps=" + EVALS + f"#name=paper_cmp_2026-12-23/agent{i:03d}"
           for i in (0, 1, 2)))
     """The accuracy table: ``python -m bgcb_jax.eval`` results (one ``name`` a seed)."""
-    trajectories: str = R + "policies/g3.msgpack"
+    trajectories: str = R + "policies/gpu_tta_seed1.msgpack"
     """Fig. 8: a published policy file, a run directory or a checkpoint step whose policy's
     20-pair episodes are drawn; left out with a note when missing."""
     paths_figure: str = "docs/robustness_trajectories.png"

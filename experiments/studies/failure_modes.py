@@ -8,7 +8,8 @@ lie (relative to the circle, in radii: x forward, y up), how far the path rises,
 median distance to the target along the episode; then the failure rates by the start's and
 the target's angular sector around the circle's centre.
 
-    python -m experiments.studies.failure_modes experiments/results/policies/p7.msgpack \\
+    python -m experiments.studies.failure_modes \\
+        experiments/results/policies/cpu_onestep_seed0.msgpack \\
         --out p7_failures.json
 
 ``--flips OUT`` reads instead what

@@ -20,8 +20,9 @@ seed, one panel per x, the part of each path under the burst in red. Two program
 compiled per task and number of pairs: the noise-free one and one for every level, reading
 and window.
 
-    python -m experiments.studies.robustness experiments/results/policies/p7.msgpack \\
-        experiments/results/policies/g3.msgpack \\
+    python -m experiments.studies.robustness \\
+        experiments/results/policies/cpu_onestep_seed0.msgpack \\
+        experiments/results/policies/gpu_tta_seed1.msgpack \\
         --pairs 20 --out robustness.json --plot docs/robustness_trajectories.png
 """
 
