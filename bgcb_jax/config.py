@@ -208,6 +208,16 @@ class AgentConfig:
     paper's one-step target)."""
 
 
+def _marked(cls) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls) if f.metadata.get("hparam"))
+
+
+HPARAM_AGENT_FIELDS = _marked(AgentConfig)
+"""The :class:`AgentConfig` fields marked with :func:`hparam`, in declaration order."""
+HPARAM_ENV_FIELDS = _marked(EnvConfig)
+"""The :class:`EnvConfig` fields marked with :func:`hparam`, in declaration order."""
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Vectorised training (design.md §7): N environments, n_g updates per iteration."""

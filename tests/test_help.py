@@ -1,11 +1,14 @@
 """``--help`` of the train, eval and sweep commands reads as terminal text: no RST markup from
 the docstrings, the choices of every ``Literal`` option listed, no paragraph of the
-description broken mid-sentence (``bgcb_jax.cli.to_terminal``)."""
+description broken mid-sentence (``bgcb_jax.cli.to_terminal``); and a bad command is refused
+before JAX is imported."""
 
 import dataclasses
 import re
+import sys
 import typing
 
+import bounds
 import pytest
 
 from bgcb_jax import cli, train
@@ -90,3 +93,21 @@ def test_a_value_tyro_cannot_parse_is_refused_in_one_line(argv, words, capsys):
     err = capsys.readouterr().err
     assert e.value.code == 2 and err.startswith("error: ") and err.count("\n") == 1, err
     assert all(w in err for w in words) and "│" not in err, err
+
+
+@pytest.mark.parametrize("argv", [
+    ["-m", "bgcb_jax.train", "--num-envs", "0"],
+    ["-m", "bgcb_jax.eval", "/nonexistent"],
+    ["-m", "experiments.studies.sweep", "--agent.gamma", "1.5"],
+    ["-m", "experiments.studies.sweep", "--variant", "x:nope=1"],
+])
+def test_a_refusal_comes_before_jax_is_imported(argv):
+    """Each command checks its typed input before it imports JAX (whose import takes seconds):
+    the modules a refused command imported (``-X importtime``) include no ``jax``."""
+    r = bounds.run([sys.executable, "-X", "importtime", *argv], 60)
+    assert r.returncode == 2, r.stderr[-2000:]
+    imported = {line.rsplit("|", 1)[-1].strip() for line in r.stderr.splitlines()
+                if line.startswith("import time:")}
+    assert "numpy" in imported or "tyro" in imported  # the listing is there
+    assert not {m for m in imported if m == "jax" or m.startswith("jax.")}, argv
+    assert [line for line in r.stderr.splitlines() if line.startswith("error: ")]

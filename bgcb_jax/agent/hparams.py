@@ -14,16 +14,11 @@ import dataclasses
 import jax.numpy as jnp
 from flax import struct
 
-from bgcb_jax.config import AgentConfig, EnvConfig
+from bgcb_jax.config import HPARAM_AGENT_FIELDS, HPARAM_ENV_FIELDS, AgentConfig, EnvConfig
 
-
-def _marked(cls) -> tuple[str, ...]:
-    return tuple(f.name for f in dataclasses.fields(cls) if f.metadata.get("hparam"))
-
-
-AGENT_FIELDS = _marked(AgentConfig)
+AGENT_FIELDS = HPARAM_AGENT_FIELDS
 """The :class:`AgentConfig` fields that HParams carries."""
-ENV_FIELDS = _marked(EnvConfig)
+ENV_FIELDS = HPARAM_ENV_FIELDS
 """The :class:`EnvConfig` fields that HParams carries."""
 FIELDS = AGENT_FIELDS + ENV_FIELDS
 """Every HParams field, in pytree order."""

@@ -10,7 +10,7 @@ the target's angular sector around the circle's centre.
 
     python -m experiments.studies.failure_modes \\
         experiments/results/policies/cpu_onestep_seed0.msgpack \\
-        --out p7_failures.json
+        --out failures.json
 
 ``--flips OUT`` reads instead what
 ``python -m experiments.studies.sweep --final-pairs N --pair-detail

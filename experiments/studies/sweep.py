@@ -45,26 +45,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import tyro
 
 from bgcb_jax import config as config_lib
-from bgcb_jax.agent.hparams import ENV_FIELDS, HParams
-from bgcb_jax.agent.hparams import FIELDS as HP_FIELDS
-from bgcb_jax.config import ConfigError
-from bgcb_jax.training import checkpoint, selection, startup
-from bgcb_jax.training.evaluation import (
+from bgcb_jax.config import (
+    HPARAM_AGENT_FIELDS,
+    HPARAM_ENV_FIELDS,
     BurstWindow,
+    ConfigError,
     NoiseReading,
-    eval_pairs,
-    evaluate,
-    summary,
 )
-from bgcb_jax.training.learner import init_state, make_chunk, make_eval, num_chunks
-from bgcb_jax.training.runner import chunk_loop
 from experiments.common import Train, cli, hardware, parse
+
+# JAX and the trainer are imported where they are used, so that a bad command is refused before
+# JAX starts (a second, not the several that its import takes).
+ENV_FIELDS = HPARAM_ENV_FIELDS
+HP_FIELDS = HPARAM_AGENT_FIELDS + HPARAM_ENV_FIELDS
 
 SUMMARY_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "train_final_error_mm",
                 "episode_return", "policy_entropy", "target_entropy", "rho_state",
@@ -163,10 +160,15 @@ def variant_config(cfg: config_lib.TrainConfig, sets: dict) -> config_lib.TrainC
 
 
 def batched_hparams(cfg: config_lib.TrainConfig, variants: list[dict],
-                    n_seeds: int) -> HParams:
+                    n_seeds: int):
     """HParams with a leading agent axis, variant-major: each variant's
     :func:`variant_config` as ``HParams.from_config`` reads it, so the values an agent trains
     with are those its saved config.json records."""
+    import jax
+    import jax.numpy as jnp
+
+    from bgcb_jax.agent.hparams import HParams
+
     per_variant = [HParams.from_config(vc.agent, vc.env)
                    for vc in (variant_config(cfg, v["set"]) for v in variants)]
     return jax.tree.map(lambda *xs: jnp.repeat(jnp.stack(xs), n_seeds), *per_variant)
@@ -175,6 +177,10 @@ def batched_hparams(cfg: config_lib.TrainConfig, variants: list[dict],
 def save_policies(save_dir: str, state, cfg, variants, seeds, n_seeds, chunks_done) -> list:
     """Each agent's final policy as a run directory ``SAVE_DIR/agentNNN`` (config.json and a
     policy-only checkpoint at step ``chunks_done``) that ``python -m bgcb_jax.eval`` reads."""
+    import jax
+
+    from bgcb_jax.training import checkpoint
+
     params, iters = jax.device_get((state.agent.policy, state.iteration))
     out = []
     for i, seed in enumerate(seeds):
@@ -231,6 +237,8 @@ def markdown(rows: list[dict], info: dict) -> str:
 
 def summarise(metrics: dict, cfg, variants, seeds, n_seeds, hw, compile_s, run_s) -> tuple:
     """Rows per agent and program info from stacked metrics {key: [agents, chunks]}."""
+    from bgcb_jax.training.learner import num_chunks
+
     n, done = len(seeds), metrics["eval_error_mm"].shape[1]
     per_agent = done * cfg.iters_per_chunk * cfg.env_steps_per_iter
     # Updates actually made: every iteration after learning starts runs n_g updates.
@@ -266,6 +274,12 @@ def best_tracker(cfg: config_lib.TrainConfig, env, n_pairs: int):
     far, ranked by :func:`selection.better` (share within the threshold, then the mean error),
     with its scores and chunk; ``best`` is None at the first call. One vmapped
     program."""
+    import jax
+    import jax.numpy as jnp
+
+    from bgcb_jax.training import selection
+    from bgcb_jax.training.learner import make_eval
+
     score = jax.jit(jax.vmap(make_eval(cfg, env, selection.validation_pairs(env, n_pairs))))
 
     def update(best, policies, chunk: int) -> dict:
@@ -293,6 +307,11 @@ def held_out_eval(env, n_pairs: int, sigma: float = 0.0, reading: str = "std",
     ``reading``, the burst placed by ``window``), one vmapped program. With ``detail``:
     ``(errors, arrival_ms, final_speed)``, the first millisecond each pair's wrist is within
     the threshold (−1: never) and its speed (m/s) over the last millisecond."""
+    import jax
+    import jax.numpy as jnp
+
+    from bgcb_jax.training.evaluation import eval_pairs, evaluate
+
     starts, targets = eval_pairs(env, n_pairs)
     key = jax.random.PRNGKey(2)
 
@@ -312,6 +331,8 @@ def held_out_eval(env, n_pairs: int, sigma: float = 0.0, reading: str = "std",
 
 def add_held_out(rows: list[dict], name: str, errors, threshold: float) -> None:
     """Each row gets ``rows[i][name]`` = the eval command's summary of its errors, plus p99."""
+    from bgcb_jax.training.evaluation import summary
+
     for i, e in enumerate(np.asarray(errors)):
         rows[i][name] = {**summary(e, threshold), "p99_mm": float(np.percentile(e * 1e3, 99))}
 
@@ -401,10 +422,16 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     variants = build_variants(args.grid, args.variant)
     for v in variants:  # a bad value is refused here, before any compile
         config_lib.validate(variant_config(cfg, v["set"]))
-    if args.save_policies and any(
-            Path(args.save_policies).glob(f"agent*/{checkpoint.CKPT_DIR}/*")):
+    if args.save_policies and any(Path(args.save_policies).glob("agent*/*")):
         raise ConfigError(f"save_policies: {args.save_policies!r} already holds saved "
                           "policies; allowed: a new or empty directory")
+    import jax
+    import jax.numpy as jnp
+
+    from bgcb_jax.training import selection, startup
+    from bgcb_jax.training.learner import init_state, make_chunk, num_chunks
+    from bgcb_jax.training.runner import chunk_loop
+
     hw = hardware()
     n_seeds = len(args.seeds)
     seeds = [s for _ in variants for s in args.seeds]
