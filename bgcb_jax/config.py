@@ -106,8 +106,6 @@ class EnvConfig:
     obs_scaling: bool = False
     """Departure from the paper: feed the network scaled observations (positions relative to
     the circle over its radius, x* − x ×30, velocities ÷10). Off in the `paper` preset."""
-    reward_scale: float = hparam(1.0)
-    """Departure from the paper: multiply the reward by this before it is stored (1 = paper)."""
     solver_iterations: int = 1
     """Constraint-solver iterations; only joint limits constrain the arm, so 1 suffices."""
     obs_activations: bool = False
@@ -390,7 +388,7 @@ _ANY = object()
 
 REMOVED: dict[str, dict[str, Any]] = {
     "env": {"action_repeat": 1, "failure_sampling": 0.0, "failure_memory": _ANY,
-            "obs_time": False, "deadline_terminal": False},
+            "obs_time": False, "deadline_terminal": False, "reward_scale": 1.0},
     "agent": {"critic_atoms": 0, "critic_v_min": _ANY, "critic_v_max": _ANY, "obs_norm": False,
               "max_grad_norm": 0.0, "lr_decay_final": 1.0, "explore_scale_min": 1.0,
               "burst_sigma": 0.0},
@@ -503,7 +501,6 @@ def _check(cfg: TrainConfig) -> TrainConfig:
     _require(e.radius is None or (isinstance(e.radius, (int, float)) and e.radius > 0),
              "env.radius", e.radius, "a number > 0, or None (computed from the arm's reach)")
     _require(e.threshold > 0, "env.threshold", e.threshold, "a number > 0")
-    _require(e.reward_scale > 0, "env.reward_scale", e.reward_scale, "a number > 0")
     _require(e.solver_iterations >= 1, "env.solver_iterations", e.solver_iterations, "≥ 1")
     _require(e.center is None or len(e.center) == 2, "env.center", e.center,
              "two numbers (x, y), or None (computed from the arm's reach)")

@@ -97,19 +97,12 @@ def test_traced_use_daer_off_is_uniform_replay(env):
     _leaves_equal(state_traced.agent, state_off.agent, exact=False)
 
 
-# ≈ 30 s; test_wiring's sweep checks that a traced field reaches its own agent
-@pytest.mark.slow
-def test_hparams_rho_init_and_reward_scale_reach_the_state(env):
-    hp = HParams.from_config(TINY.agent, TINY.env).replace(rho_init=jnp.float32(1.0),
-                                                           reward_scale=jnp.float32(0.5))
+def test_hparams_rho_init_reaches_the_state(env):
+    hp = HParams.from_config(TINY.agent, TINY.env).replace(rho_init=jnp.float32(1.0))
     state = init_state(TINY, env, jax.random.PRNGKey(0), hp)
     assert float(state.agent.rho) == 1.0  # the fixed target entropy −|A| from the start
     base = init_state(TINY, env, jax.random.PRNGKey(0))
     assert float(base.agent.rho) == pytest.approx(TINY.agent.rho_init)
-    s_half, _ = jax.jit(lambda s: iteration(TINY, env, s))(state)
-    s_one, _ = jax.jit(lambda s: iteration(TINY, env, s))(base.replace(agent=state.agent))
-    r_half, r_one = (np.asarray(s.buffer.reward[:TINY.num_envs]) for s in (s_half, s_one))
-    np.testing.assert_allclose(r_half, 0.5 * r_one, rtol=1e-6)
 
 
 def test_checkpoint_roundtrip_bit_for_bit(env, trained, tmp_path):

@@ -51,14 +51,12 @@ class HParams:
     """``agent.actor_ema``."""
     bonus: jnp.ndarray
     """``env.bonus``, b."""
-    reward_scale: jnp.ndarray
-    """``env.reward_scale``."""
     graded_bonus: jnp.ndarray
     """``env.graded_bonus``."""
 
     @classmethod
     def from_config(cls, cfg: AgentConfig, env: EnvConfig | None = None) -> HParams:
-        """The config's values; the task's (``bonus``, ``reward_scale``, ...) from ``env``,
+        """The config's values; the task's (``bonus``, ``graded_bonus``) from ``env``,
         else from :class:`EnvConfig`'s defaults."""
         env = EnvConfig() if env is None else env
         values = ({n: getattr(cfg, n) for n in AGENT_FIELDS}

@@ -2,7 +2,7 @@
 
 :class:`BraxArmReach` is a ``brax.envs.Env`` whose ``step`` is the task's own
 :func:`bgcb_jax.env.task.step` (same physics, observation and reward, eqs 33–34, with the
-``EnvConfig`` as given: ``obs_scaling``, ``bonus``, ``reward_scale``). Its ``pipeline_state`` is
+``EnvConfig`` as given: ``obs_scaling``, ``bonus``, ``graded_bonus``). Its ``pipeline_state`` is
 the task's :class:`~bgcb_jax.env.task.EnvState`.
 
 How an episode ends. The task ends episodes by time limit only and starts each new one at a

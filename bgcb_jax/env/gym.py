@@ -10,7 +10,7 @@ Same asset, observation, reward, reset and time limit as the batched MJX task in
   env when ``cfg.obs_scaling`` is on. x is the planar kinematics of the new q (after
   ``mj_step`` MuJoCo's ``site_xpos`` still describes the pre-step pose).
 - Reward (eqs 33–34) on the state reached with the command just applied:
-  −w_d‖x* − x‖ − w_v‖v‖ − w_e‖u‖² + bonus·[‖x* − x‖ ≤ δ], times ``cfg.reward_scale``.
+  −w_d‖x* − x‖ − w_v‖v‖ − w_e‖u‖² + bonus·[‖x* − x‖ ≤ δ].
 - Reset: start and target uniform by area in the circle O (from ``self.np_random``), q by
   inverse kinematics of the start (elbow flexed), zero velocity, activation and control;
   ``options={"start": (x, y), "target": (x, y)}`` fixes either or both.
@@ -87,7 +87,7 @@ class ArmReachEnv(gymnasium.Env):
         dist = float(np.linalg.norm(self.target - forward_kinematics(self.geometry, q, np)))
         speed = float(np.linalg.norm(wrist_velocity(self.geometry, q, qd, np)))
         r = float(reward_terms(self.cfg, dist, speed, u, xp=np))
-        return r * self.cfg.reward_scale, dist
+        return r, dist
 
     def _info(self, dist: float, diverged: bool = False) -> dict:
         return {"distance": dist, "is_success": dist <= self.cfg.threshold,

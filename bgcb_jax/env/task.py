@@ -201,11 +201,10 @@ def _finite(data) -> jnp.ndarray:
 
 
 def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
-         reward_scale=None, graded_bonus=None) -> tuple[EnvState, Transition]:
+         graded_bonus=None) -> tuple[EnvState, Transition]:
     """Apply a ∈ [−1, 1]^|A| as u = (a + 1)/2 for one 1 ms physics step.
 
-    ``bonus``, ``reward_scale`` and ``graded_bonus`` override the config's (per-agent values
-    in a sweep); the episode return accumulates the unscaled reward.
+    ``bonus`` and ``graded_bonus`` override the config's (per-agent values in a sweep).
 
     Auto-resets at the time limit and whenever the new physics state is not finite; a
     diverged step is marked ``valid = False`` and its numbers are zeroed so nothing
@@ -237,7 +236,7 @@ def step(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
     tr = Transition(
         obs=obs,
         action=action,
-        reward=r * (env.cfg.reward_scale if reward_scale is None else reward_scale),
+        reward=r,
         next_obs=next_obs,
         terminal=jnp.zeros((), bool),
         valid=valid,
@@ -254,8 +253,8 @@ def reset_batch(env: Env, key: jnp.ndarray, n: int) -> EnvState:
 
 
 def step_batch(env: Env, state: EnvState, action: jnp.ndarray, bonus=None,
-               reward_scale=None, graded_bonus=None) -> tuple[EnvState, Transition]:
-    return jax.vmap(lambda s, a: step(env, s, a, bonus, reward_scale, graded_bonus))(
+               graded_bonus=None) -> tuple[EnvState, Transition]:
+    return jax.vmap(lambda s, a: step(env, s, a, bonus, graded_bonus))(
         state, action)
 
 

@@ -119,8 +119,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     random_a = jax.random.uniform(k_rand, policy_a.shape, minval=-1.0, maxval=1.0)
     action = jnp.where(warm, policy_a, random_a)
 
-    env_state, tr = step_batch(env, state.env_state, action, hp.bonus, hp.reward_scale,
-                               hp.graded_bonus)
+    env_state, tr = step_batch(env, state.env_state, action, hp.bonus, hp.graded_bonus)
     one_step = replay.Transition(tr.obs, tr.action, tr.reward, tr.next_obs, tr.terminal)
     queue = state.nstep
     if queue is None:

@@ -5,7 +5,7 @@ Every agent runs the chosen preset (with any overrides) through
 ``PRNGKey(s)``, as ``python -m bgcb_jax.train --seed s`` does) and the variants a batched
 :class:`bgcb_jax.agent.hparams.HParams`, each field the config's unless the variant sets it. Any
 HParams field can vary: learning rates, λ_ν, γ, τ, ``rho_init`` (1 = the fixed target entropy
-H* = −|A| from the start), ``bonus`` and ``reward_scale`` (the task's reward). Agents are
+H* = −|A| from the start), ``bonus`` and ``graded_bonus`` (the task's reward). Agents are
 ordered variant-major (all seeds of the first variant, then the next).
 
 Variants come from ``--grid FIELD=v1,v2,...`` (the product of all grids; default: the λ_ν
@@ -151,7 +151,7 @@ def _default(name: str):
 
 def variant_config(cfg: config_lib.TrainConfig, sets: dict) -> config_lib.TrainConfig:
     """The config one agent of a variant trains with: its HParams fields set in the config
-    (``bonus`` and ``reward_scale`` in the task's, the rest in the agent's)."""
+    (``bonus`` and ``graded_bonus`` in the task's, the rest in the agent's)."""
     sets = {k: bool(v) if isinstance(_default(k), bool) else v for k, v in sets.items()}
     env = {k: v for k, v in sets.items() if k in ENV_FIELDS}
     agent = {k: v for k, v in sets.items() if k not in ENV_FIELDS}
