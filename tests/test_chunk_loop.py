@@ -105,17 +105,79 @@ def test_time_to_accuracy_stop_rule():
     assert not clock.stop(0, None, None, 2.0)
     clock.record(20, 2.5, elapsed=2.0)
     assert clock.stop(0, None, None, 2.0) and clock.result("x", 2, "hw")["best_mm"] == 2.5
+    assert "99pct" not in clock.reached and clock.result("x", 2, "hw")["success_pairs"] is None
 
 
-# ≈ 40 s: time_to_accuracy end to end; its stop rule is tested above without training
+def _errors(within: int, n: int = 1000, at: float = 0.001) -> np.ndarray:
+    """Final errors (m) of n pairs: ``within`` of them at ``at``, the rest at 10 mm."""
+    return np.where(np.arange(n) < within, at, 0.010).astype(np.float32)
+
+
+def test_time_to_accuracy_times_99pct_at_the_first_evaluation_that_reaches_it():
+    """With success pairs the clock records the first evaluation with ≥ 99 % of them within
+    the threshold (an error equal to it counting, as in the eval command's share), a later one
+    does not move it, and the stop rule waits for it after the last mean-error threshold."""
+    clock = tta.Clock(budget_s=100.0, success_pairs=1000, threshold=0.003)
+    clock.record(10, 2.5, elapsed=1.0, success_errors=_errors(989))
+    assert clock.reached == {"10mm": 1.0, "5mm": 1.0, "3mm": 1.0, "99pct": None}
+    assert not clock.stop(0, None, None, 1.0)  # 3 mm beaten, 98.9 % within: not yet
+    clock.record(20, 3.5, elapsed=2.0, success_errors=_errors(990, at=0.003))
+    assert clock.reached["99pct"] == 2.0 and clock.stop(0, None, None, 2.0)
+    clock.record(30, 2.0, elapsed=3.0, success_errors=_errors(1000))
+    assert clock.reached == {"10mm": 1.0, "5mm": 1.0, "3mm": 1.0, "99pct": 2.0}
+    assert [p["success_rate"] for p in clock.curve] == [0.989, 0.99, 1.0]
+    res = clock.result("x", 100, "hw")
+    assert (res["success_pairs"], res["success_threshold_mm"]) == (1000, 3.0)
+    # The budget still ends a run that never gets there; a share just above the threshold
+    # (3.01 mm) is outside it.
+    late = tta.Clock(budget_s=10.0, success_pairs=100, threshold=0.003)
+    late.record(10, 1.0, elapsed=5.0, success_errors=_errors(98, 100) + np.float32(0.00001))
+    assert late.reached["99pct"] is None and late.curve[0]["success_rate"] == 0.98
+    late.record(10, 1.0, elapsed=6.0, success_errors=_errors(100, 100, at=0.00301))
+    assert late.reached["99pct"] is None and late.curve[1]["success_rate"] == 0.0
+    assert not late.stop(0, None, None, 6.0) and late.stop(0, None, None, 10.0)
+    with pytest.raises(ValueError, match="got 99 success errors"):
+        late.record(10, 1.0, elapsed=7.0, success_errors=_errors(99, 99))
+
+
+@pytest.mark.parametrize("argv, field", [(["--success-pairs", "-1"], "success_pairs: got -1"),
+                                         (["--pairs", "0"], "pairs: got 0"),
+                                         (["--score-run", "nowhere", "--pairs", "0"],
+                                          "pairs: got 0")])
+def test_time_to_accuracy_refuses_pair_counts_before_compiling(argv, field, monkeypatch):
+    """A pair count no evaluation can score: ConfigError naming the option, the value and what
+    is allowed, before the start-up checks (none of which run) or any compile."""
+    from bgcb_jax.config import ConfigError
+    from bgcb_jax.training import startup
+
+    monkeypatch.setattr(startup, "start", lambda *a, **k: pytest.fail("started"))
+    with pytest.raises(ConfigError, match=f"{field}; allowed: an integer ≥"):
+        tta.main(["cpu", *argv])
+
+
+# ≈ 2 CPU-minutes: time_to_accuracy end to end, then the eval command on its saved policy;
+# its stop rule is tested above without training
 @pytest.mark.slow
 def test_time_to_accuracy_runs_at_least_one_chunk_and_saves_it(tmp_path):
     """A spent budget still runs one chunk: one point on the curve, its state saved as a run
-    directory at step 1."""
-    res = tta.run(TINY, budget_s=0.0, pairs=2, run_dir=str(tmp_path / "tta"))
+    directory at step 1. The point's share within the threshold is the eval command's on as
+    many pairs for the saved policy (a threshold of 0.45 m, the untrained policy's errors'
+    range, so that the share is neither 0 nor 1), and the time to 99 % is recorded."""
+    from dataclasses import replace
+
+    from bgcb_jax.eval import evaluate_checkpoint
+
+    cfg = replace(TINY, env=replace(TINY.env, threshold=0.45))
+    res = tta.run(cfg, budget_s=0.0, pairs=2, run_dir=str(tmp_path / "tta"), success_pairs=16)
     (point,) = res["curve"]
     assert point["env_steps"] == TINY.iters_per_chunk * TINY.num_envs
     assert 0 < point["error_mm"] < 1000 and res["best_mm"] == point["error_mm"]
+    assert 0 < point["eval_s"] < res["curve"][0]["elapsed_s"]
     assert checkpoint.latest_step(tmp_path / "tta") == 1
     _, meta = checkpoint.restore_policy(tmp_path / "tta")
     assert meta["step"] == 1 and meta["env_steps"] == point["env_steps"]
+    want = evaluate_checkpoint(tmp_path / "tta", pairs=(16,))[0]["pairs_16"]
+    assert 0 < point["success_rate"] < 1
+    assert point["success_rate"] == pytest.approx(want["success_rate"])
+    assert (res["success_pairs"], res["success_threshold_mm"]) == (16, pytest.approx(450.0))
+    assert "99pct" in res["reached_s"] and res["reached_s"]["99pct"] is None

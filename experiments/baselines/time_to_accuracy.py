@@ -1,4 +1,5 @@
-"""Wall-clock until the mean final error on 100 held-out pairs falls below 10, 5 and 3 mm.
+"""Wall-clock until the mean final error on 100 held-out pairs falls below 10, 5 and 3 mm,
+and until 99 % of the eval command's 1000 pairs end within the task's threshold.
 
 The clock starts before the first compile (compile time included). After every chunk the
 deterministic policy is evaluated on ``--pairs`` pairs drawn from a seed disjoint from the
@@ -6,11 +7,26 @@ training and logging pairs (evaluation time is inside the clock). Prints a table
 hardware named and writes JSON. ``--run-dir`` also saves the final train state as a run
 directory that ``python -m bgcb_jax.eval RUN_DIR`` reads.
 
+**Time to 99 %.** The same evaluation also scores the policy on the ``--success-pairs`` pairs
+(default 1000) of the eval command's protocol (``evaluation.eval_pairs(env, N)``, the fixed
+evaluation seed: the pairs of ``python -m bgcb_jax.eval --pairs N`` and of ``sweep.py``'s
+held-out evaluations, so the share is the one evals.csv reports), in one program with the
+held-out pairs, and records the first evaluation at which at least 99 % of them end within
+the task's threshold (``cfg.env.threshold``; an error equal to it counts, as in the eval
+command's share): ``reached_s["99pct"]`` beside the thresholds' times, and each curve point's
+``success_rate``. Its evaluation is inside the clock like the held-out pairs', so every
+threshold's time includes it; each curve point records the evaluations' seconds so far
+(``eval_s``, their compile included). ``--success-pairs 0`` leaves it out (the evaluations are
+then the held-out pairs' alone, as in the rows timed before it was recorded). A run stopped by
+it saves the first policy that passed on those pairs: the eval command's score of that policy
+on the same pairs is then chosen by the stop, not an independent measurement.
+
 ``--score-run RUN_DIR`` scores a run the trainer already made (``python -m bgcb_jax.train``,
-on any machine): every checkpoint's policy on the same held-out pairs, at the wall-clock its
+on any machine): every checkpoint's policy on the same pairs, at the wall-clock its
 ``timing.jsonl`` gives for that chunk (from the start of the chunk loop, the first compile
-included). A threshold's time is then that of the first checkpoint below it, an upper bound
-on the crossing (checkpoints are kept every ``checkpoint_every`` chunks, the last 3 only).
+included). A threshold's time (99 % on ``--success-pairs`` of them included) is then that of
+the first checkpoint that reaches it, an upper bound on the crossing (checkpoints are kept every
+``checkpoint_every`` chunks, the last 3 only), with the threshold of the run's own config.
 
 ``--system sb3`` times Stable-Baselines3 SAC instead (:func:`experiments.common.sb3_sac`), at
 the paper's settings by default (as in ``bench_train``: 2 × 256, lr 3e-4, batch 256, one update
@@ -21,12 +37,14 @@ not the critics' LayerNorm), on the Gymnasium version of the task and its EnvCon
 every ``--sb3-eval-every`` steps on the same held-out pairs with MuJoCo C, all pairs stepped
 together (:func:`score_sb3`); each curve point also records the evaluations' seconds so far
 (``eval_s``), which are inside the clock, and the diverged episodes so far, each scored as an
-infinite error (needs the ``baselines`` extra).
+infinite error (needs the ``baselines`` extra). The time to 99 % is not recorded for SB3
+(``--success-pairs`` has no effect there; its result's ``success_pairs`` is None).
 
 Both systems run through :func:`bgcb_jax.training.runner.chunk_loop`, the stop rule being the
-budget or the last threshold. Every option of ``python -m bgcb_jax.train`` sets the config (the
-preset as the first argument, ``--num-envs``, ``--agent.lr-actor``, ...); ``--total-env-steps``
-does not bound the run, the budget does.
+budget or every recorded threshold reached (the 99 % one included where it is recorded). Every
+option of ``python -m bgcb_jax.train`` sets the config (the preset as the first argument,
+``--num-envs``, ``--agent.lr-actor``, ...); ``--total-env-steps`` does not bound the run, the
+budget does.
 
     python -m experiments.baselines.time_to_accuracy gpu --budget-s 600 --run-dir runs/gpu
     python -m experiments.baselines.time_to_accuracy cpu --budget-s 1800 --out tta_cpu.json
@@ -44,16 +62,19 @@ from pathlib import Path
 from typing import Literal
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
 from bgcb_jax.training import checkpoint, rundir, runner, startup
-from bgcb_jax.training.evaluation import eval_pairs, evaluate
+from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
 from bgcb_jax.training.learner import init_state, make_chunk
 from experiments.common import (
     HELD_OUT_SEED,
+    SUCCESS_KEY,
+    SUCCESS_PERCENT,
     THRESHOLDS_MM,
     Train,
     cli,
@@ -64,6 +85,9 @@ from experiments.common import (
     sb3_sac,
     sb3_settings,
 )
+
+SUCCESS_PAIRS = 1000
+"""Default pairs of the time to 99 %: the eval command's 1000-pair protocol."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +100,9 @@ class TimeToAccuracyArgs:
     """Wall-clock budget in seconds, compile included; at least one chunk runs."""
     pairs: int = 100
     """Held-out (start, target) pairs each evaluation scores."""
+    success_pairs: int = SUCCESS_PAIRS
+    """Pairs of the eval command's protocol each evaluation also scores for the time to 99 %
+    within the task's threshold (0: not recorded; no effect with ``--system sb3``)."""
     out: str | None = None
     """Write the result (thresholds' times, curve, hardware) as JSON here."""
     run_dir: str | None = None
@@ -97,58 +124,123 @@ def describe_hardware() -> str:
     return f"{hw['jax_device']} ({hw['jax_platform']}), host {hw['cpu']}"
 
 
-class Clock:
-    """Wall-clock since construction and the first time each threshold was beaten."""
+def check_pairs(pairs: int, success_pairs: int) -> None:
+    """Refuse pair counts no evaluation can score (ConfigError naming the option)."""
+    if pairs < 1:
+        raise ConfigError(f"pairs: got {pairs}; allowed: an integer ≥ 1 (the held-out pairs "
+                          "whose mean error is timed)")
+    if success_pairs < 0:
+        raise ConfigError(f"success_pairs: got {success_pairs}; allowed: an integer ≥ 0 (0: the "
+                          f"time to {SUCCESS_PERCENT} % within the threshold is not recorded)")
 
-    def __init__(self, budget_s: float):
+
+class Clock:
+    """Wall-clock since construction and the first time each threshold was reached.
+
+    With ``success_pairs`` > 0 each evaluation also brings the final errors (m) on that many
+    pairs, and the clock records the first time at least ``SUCCESS_PERCENT`` % of them ended
+    within ``threshold`` (m; the eval command's success, error ≤ threshold) as
+    ``reached[SUCCESS_KEY]``; the stop rule then waits for it too."""
+
+    def __init__(self, budget_s: float, success_pairs: int = 0, threshold: float | None = None):
+        if success_pairs and threshold is None:
+            raise ValueError("Clock: success_pairs needs the threshold they are scored at")
         self.t0, self.budget_s = time.perf_counter(), budget_s
+        self.success_pairs, self.threshold = success_pairs, threshold
         self.reached: dict[str, float | None] = {f"{t:g}mm": None for t in THRESHOLDS_MM}
+        if success_pairs:
+            self.reached[SUCCESS_KEY] = None
         self.curve: list[dict] = []
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
 
     def stop(self, c, state, row, elapsed: float) -> bool:
-        """The stop rule of :func:`runner.chunk_loop`: budget spent or last threshold beaten."""
-        return (elapsed >= self.budget_s
-                or self.reached[f"{THRESHOLDS_MM[-1]:g}mm"] is not None)
+        """The stop rule of :func:`runner.chunk_loop`: budget spent or every recorded threshold
+        reached."""
+        return elapsed >= self.budget_s or all(v is not None for v in self.reached.values())
 
-    def record(self, env_steps: int, err_mm: float, elapsed: float | None = None) -> None:
-        """One evaluation; ``elapsed`` defaults to now on this clock."""
+    def record(self, env_steps: int, err_mm: float, elapsed: float | None = None,
+               success_errors=None) -> None:
+        """One evaluation; ``elapsed`` defaults to now on this clock. ``success_errors``: the
+        final errors (m) on the clock's ``success_pairs`` pairs, when it has any."""
         elapsed = self.elapsed() if elapsed is None else elapsed
-        self.curve.append({"elapsed_s": round(elapsed, 2), "env_steps": env_steps,
-                           "error_mm": err_mm})
-        print(f"{elapsed:8.1f} s  {env_steps:>13,} env steps  {err_mm:8.2f} mm", flush=True)
+        point = {"elapsed_s": round(elapsed, 2), "env_steps": env_steps, "error_mm": err_mm}
+        line = f"{elapsed:8.1f} s  {env_steps:>13,} env steps  {err_mm:8.2f} mm"
         for t in THRESHOLDS_MM:
             if self.reached[f"{t:g}mm"] is None and err_mm < t:
                 self.reached[f"{t:g}mm"] = elapsed
+        if self.success_pairs:
+            n = 0 if success_errors is None else len(success_errors)
+            if n != self.success_pairs:
+                raise ValueError(f"Clock.record: got {n} success errors; the clock scores "
+                                 f"{self.success_pairs} pairs")
+            # The eval command's share (evaluation.summary), as a count of pairs: exact to compare.
+            within = round(summary(success_errors, self.threshold)["success_rate"] * n)
+            point["success_rate"] = within / n
+            line += f"  {within / n:6.1%} ≤ {self.threshold * 1e3:g} mm"
+            if self.reached[SUCCESS_KEY] is None and 100 * within >= SUCCESS_PERCENT * n:
+                self.reached[SUCCESS_KEY] = elapsed
+        self.curve.append(point)
+        print(line, flush=True)
 
     def result(self, system: str, pairs: int, hw: str | None = None) -> dict:
         return {"preset": system, "hardware": hw or describe_hardware(),
-                "budget_s": self.budget_s, "pairs": pairs, "reached_s": self.reached,
-                "curve": self.curve,
+                "budget_s": self.budget_s, "pairs": pairs,
+                "success_pairs": self.success_pairs or None,
+                "success_threshold_mm": self.threshold * 1e3 if self.success_pairs else None,
+                "reached_s": self.reached, "curve": self.curve,
                 "best_mm": min(c["error_mm"] for c in self.curve) if self.curve else None}
 
 
-def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
-        run_dir: str | None = None) -> dict:
-    env = startup.start(cfg, jax.devices()[:1]).env  # checks, before the clock starts
-    clock = Clock(budget_s)
+def scored_pairs(env, pairs: int, success_pairs: int) -> tuple:
+    """(starts, targets): the ``pairs`` held-out pairs, then the eval command's
+    ``success_pairs``, scored in one program."""
     starts, targets = eval_pairs(env, pairs, seed=HELD_OUT_SEED)
+    if not success_pairs:
+        return starts, targets
+    s, t = eval_pairs(env, success_pairs)
+    return jnp.concatenate([starts, s]), jnp.concatenate([targets, t])
+
+
+def split_errors(errors, pairs: int, success_pairs: int) -> tuple[float, np.ndarray | None]:
+    """(mean error on the held-out pairs in mm, the final errors on the success pairs or None)
+    of one evaluation of :func:`scored_pairs`."""
+    errors = np.asarray(errors)
+    return (float(np.mean(errors[:pairs])) * 1e3,
+            errors[pairs:] if success_pairs else None)
+
+
+def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
+        run_dir: str | None = None, success_pairs: int = SUCCESS_PAIRS) -> dict:
+    check_pairs(pairs, success_pairs)
+    env = startup.start(cfg, jax.devices()[:1]).env  # checks, before the clock starts
+    clock = Clock(budget_s, success_pairs, cfg.env.threshold)
+    starts, targets = scored_pairs(env, pairs, success_pairs)
     chunk = jax.jit(make_chunk(cfg, env, with_eval=False), donate_argnums=0)
     score = jax.jit(lambda p: evaluate(env, p, starts, targets).final_error)
     state = jax.jit(lambda k: init_state(cfg, env, k))(jax.random.PRNGKey(cfg.seed))
+    spent = {"eval_s": 0.0}
 
     def step(state):
         state, _ = chunk(state)
-        return state, score(state.agent.policy)
+        jax.block_until_ready(state)  # so that eval_s is the evaluation's alone
+        t = time.perf_counter()
+        errors = jax.block_until_ready(score(state.agent.policy))
+        spent["eval_s"] += time.perf_counter() - t
+        return state, errors
 
-    def row(c, state, err):
-        return int(state.iteration) * cfg.env_steps_per_iter, float(np.mean(np.asarray(err))) * 1e3
+    def row(c, state, errors):
+        return (int(state.iteration) * cfg.env_steps_per_iter,
+                *split_errors(errors, pairs, success_pairs))
 
-    state, chunks, _ = runner.chunk_loop(
-        step, state, None, to_row=row, t0=clock.t0, should_stop=clock.stop,
-        on_chunk=lambda c, state, r, elapsed: clock.record(*r, elapsed=elapsed))
+    def record(c, state, r, elapsed):
+        steps, err_mm, success_errors = r
+        clock.record(steps, err_mm, elapsed=elapsed, success_errors=success_errors)
+        clock.curve[-1]["eval_s"] = round(spent["eval_s"], 2)
+
+    state, chunks, _ = runner.chunk_loop(step, state, None, to_row=row, t0=clock.t0,
+                                         should_stop=clock.stop, on_chunk=record)
     if run_dir is not None:
         Path(run_dir).mkdir(parents=True, exist_ok=True)
         config_lib.save(cfg, Path(run_dir) / "config.json")
@@ -158,8 +250,10 @@ def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
     return clock.result(cfg.preset, pairs)
 
 
-def score_run(run_dir: str, pairs: int) -> dict:
-    """Every checkpoint of a finished run directory on the held-out pairs (module docstring)."""
+def score_run(run_dir: str, pairs: int, success_pairs: int = SUCCESS_PAIRS) -> dict:
+    """Every checkpoint of a finished run directory on the held-out pairs and the eval
+    command's ``success_pairs`` (module docstring)."""
+    check_pairs(pairs, success_pairs)
     run_dir = Path(run_dir)
     steps = checkpoint.all_steps(run_dir)
     if not steps:
@@ -167,13 +261,14 @@ def score_run(run_dir: str, pairs: int) -> dict:
     timing = {r["chunk"]: r for r in rundir.read_jsonl(run_dir / rundir.TIMING)}
     cfg = config_lib.load(run_dir / "config.json")
     env = make_env(cfg.env)
-    starts, targets = eval_pairs(env, pairs, seed=HELD_OUT_SEED)
+    starts, targets = scored_pairs(env, pairs, success_pairs)
     score = jax.jit(lambda p: evaluate(env, p, starts, targets).final_error)
-    clock = Clock(budget_s=float("inf"))
+    clock = Clock(float("inf"), success_pairs, cfg.env.threshold)
     for step in steps:
         params, _ = checkpoint.restore_policy(run_dir / checkpoint.CKPT_DIR / str(step))
-        err_mm = float(np.mean(np.asarray(score(params)))) * 1e3
-        clock.record(timing[step]["env_steps"], err_mm, elapsed=timing[step]["elapsed_s"])
+        err_mm, success_errors = split_errors(score(params), pairs, success_pairs)
+        clock.record(timing[step]["env_steps"], err_mm, elapsed=timing[step]["elapsed_s"],
+                     success_errors=success_errors)
     clock.budget_s = timing[max(timing)]["elapsed_s"]
     return clock.result(f"{cfg.preset} (run {run_dir.name}, checkpoints {steps})", pairs,
                         hw="as the run's (see its log)")
@@ -199,12 +294,14 @@ def score_sb3(model, envs: list, starts: np.ndarray, targets: np.ndarray
 
 
 def run_sb3(preset: str, budget_s: float, pairs: int, eval_every: int, seed: int = 0) -> dict:
-    """SB3 SAC with the settings of ``preset`` on the Gymnasium task, scored like :func:`run`."""
+    """SB3 SAC with the settings of ``preset`` on the Gymnasium task, scored like :func:`run`
+    on the held-out pairs (no time to 99 %: module docstring)."""
     import gymnasium
     import torch
 
     from bgcb_jax.env.gym import ENV_ID
 
+    check_pairs(pairs, 0)
     cfg = config_lib.preset(preset)
     env = startup.start(cfg, jax.devices()[:1]).env  # checks, before the clock starts
     clock = Clock(budget_s)
@@ -244,15 +341,18 @@ def main(argv: list[str] | None = None) -> dict:
         raise ConfigError(f"run_dir: {args.run_dir!r} already holds checkpoints {taken}; "
                           "allowed: a new or empty directory")
     if args.score_run:
-        res = score_run(args.score_run, args.pairs)
+        res = score_run(args.score_run, args.pairs, args.success_pairs)
     elif args.system == "sb3":
         res = run_sb3(args.sb3_preset, args.budget_s, args.pairs, args.sb3_eval_every,
                       seed=args.train.seed)
     else:
-        res = run(args.train, args.budget_s, args.pairs, args.run_dir)
-    print("\n| preset | hardware | budget s | best mm | "
-          + " | ".join(f"< {t:g} mm at s" for t in THRESHOLDS_MM) + " |")
-    print("| --- | --- | ---: | ---: |" + " ---: |" * len(THRESHOLDS_MM))
+        res = run(args.train, args.budget_s, args.pairs, args.run_dir, args.success_pairs)
+    heads = [f"< {t:g} mm at s" for t in THRESHOLDS_MM]
+    if SUCCESS_KEY in res["reached_s"]:
+        heads.append(f"{SUCCESS_PERCENT} % of {res['success_pairs']} ≤ "
+                     f"{res['success_threshold_mm']:g} mm at s")
+    print("\n| preset | hardware | budget s | best mm | " + " | ".join(heads) + " |")
+    print("| --- | --- | ---: | ---: |" + " ---: |" * len(heads))
     cells = " | ".join("not reached" if v is None else f"{v:.0f}"
                        for v in res["reached_s"].values())
     best = "n/a" if res["best_mm"] is None else f"{res['best_mm']:.1f}"

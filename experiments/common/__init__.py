@@ -35,6 +35,11 @@ HELD_OUT_SEED = 777
 seed nor ``evaluation.EVAL_SEED``."""
 THRESHOLDS_MM = (10.0, 5.0, 3.0)
 """Errors at which time to accuracy is read."""
+SUCCESS_PERCENT = 99
+"""Share (in %) of the eval command's pairs within the task's threshold at which time to
+accuracy is also read."""
+SUCCESS_KEY = f"{SUCCESS_PERCENT}pct"
+"""That share's name beside the thresholds' (``10mm``, ...): ``reached_99pct_s`` in tta.csv."""
 
 Train = cli_lib.Presets
 """A script's training config: the preset as the script's first argument (default: the field's
