@@ -49,18 +49,23 @@ checkpoint of its 540 k-step run (docs/results.md §6), still ≈ 0.15 m off."""
 POLICY = POLICIES / PUBLISHED["G3"][0]
 
 
-def _orbax_run(tmp_path: Path, policy: Path = POLICY, elapsed_s: float = 100.0) -> Path:
+def _orbax_run(tmp_path: Path, policy: Path = POLICY, elapsed_s: float = 100.0,
+               *earlier: tuple[Path, float]) -> Path:
     """A run directory with one policy-only orbax step holding ``policy``'s parameters, its
-    config.json and a timing.jsonl line for that step (``elapsed_s``)."""
-    params, meta, _ = checkpoint.load_policy(policy, abstract_policy)
-    cfg = config_lib.from_dict(meta["config"])
+    config.json and a timing.jsonl line for that step (``elapsed_s``); each of ``earlier``
+    (policy, elapsed s), whose step must come before, adds its step and line first."""
     run = tmp_path / "run"
     mngr = checkpoint.manager(run)
-    checkpoint.save_policy(mngr, meta["step"], params, meta["iteration"], cfg)
+    lines = []
+    for path, elapsed in (*earlier, (policy, elapsed_s)):
+        params, meta, _ = checkpoint.load_policy(path, abstract_policy)
+        cfg = config_lib.from_dict(meta["config"])
+        checkpoint.save_policy(mngr, meta["step"], params, meta["iteration"], cfg)
+        lines.append(json.dumps({"chunk": meta["step"], "env_steps": meta["env_steps"],
+                                 "elapsed_s": elapsed}) + "\n")
     checkpoint.close(mngr)
     config_lib.save(cfg, run / "config.json")
-    (run / "timing.jsonl").write_text(json.dumps(
-        {"chunk": meta["step"], "env_steps": meta["env_steps"], "elapsed_s": elapsed_s}) + "\n")
+    (run / "timing.jsonl").write_text("".join(lines))
     return run
 
 
@@ -148,21 +153,33 @@ def test_a_file_that_is_not_a_policy_is_refused(tmp_path):
 
 def test_time_to_accuracy_scores_a_finished_run(tmp_path):
     """``time_to_accuracy --score-run``: each checkpoint on held-out pairs, at the run's own
-    wall-clock (its timing.jsonl), thresholds from those scores."""
-    run = _orbax_run(tmp_path, elapsed_s=172.02)
-    res = tta.score_run(str(run), pairs=8)
-    (point,) = res["curve"]
-    assert point["env_steps"] == 2_496_000 and point["elapsed_s"] == pytest.approx(172.02)
-    assert 0 < point["error_mm"] < 500 and res["best_mm"] == point["error_mm"]
-    for t, when in res["reached_s"].items():
-        if point["error_mm"] < float(t[:-2]):
-            assert when == pytest.approx(172.02, abs=0.01), t
-        else:
-            assert when is None, t
+    wall-clock (its timing.jsonl), thresholds from those scores; the share within 3 mm on the
+    eval command's pairs is the one evals.csv holds for that policy (G2: 17 of 20, G3: all 20),
+    and the time to 99 % is that of the first checkpoint that has it (G3's here)."""
+    run = _orbax_run(tmp_path, POLICIES / PUBLISHED["G3"][0], 172.02,
+                     (POLICIES / PUBLISHED["G2"][0], 128.5))
+    res = tta.score_run(str(run), pairs=8, success_pairs=20)
+    g2, g3 = res["curve"]
+    assert [p["env_steps"] for p in res["curve"]] == [2_048_000, 2_496_000]
+    assert [p["elapsed_s"] for p in res["curve"]] == pytest.approx([128.5, 172.02])
+    assert all(0 < p["error_mm"] < 500 for p in res["curve"])
+    assert res["best_mm"] == min(g2["error_mm"], g3["error_mm"])
+    for p, label in ((g2, "G2"), (g3, "G3")):  # evals.csv holds the float32 share
+        assert p["success_rate"] == pytest.approx(_recorded(label, 20)["success_rate"]), label
+    assert (g2["success_rate"], g3["success_rate"]) == (0.85, 1.0)
+    assert res["reached_s"]["99pct"] == pytest.approx(172.02)
+    assert (res["success_pairs"], res["success_threshold_mm"]) == (20, pytest.approx(3.0))
+    for t in tta.THRESHOLDS_MM:
+        first = next((p["elapsed_s"] for p in res["curve"] if p["error_mm"] < t), None)
+        assert res["reached_s"][f"{t:g}mm"] == first, t
     (tmp_path / "tta.json").write_text(json.dumps(res))
-    (row,) = results_data.tta_rows(tmp_path / "tta.json", "R", "n", "cmd", "2026-12-21")
-    assert (row["point"], row["env_steps"], row["pairs"]) == (1, 2_496_000, 8)
-    assert row["error_mm"] == point["error_mm"] and row["best_mm"] == res["best_mm"]
+    rows = results_data.tta_rows(tmp_path / "tta.json", "R", "n", "cmd", "2026-12-21")
+    assert [(r["point"], r["env_steps"], r["pairs"]) for r in rows] == [
+        (1, 2_048_000, 8), (2, 2_496_000, 8)]
+    assert [r["error_mm"] for r in rows] == [g2["error_mm"], g3["error_mm"]]
+    assert [r["success_rate"] for r in rows] == [0.85, 1.0]
+    assert {(r["success_pairs"], r["reached_99pct_s"], r["best_mm"]) for r in rows} == {
+        (20, res["reached_s"]["99pct"], res["best_mm"])}
 
 
 def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
@@ -173,7 +190,8 @@ def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
 
     run = _orbax_run(tmp_path, elapsed_s=172.02)
     assert main([str(run), "--pairs", "8", "--out", str(tmp_path / "ev")]) == 0
-    (tmp_path / "tta.json").write_text(json.dumps(tta.score_run(str(run), pairs=8)))
+    (tmp_path / "tta.json").write_text(json.dumps(tta.score_run(str(run), pairs=8,
+                                                                success_pairs=20)))
     tables = tmp_path / "results"
     tables.mkdir()
     for t in ("evals.csv", "tta.csv"):
@@ -197,6 +215,13 @@ def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
                                      {"run": "BG-CB30-s9"})
     assert (point["hardware"], point["command"]) == ("the run's", "score")
     assert point["elapsed_s"] == pytest.approx(172.02) and point["env_steps"] == 2_496_000
+    # G3 has all 20 of the eval command's pairs within 3 mm: its time to 99 % is its own.
+    assert (point["success_pairs"], point["success_rate"]) == (20, 1.0)
+    assert point["reached_99pct_s"] == pytest.approx(172.02)
+    # The rows measured before the share was recorded read as not recorded.
+    assert all(r["reached_99pct_s"] is None and r["success_pairs"] is None
+               for r in results_data.matching(results_data.read_csv(tables / "tta.csv"),
+                                              {"run": "G2"}))
 
 
 def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys, monkeypatch,

@@ -8,7 +8,11 @@ Each file is one table, one row per observation (CSV; ``.csv.gz`` for the per-ch
 - ``curves.csv.gz``: one row per run (or sweep agent) × chunk, every value its
   ``metrics.jsonl`` (or a sweep's curves) logged after that chunk, with the chunk's
   wall-clock where it was recorded;
-- ``tta.csv``: one row per time-to-accuracy run × held-out evaluation;
+- ``tta.csv``: one row per time-to-accuracy run × held-out evaluation: the run's times to
+  each threshold (``reached_10mm_s`` ... ``reached_3mm_s``, and ``reached_99pct_s`` with its
+  ``success_pairs`` where the run recorded the share of the eval command's pairs within the
+  task's threshold; empty: not reached, or for ``reached_99pct_s`` with ``success_pairs``
+  empty, not recorded), then the evaluation's own cells (``error_mm``, ``success_rate``);
 - ``throughput.csv``: one row per benchmark case × quantity;
 - ``failures.csv``, ``flips.csv``, ``robustness.csv``: ``experiments.studies.failure_modes`` and
   ``experiments.studies.robustness`` outputs, one row per run × group (× level).
@@ -29,7 +33,7 @@ from pathlib import Path
 
 import tyro
 
-from experiments.common import cli, parse
+from experiments.common import SUCCESS_KEY, THRESHOLDS_MM, cli, parse
 
 RESULTS = Path("experiments") / "results"
 
@@ -180,13 +184,19 @@ def add_runs(run_dirs: list[str | Path], variants: list[str], study: str, run: s
 
 
 def _tta_points(label: str, name: str, system: str, hardware: str, date: str, command: str,
-                budget_s, pairs: int, reached: dict, best_mm, curve: list[dict]) -> list[dict]:
-    """tta.csv rows of one run: one per held-out evaluation on its curve."""
+                budget_s, pairs: int, reached: dict, best_mm, curve: list[dict],
+                success_pairs: int | None = None) -> list[dict]:
+    """tta.csv rows of one run: one per held-out evaluation on its curve. Every threshold gets
+    its column, None where the run did not reach it or (the 99 % share, with
+    ``success_pairs`` None) did not record it."""
+    reached = {f"{t:g}mm": None for t in THRESHOLDS_MM} | {SUCCESS_KEY: None} | reached
     return [{"run": label, "name": name, "preset": system, "hardware": hardware, "date": date,
              "command": command, "budget_s": budget_s, "pairs": pairs,
+             "success_pairs": success_pairs,
              **{f"reached_{k}_s": v for k, v in reached.items()}, "best_mm": best_mm,
              "point": i + 1, "elapsed_s": p["elapsed_s"], "env_steps": p["env_steps"],
-             "error_mm": p["error_mm"]} for i, p in enumerate(curve)]
+             "error_mm": p["error_mm"], "success_rate": p.get("success_rate")}
+            for i, p in enumerate(curve)]
 
 
 def _eval_row(study: str, run: str, name: str, protocol: str, summary: dict, **cells) -> dict:
@@ -230,13 +240,14 @@ def baseline_rows(path: str | Path, study: str, run: str, name: str,
 def tta_rows(path: str | Path, run: str, name: str, command: str, date: str,
              hardware: str | None = None) -> list[dict]:
     """tta.csv rows of one ``python -m experiments.baselines.time_to_accuracy --out PATH``
-    (a run, or ``--score-run`` of a finished one): one per held-out evaluation. ``hardware``
-    stands in for the result's own (``--score-run`` records none: the run's clock is the
-    run's, not the scoring machine's)."""
+    (a run, or ``--score-run`` of a finished one): one per held-out evaluation, with the
+    time to 99 % and each evaluation's share where the result has them (a result made before
+    they were recorded reads as not recorded). ``hardware`` stands in for the result's own
+    (``--score-run`` records none: the run's clock is the run's, not the scoring machine's)."""
     res = json.loads(Path(path).read_text())
     return _tta_points(run, name, res["preset"], hardware or res["hardware"], date, command,
                        res["budget_s"], res["pairs"], res["reached_s"], res["best_mm"],
-                       res["curve"])
+                       res["curve"], res.get("success_pairs"))
 
 
 def eval_rows(results_json: str | Path, study: str, run: str, name: str, **cells) -> list[dict]:
