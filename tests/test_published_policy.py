@@ -155,17 +155,19 @@ def test_a_file_that_is_not_a_policy_is_refused(tmp_path):
 def test_time_to_accuracy_scores_a_finished_run(tmp_path):
     """``time_to_accuracy --score-run``: each checkpoint on held-out pairs, at the run's own
     wall-clock (its timing.jsonl), thresholds from those scores; the share within 3 mm on the
-    eval command's pairs is the one evals.csv holds for that policy (G2: 17 of 20, G3: all 20),
-    and the time to 99 % is that of the first checkpoint that has it (G3's here)."""
-    run = _orbax_run(tmp_path, POLICIES / PUBLISHED["G3"][0], 172.02,
-                     (POLICIES / PUBLISHED["G2"][0], 128.5))
+    eval command's pairs is the one evals.csv holds for that policy (gpu_tta_seed0: 17 of 20,
+    gpu_tta_seed1: all 20), and the time to 99 % is that of the first checkpoint that has it
+    (gpu_tta_seed1's here)."""
+    run = _orbax_run(tmp_path, POLICIES / PUBLISHED["gpu_tta_seed1"][0], 172.02,
+                     (POLICIES / PUBLISHED["gpu_tta_seed0"][0], 128.5))
     res = tta.score_run(str(run), pairs=8, success_pairs=20)
     g2, g3 = res["curve"]
     assert [p["env_steps"] for p in res["curve"]] == [2_048_000, 2_496_000]
     assert [p["elapsed_s"] for p in res["curve"]] == pytest.approx([128.5, 172.02])
     assert all(0 < p["error_mm"] < 500 for p in res["curve"])
     assert res["best_mm"] == min(g2["error_mm"], g3["error_mm"])
-    for p, label in ((g2, "G2"), (g3, "G3")):  # evals.csv holds the float32 share
+    # evals.csv holds the float32 share
+    for p, label in ((g2, "gpu_tta_seed0"), (g3, "gpu_tta_seed1")):
         assert p["success_rate"] == pytest.approx(_recorded(label, 20)["success_rate"]), label
     assert (g2["success_rate"], g3["success_rate"]) == (0.85, 1.0)
     assert res["reached_s"]["99pct"] == pytest.approx(172.02)
@@ -216,7 +218,7 @@ def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
                                      {"run": "BG-CB30-s9"})
     assert (point["hardware"], point["command"]) == ("the run's", "score")
     assert point["elapsed_s"] == pytest.approx(172.02) and point["env_steps"] == 2_496_000
-    # G3 has all 20 of the eval command's pairs within 3 mm: its time to 99 % is its own.
+    # gpu_tta_seed1 has all 20 of the eval command's pairs within 3 mm: its time to 99 % is its own.
     assert (point["success_pairs"], point["success_rate"]) == (20, 1.0)
     assert point["reached_99pct_s"] == pytest.approx(172.02)
     # The rows measured before the share was recorded read as not recorded.
