@@ -1,0 +1,341 @@
+"""Where one learner update's time goes, as a fraction of the machine's matrix-product peak.
+
+For each case the learner's own update step (``learner._updates``: sample a minibatch, by DAER
+where the config has it, then ``agent.update``; the function an iteration runs n_g times) is
+compiled twice on a state from ``init_state`` whose replay buffer holds ``4·batch`` random
+transitions (``bench_train.prefill``):
+
+1. with n_g = 1, for XLA's cost analysis of one update (``compiled.cost_analysis()``: FLOPs,
+   bytes accessed, transcendentals). XLA counts a while loop's body once, whatever its trip
+   count, so one update is read from a program of one; the timed program's own count is
+   reported beside it (``timed_program_flops``), which shows how the running XLA counts loops;
+2. with n_g = ``--updates`` (the updates under one ``jax.lax.scan``, as the learner runs them),
+   timed: one warm-up call, then ``--reps`` calls, each ended by ``block_until_ready``.
+   Achieved FLOP/s = FLOPs per update × updates ÷ the median call's seconds (best call beside it).
+
+In the same run, before the cases and after them, the matrix-product peak: a float32
+``--matmul-size``² product repeated ``--matmul-products`` times in one jitted loop (each product
+on the previous result, so none can be hoisted), its FLOPs from the same cost analysis, the
+median of ``--matmul-reps`` calls; the peak is the higher of the two medians, and every case
+reads as its achieved FLOP/s over that peak. Both run at JAX's default matmul precision (on a
+GPU that may be TF32 for the update and the peak alike).
+
+Cases: ``small``, the ``cpu`` preset's learner (64 units, batch 256, DAER, cerebellum,
+3-step returns); ``wide``, the ``gpu`` preset with 1024 environments, n_g = 4, batch 8192 and
+256 units.
+
+    python -m experiments.bench.bench_flops --out bench_flops.json        # a CPU or a GPU
+    python -m experiments.bench.bench_flops --cases small --reps 5
+    python -m experiments.bench.bench_flops --tidy experiments/results/throughput.csv
+
+``--tidy PATH`` writes the rows into that tidy table (``throughput.csv``'s columns, study
+``bench_flops``), in place of earlier rows of the same name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+
+from bgcb_jax import config as config_lib
+from bgcb_jax.env import make_env
+from bgcb_jax.training import learner
+from experiments.bench.bench_train import prefill
+from experiments.common import cli, hardware, parse, report
+
+STUDY = "bench_flops"
+PROG = "python -m experiments.bench.bench_flops"
+
+
+def small() -> config_lib.TrainConfig:
+    """The ``cpu`` preset's learner."""
+    return config_lib.preset("cpu")
+
+
+def wide() -> config_lib.TrainConfig:
+    """The ``gpu`` preset widened: 1024 environments, n_g = 4, batch 8192, 256 units."""
+    cfg = config_lib.preset("gpu")
+    return dataclasses.replace(cfg, num_envs=1024, updates_per_iter=4,
+                               agent=dataclasses.replace(cfg.agent, batch_size=8192,
+                                                         hidden=256))
+
+
+CASES: dict[str, Callable[[], config_lib.TrainConfig]] = {"small": small, "wide": wide}
+UPDATES = {"small": {"cpu": 20, "gpu": 200}, "wide": {"cpu": 2, "gpu": 50}}
+"""Updates per timed call by case and platform (a call of a few tenths of a second or more)."""
+MATMUL = {"cpu": (2048, 4), "gpu": (4096, 50)}
+"""(size, products per timed call) of the peak's product by platform."""
+
+
+@dataclass(frozen=True)
+class BenchFlopsArgs:
+    """Options of ``python -m experiments.bench.bench_flops``."""
+
+    cases: tuple[Literal["small", "wide"], ...] = ("small", "wide")
+    """Learners to measure."""
+    updates: int | None = None
+    """Updates per timed call (default: small 20 on a CPU, 200 on a GPU; wide 2 and 50)."""
+    reps: int = 3
+    """Timed calls per case (the median is reported, with the best)."""
+    matmul_size: int | None = None
+    """Side of the peak's square float32 product (default 2048 on a CPU, 4096 on a GPU)."""
+    matmul_products: int | None = None
+    """Products per timed call of the peak (default 4 on a CPU, 50 on a GPU)."""
+    matmul_reps: int = 5
+    """Timed calls of the peak, before the cases and again after them."""
+    out: str | None = None
+    """Write the rows, the peak and the hardware to this JSON file."""
+    tidy: str | None = None
+    """Write the rows into this tidy table (``experiments/results/throughput.csv``)."""
+    name: str | None = None
+    """The tidy rows' name (default ``bench_flops_PLATFORM_DATE``)."""
+    note: str | None = None
+    """Added to the tidy rows' note (what else ran on the host, say)."""
+
+
+def _platform() -> str:
+    return "gpu" if jax.default_backend() == "gpu" else "cpu"
+
+
+def cost(compiled) -> dict:
+    """FLOPs, bytes accessed and transcendentals of a compiled program from XLA's cost
+    analysis; ``cost_analysis()`` returns a dict in newer JAX, a list of one dict per program
+    in older ones (the first, this device's, is read). A quantity XLA does not report is None."""
+    ca = compiled.cost_analysis()
+    if isinstance(ca, (list, tuple)):
+        ca = ca[0] if ca else None
+    if not ca or "flops" not in ca:
+        raise RuntimeError(f"XLA's cost analysis gave no FLOPs on {jax.default_backend()}: "
+                           f"{ca!r}")
+    get = lambda k: float(ca[k]) if k in ca else None  # noqa: E731
+    return {"flops": get("flops"), "bytes_accessed": get("bytes accessed"),
+            "transcendentals": get("transcendentals")}
+
+
+def learner_state(cfg: config_lib.TrainConfig, seed: int = 0, abstract: bool = False):
+    """The learner's state for ``cfg`` with ``4·batch`` random transitions in its buffer; with
+    ``abstract``, only its shapes and dtypes (``jax.eval_shape``: enough to compile for, and
+    nothing computed)."""
+    env = make_env(cfg.env)
+
+    def make(key):
+        return prefill(learner.init_state(cfg, env, key), 4 * cfg.agent.batch_size,
+                       env.obs_dim, env.action_dim)
+
+    key = jax.random.PRNGKey(seed)
+    return jax.eval_shape(make, key) if abstract else jax.jit(make)(key)
+
+
+KEY = 2
+"""Seed of the key the measured updates draw from."""
+
+
+def compile_updates(cfg: config_lib.TrainConfig, state, n: int):
+    """n of the learner's updates under one scan, ``f(state, buffer, key) -> (agent, mean
+    metrics)``, compiled for ``state``; with its compile seconds."""
+    c = dataclasses.replace(cfg, updates_per_iter=n)
+    t0 = time.perf_counter()
+    compiled = jax.jit(lambda state, buf, key: learner._updates(c, state, buf, key)).lower(
+        state, state.buffer, jax.random.PRNGKey(KEY)).compile()
+    return compiled, time.perf_counter() - t0
+
+
+def update_cost(cfg: config_lib.TrainConfig, state=None) -> dict:
+    """XLA's cost analysis of one update (a program of n_g = 1) and its compile seconds;
+    ``state``: the learner's state or its shapes (default: those of :func:`learner_state`)."""
+    state = learner_state(cfg, abstract=True) if state is None else state
+    compiled, seconds = compile_updates(cfg, state, 1)
+    return {**cost(compiled), "compile_s": seconds}
+
+
+def _timed(fn: Callable[[], object], reps: int) -> list[float]:
+    """Seconds of ``reps`` calls of ``fn`` after one warm-up, each ended by block_until_ready."""
+    jax.block_until_ready(fn())
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        times.append(time.perf_counter() - t0)
+    return times
+
+
+def time_updates(compiled, state, reps: int) -> dict:
+    """Seconds per call of a program of :func:`compile_updates`, the FLOPs XLA counts for it,
+    and the updates its non-finite guard skipped."""
+    key = jax.random.PRNGKey(KEY)
+    times = _timed(lambda: compiled(state, state.buffer, key), reps)
+    agent, _ = compiled(state, state.buffer, key)
+    skipped = int(agent.skipped_updates) - int(state.agent.skipped_updates)
+    return {"times": times, "timed_program_flops": cost(compiled)["flops"],
+            "skipped_updates": skipped}
+
+
+def matmul_peak(size: int, products: int, reps: int, seed: int = 0) -> dict:
+    """FLOP/s of a float32 ``size``² product, ``products`` of them in one jitted loop, each on
+    the previous result (scaled by 1/√size to keep it finite); FLOPs per product from XLA's
+    cost analysis of one."""
+    k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
+    a = jax.random.normal(k1, (size, size), jnp.float32)
+    c = jax.random.normal(k2, (size, size), jnp.float32)
+    scale = 1.0 / math.sqrt(size)
+
+    def step(a, c):
+        return jnp.dot(a, c) * scale
+
+    flops = cost(jax.jit(step).lower(a, c).compile())["flops"]
+    run = jax.jit(lambda a, c: jax.lax.fori_loop(0, products, lambda i, c: step(a, c), c))
+    times = _timed(lambda: run(a, c), reps)
+    med = statistics.median(times)
+    return {"size": size, "products": products, "flops_per_product": flops, "times": times,
+            "flops_per_s": flops * products / med,
+            "flops_per_s_best": flops * products / min(times)}
+
+
+def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_per_s: float,
+               state=None) -> dict:
+    """One learner's row: cost of one update, achieved FLOP/s over ``updates`` updates (one
+    program of them, timed ``reps`` times) and the fraction of ``peak_flops_per_s`` it reaches.
+    ``state``: the learner's state for ``cfg`` (default :func:`learner_state`)."""
+    cfg = config_lib.validate(cfg)
+    state = learner_state(cfg) if state is None else state
+    compiled, one_s = compile_updates(cfg, state, 1)
+    one = cost(compiled)
+    if updates != 1:
+        compiled, timed_s = compile_updates(cfg, state, updates)
+    else:
+        timed_s = 0.0
+    t = time_updates(compiled, state, reps)
+    med, best = statistics.median(t["times"]), min(t["times"])
+    achieved = one["flops"] * updates / med
+    a = cfg.agent
+    return {
+        "preset": cfg.preset, "num_envs": cfg.num_envs, "batch": a.batch_size,
+        "hidden": a.hidden, "use_daer": a.use_daer, "use_cerebellum": a.use_cerebellum,
+        "n_step": a.n_step, "updates": updates, "reps": reps,
+        "flops_per_update": one["flops"], "bytes_per_update": one["bytes_accessed"],
+        "transcendentals_per_update": one["transcendentals"],
+        "flops_per_byte": (one["flops"] / one["bytes_accessed"]
+                           if one["bytes_accessed"] else None),
+        "timed_program_flops": t["timed_program_flops"],
+        "s_per_update": med / updates, "s_per_update_best": best / updates,
+        "flops_per_s": achieved, "flops_per_s_best": one["flops"] * updates / best,
+        "peak_flops_per_s": peak_flops_per_s, "fraction_of_peak": achieved / peak_flops_per_s,
+        "compile_s": one_s + timed_s, "times": t["times"],
+        "skipped_updates": t["skipped_updates"],
+    }
+
+
+TIDY = ("flops_per_update", "bytes_per_update", "transcendentals_per_update", "flops_per_byte",
+        "timed_program_flops", "batch", "hidden", "num_envs", "updates", "reps", "s_per_update",
+        "s_per_update_best", "flops_per_s", "flops_per_s_best", "peak_flops_per_s",
+        "fraction_of_peak", "compile_s", "skipped_updates")
+"""A case's quantities in the tidy table."""
+
+
+def tidy_rows(res: dict, name: str, note: str | None = None) -> list[dict]:
+    """``throughput.csv`` rows of a result: one per case × quantity, and the peak's; ``note``
+    is added to each row's note."""
+    hw = res["hardware"]
+    cells = {"study": STUDY, "name": name, "device": hw["jax_device"],
+             "cpu": f"{hw['cpu']}, {hw['cores']} cores", "date": hw["date"],
+             "command": res["command"],
+             "note": (f"JAX {hw['jax']} ({hw['jax_platform']}), matmul precision "
+                      f"{res['matmul_precision']}; FLOPs and bytes per update from XLA's cost "
+                      f"analysis; 1-min load average {hw['loadavg_start']} at start, "
+                      f"{res['loadavg_end']} at end" + (f" ({note})" if note else ""))}
+    rows = []
+    for case, r in res["rows"].items():
+        rows += [{**cells, "case": case, "quantity": q, "value": r[q]} for q in TIDY]
+    for when in ("before", "after"):
+        p = res["matmul"][when]
+        case = f"matmul {p['size']}x{p['size']} float32 ({when})"
+        rows += [{**cells, "case": case, "quantity": q, "value": p[q]}
+                 for q in ("flops_per_product", "products", "flops_per_s", "flops_per_s_best")]
+    return rows
+
+
+def write_tidy(path: str | Path, rows: list[dict]) -> None:
+    """Rewrite the tidy table at ``path`` without its rows of the same study and name, then
+    ``rows``."""
+    from experiments.tools.results_data import read_csv, write_csv
+
+    names = {(r["study"], r["name"]) for r in rows}
+    old = read_csv(path) if Path(path).exists() else []
+    fields = list(dict.fromkeys([*(old[0] if old else {}), *rows[0]]))
+    write_csv(path, [r for r in old if (r["study"], r["name"]) not in names] + rows, fields)
+
+
+def _g(v: float) -> str:
+    return f"{v / 1e9:,.2f}"
+
+
+def table(res: dict) -> str:
+    hw, peak = res["hardware"], res["peak_flops_per_s"]
+    lines = [f"Hardware: {hw['jax_device']} ({hw['jax_platform']}), {hw['cpu']}, "
+             f"{hw['cores']} cores; JAX {hw['jax']}; {hw['date']}; 1-min load average "
+             f"{hw['loadavg_start']} at start, {res['loadavg_end']} at end",
+             f"Matmul peak: {_g(peak)} GFLOP/s ({res['matmul']['before']['size']}² float32; "
+             f"before {_g(res['matmul']['before']['flops_per_s'])}, after "
+             f"{_g(res['matmul']['after']['flops_per_s'])})", "",
+             "| case | batch | hidden | GFLOP / update | MB accessed / update | FLOP / byte "
+             "| ms / update | GFLOP/s | fraction of peak |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for case, r in res["rows"].items():
+        mb = "" if r["bytes_per_update"] is None else f"{r['bytes_per_update'] / 1e6:,.1f}"
+        fb = "" if r["flops_per_byte"] is None else f"{r['flops_per_byte']:.2f}"
+        lines.append(f"| {case} | {r['batch']} | {r['hidden']} | {r['flops_per_update'] / 1e9:.3f}"
+                     f" | {mb} | {fb} | {1e3 * r['s_per_update']:.2f} | {_g(r['flops_per_s'])} "
+                     f"| {r['fraction_of_peak']:.3f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse(BenchFlopsArgs, argv, PROG, __doc__)
+    platform = _platform()
+    size, products = MATMUL[platform]
+    size, products = args.matmul_size or size, args.matmul_products or products
+    hw = hardware()
+    before = matmul_peak(size, products, args.matmul_reps)
+    print(f"matmul {size}² before: {_g(before['flops_per_s'])} GFLOP/s", flush=True)
+    rows = {}
+    for case in args.cases:
+        updates = args.updates or UPDATES[case][platform]
+        r = bench_case(CASES[case](), updates, args.reps, before["flops_per_s"])
+        rows[case] = r
+        print(f"{case}: {r['flops_per_update'] / 1e9:.3f} GFLOP/update, "
+              f"{1e3 * r['s_per_update']:.2f} ms/update, {_g(r['flops_per_s'])} GFLOP/s",
+              flush=True)
+    after = matmul_peak(size, products, args.matmul_reps)
+    print(f"matmul {size}² after: {_g(after['flops_per_s'])} GFLOP/s", flush=True)
+    peak = max(before["flops_per_s"], after["flops_per_s"])
+    for r in rows.values():
+        r["peak_flops_per_s"] = peak
+        r["fraction_of_peak"] = r["flops_per_s"] / peak
+    res = {"hardware": hw, "loadavg_end": round(os.getloadavg()[0], 2),
+           "command": " ".join([PROG, *argv]),
+           "matmul_precision": str(jax.config.jax_default_matmul_precision or "default"),
+           "args": dataclasses.asdict(args), "matmul": {"before": before, "after": after},
+           "peak_flops_per_s": peak, "rows": rows}
+    print()
+    print(table(res))
+    if args.tidy:
+        name = args.name or f"{STUDY}_{platform}_{hw['date']}"
+        write_tidy(args.tidy, tidy_rows(res, name, args.note))
+        print(f"wrote rows {name} into {args.tidy}")
+    return report(res, args.out)
+
+
+if __name__ == "__main__":
+    cli(main)

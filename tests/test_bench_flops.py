@@ -1,0 +1,88 @@
+"""experiments/bench/bench_flops.py on a tiny learner: XLA's FLOPs of one update, how they
+scale with the batch and the width, and the fraction of a matrix-product peak."""
+
+import dataclasses
+import types
+
+import pytest
+
+from bgcb_jax.config import AgentConfig, TrainConfig
+
+# DAER and the cerebellum on (the defaults), 4·batch rows prefilled within the buffer.
+BASE = TrainConfig(num_envs=2, updates_per_iter=1, learning_starts=0, total_env_steps=80,
+                   iters_per_chunk=10, eval_pairs=0,
+                   agent=AgentConfig(hidden=32, batch_size=64, buffer_size=1024,
+                                     recent_size=512))
+
+
+def _with(**agent) -> TrainConfig:
+    return dataclasses.replace(BASE, agent=dataclasses.replace(BASE.agent, **agent))
+
+
+@pytest.fixture(scope="module")
+def measured():
+    """The base case's row (one update timed, against a small product's peak) and the FLOPs
+    of one update with twice the batch and with twice the width (compiled for the shapes of
+    their states alone)."""
+    from experiments.bench.bench_flops import bench_case, matmul_peak, update_cost
+
+    peak = matmul_peak(256, 2, 2)
+    row = bench_case(BASE, updates=1, reps=1, peak_flops_per_s=peak["flops_per_s"])
+    flops = {"base": row["flops_per_update"],
+             "batch2": update_cost(_with(batch_size=128))["flops"],
+             "hidden2": update_cost(_with(hidden=64))["flops"]}
+    return peak, row, flops
+
+
+def test_cost_reads_a_dict_and_a_list_of_dicts():
+    from experiments.bench.bench_flops import cost
+
+    want = {"flops": 6.0, "bytes_accessed": 8.0, "transcendentals": None}
+    for ca in ({"flops": 6, "bytes accessed": 8}, [{"flops": 6, "bytes accessed": 8}]):
+        assert cost(types.SimpleNamespace(cost_analysis=lambda ca=ca: ca)) == want
+    with pytest.raises(RuntimeError, match="no FLOPs"):
+        cost(types.SimpleNamespace(cost_analysis=lambda: [{}]))
+
+
+def test_flops_grow_with_batch_and_width(measured):
+    _, _, flops = measured
+    assert flops["base"] > 0
+    # Every per-sample product is linear in the batch; only the optimiser steps on the
+    # parameters are not (and DAER's top-k is n log n), so doubling the batch gives close
+    # to twice the FLOPs.
+    assert 1.6 < flops["batch2"] / flops["base"] <= 2.05  # 2.05: the top-k's n log n
+    # Units × units layers are quadratic in the width, the input and output layers linear.
+    assert 2.0 < flops["hidden2"] / flops["base"] < 4.0
+
+
+def test_fraction_of_a_measured_peak(measured):
+    peak, row, _ = measured
+    assert peak["flops_per_product"] >= 2 * 256**3
+    assert row["flops_per_update"] > 0 and row["bytes_per_update"] > 0
+    assert row["timed_program_flops"] == row["flops_per_update"]  # the same program of one
+    assert row["skipped_updates"] == 0
+    assert 0 < row["fraction_of_peak"] <= 1.5
+
+
+def test_tidy_rows_have_the_tables_columns_and_replace_their_own(tmp_path):
+    from experiments.bench.bench_flops import TIDY, tidy_rows, write_tidy
+    from experiments.tools.results_data import read_csv, write_csv
+
+    hw = {"jax_device": "cpu", "jax_platform": "cpu", "cpu": "X", "cores": 2, "jax": "0",
+          "date": "2000-01-01", "loadavg_start": 1.0}
+    peak = {"size": 8, "products": 1, "flops_per_product": 1024.0, "flops_per_s": 1e9,
+            "flops_per_s_best": 1e9}
+    res = {"hardware": hw, "loadavg_end": 2.0, "command": "c", "matmul_precision": "default",
+           "matmul": {"before": peak, "after": peak}, "rows": {"small": dict.fromkeys(TIDY, 1)}}
+    path = tmp_path / "throughput.csv"
+    header = ["study", "name", "case", "quantity", "value", "device", "cpu", "date", "command",
+              "note"]
+    write_csv(path, [{**dict.fromkeys(header, "x"), "study": "other"}], header)
+    for _ in range(2):  # the second write replaces the first's rows
+        write_tidy(path, tidy_rows(res, "n", note="busy"))
+    rows = read_csv(path)
+    assert list(rows[0]) == header
+    assert [r["study"] for r in rows].count("other") == 1
+    ours = [r for r in rows if r["study"] == "bench_flops"]
+    assert len(ours) == len(TIDY) + 2 * 4
+    assert all(r["cpu"] == "X, 2 cores" and r["note"].endswith("(busy)") for r in ours)
