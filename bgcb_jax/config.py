@@ -132,7 +132,11 @@ CEREBELLUM_STEPS = get_args(CerebellumStep)
 EntropyMax = Literal["uniform", "squashed"]
 """The readings of :attr:`AgentConfig.entropy_max`."""
 ENTROPY_MAXES = get_args(EntropyMax)
-"""Allowed values of :attr:`AgentConfig.cerebellum_step`."""
+"""Allowed values of :attr:`AgentConfig.entropy_max`."""
+LogStdBound = Literal["clip", "soft"]
+"""The readings of :attr:`AgentConfig.log_std_bound`."""
+LOG_STD_BOUNDS = get_args(LogStdBound)
+"""Allowed values of :attr:`AgentConfig.log_std_bound`."""
 
 
 @dataclass(frozen=True)
@@ -177,6 +181,10 @@ class AgentConfig:
     """Reading of H*_max, the target entropy at ρ = 0 (eqs 24–26): "uniform", |A| ln 2, the
     uniform policy on [−1, 1]^|A| as the paper writes it; "squashed", the largest entropy the
     tanh-squashed Gaussian policy can reach, |A| × 0.6836 (``agent.entropy``)."""
+    log_std_bound: LogStdBound = "clip"
+    """How the actor's log σ head is held in [−20, 2] (the paper gives no bound): "clip", a
+    hard clip as in SAC, which passes no gradient past the bound; "soft", 2 − softplus(2 − x)
+    then −20 + softplus(· + 20), smooth, the identity well inside, its gradient never zero."""
     target_entropy: float = -9.0
     """Fixed target entropy used when `adaptive_entropy` is off (SAC baseline: −|A|)."""
     buffer_size: int = 1_000_000
@@ -467,6 +475,8 @@ def _check(cfg: TrainConfig) -> TrainConfig:
              " | ".join(CEREBELLUM_STEPS))
     _require(a.entropy_max in ENTROPY_MAXES, "agent.entropy_max", a.entropy_max,
              " | ".join(ENTROPY_MAXES))
+    _require(a.log_std_bound in LOG_STD_BOUNDS, "agent.log_std_bound", a.log_std_bound,
+             " | ".join(LOG_STD_BOUNDS))
     _require(0 < a.gamma < 1, "agent.gamma", a.gamma, "0 < gamma < 1")
     _require(0 < a.tau <= 1, "agent.tau", a.tau, "0 < tau ≤ 1")
     _require(a.hidden >= 1, "agent.hidden", a.hidden, "an integer ≥ 1")

@@ -42,6 +42,25 @@ def test_actor_log_std_clipped():
     assert float(log_std.max()) == nw.LOG_STD_MAX
 
 
+def test_log_std_bounds_clip_and_soft():
+    """Both bounds hold log σ in [−20, 2]; the soft one is close to the identity inside and
+    passes gradient past the bounds, where the clip passes none."""
+    x = jnp.linspace(-40.0, 20.0, 601)
+    for kind in ("clip", "soft"):
+        y = nw.bound_log_std(x, kind)
+        assert float(y.min()) >= nw.LOG_STD_MIN and float(y.max()) <= nw.LOG_STD_MAX
+        assert bool(jnp.all(jnp.diff(y) >= 0))
+    np.testing.assert_array_equal(nw.bound_log_std(x, "clip"), jnp.clip(x, -20.0, 2.0))
+    inside = jnp.linspace(-17.0, -1.0, 161)
+    assert float(jnp.max(jnp.abs(nw.bound_log_std(inside, "soft") - inside))) < 0.05
+    for kind, past_zero in (("clip", True), ("soft", False)):
+        g = jax.vmap(jax.grad(lambda v, k=kind: nw.bound_log_std(v, k)))(jnp.array([5.0, -25.0]))
+        assert bool(jnp.all(g == 0)) == past_zero, (kind, g)
+    assert float(jax.grad(lambda v: nw.bound_log_std(v, "soft"))(5.0)) > 0.04
+    _, soft = nw.actor_apply(init_actor(jax.random.PRNGKey(0), OBS, ACT, H), _obs(), "soft")
+    assert soft.shape == (B, ACT)
+
+
 def test_features_depend_on_psi_only():
     p = init_actor(jax.random.PRNGKey(0), OBS, ACT, H)
     psi, rest = nw.split_psi(p)

@@ -32,7 +32,7 @@ from bgcb_jax.agent import update as ag
 from bgcb_jax.agent.entropy import target_entropy
 from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.agent.replay import Transition
-from bgcb_jax.config import ConfigError, EnvConfig, TrainConfig, validate
+from bgcb_jax.config import AgentConfig, ConfigError, EnvConfig, TrainConfig, validate
 from bgcb_jax.training.learner import make_train
 
 B1 = 0.9  # Adam's β1 (optax's default, the one optimizer() uses)
@@ -260,6 +260,27 @@ def test_config_rejects_an_unknown_cerebellum_step():
     with pytest.raises(ConfigError, match=r"agent.cerebellum_step: got 'rmsprop'; allowed: sgd"):
         validate(cfg)
     validate(TrainConfig(agent=ADAM))
+
+
+def test_soft_log_std_bound_lets_the_entropy_pull_sigma_back():
+    """With log σ pushed past its upper bound, the actor's objective (eq 11) has no gradient
+    on the log σ head under the clip and one under the soft bound; the update takes the
+    config's bound, and clip is the default."""
+    s = _state()
+    head = s.actor_params["SNr_GPi"]
+    past = {**head, "bias": head["bias"].at[ACT:].set(8.0)}  # raw log σ = 8 > 2
+    actor = {**s.actor_params, "SNr_GPi": past}
+    obs = jnp.zeros((B, OBS))
+    eps = jax.random.normal(jax.random.PRNGKey(1), (B, ACT))
+    grads = {}
+    for kind in ("clip", "soft"):
+        g = jax.grad(lambda p, k=kind: L.actor_objective(p, s.critic_params, obs, eps, 1.0, k)[0])(
+            actor)
+        grads[kind] = np.asarray(g["SNr_GPi"]["bias"][ACT:])
+    assert np.all(grads["clip"] == 0) and np.all(grads["soft"] != 0)
+    assert AgentConfig().log_std_bound == "clip"
+    with pytest.raises(ConfigError, match=r"agent.log_std_bound: got 'tanh'; allowed: clip"):
+        validate(TrainConfig(agent=dataclasses.replace(CFG, log_std_bound="tanh")))
 
 
 def test_a_config_is_checked_once():

@@ -33,9 +33,10 @@ def squashed_gaussian(mean, log_std, eps):
     return jnp.tanh(u), jnp.sum(log_normal - log_det, axis=-1)
 
 
-def sample_action(actor_params, obs, eps):
-    """(a, ln π(a|s)) for explicit noise ε ~ N(0, 1) of the action's shape: a = f_φ(s, ε) (eq 9)."""
-    mean, log_std = nw.actor_apply(actor_params, obs)
+def sample_action(actor_params, obs, eps, log_std_bound: str = "clip"):
+    """(a, ln π(a|s)) for explicit noise ε ~ N(0, 1) of the action's shape: a = f_φ(s, ε) (eq 9);
+    log σ held by ``networks.bound_log_std(·, log_std_bound)``."""
+    mean, log_std = nw.actor_apply(actor_params, obs, log_std_bound)
     return squashed_gaussian(mean, log_std, eps)
 
 
@@ -44,9 +45,10 @@ def draw_noise(key, obs, action_dim: int):
     return jax.random.normal(key, (*obs.shape[:-1], action_dim), obs.dtype)
 
 
-def sample_action_key(actor_params, obs, key):
+def sample_action_key(actor_params, obs, key, log_std_bound: str = "clip"):
     """(a, ln π(a|s)) with ε drawn from ``key``."""
-    return sample_action(actor_params, obs, draw_noise(key, obs, nw.action_dim(actor_params)))
+    eps = draw_noise(key, obs, nw.action_dim(actor_params))
+    return sample_action(actor_params, obs, eps, log_std_bound)
 
 
 def deterministic_action(actor_params, obs):
@@ -57,15 +59,17 @@ def deterministic_action(actor_params, obs):
 # ----------------------------------------------------------------------------- critics (eqs 4–6)
 
 
-def td_target(actor_params, target_critic_params, batch, eps_next, alpha, discount):
+def td_target(actor_params, target_critic_params, batch, eps_next, alpha, discount,
+              log_std_bound: str = "clip"):
     """ŷ = r + γ(1 − terminal)(min_i Q_θ̄i(s′, a′) − α ln π(a′|s′)), a′ = f_φ(s′, ε′) (eqs 4, 20).
 
     Under stop_gradient. ``discount`` is γ (a scalar) for one-step transitions; for n-step
     transitions (design.md §12) it is each row's γ^m, with ``batch.reward`` the discounted sum
     of the m rewards and s′ the state m steps on. ``terminal`` is False at a time-limit
-    truncation, so ŷ bootstraps through it (design.md §2).
+    truncation, so ŷ bootstraps through it (design.md §2). ``log_std_bound`` is
+    :func:`sample_action`'s.
     """
-    a_next, logp_next = sample_action(actor_params, batch.next_obs, eps_next)
+    a_next, logp_next = sample_action(actor_params, batch.next_obs, eps_next, log_std_bound)
     q_next = jnp.min(nw.twin_q(target_critic_params, batch.next_obs, a_next), axis=0)
     not_done = 1.0 - batch.terminal.astype(q_next.dtype)
     y = batch.reward + discount * not_done * (q_next - alpha * logp_next)
@@ -73,13 +77,15 @@ def td_target(actor_params, target_critic_params, batch, eps_next, alpha, discou
 
 
 def critic_loss(critic_params, target_critic_params, actor_params, batch, eps_next, alpha,
-                discount):
+                discount, log_std_bound: str = "clip"):
     """J_Q(θ1, θ2) (eqs 4–5) → (loss, (|δ| [B], Q [2, B])).
 
     loss = mean over the batch and both critics of ½(Q_θi(s, a) − ŷ)²; its gradient is eq 5.
-    |δ| = ½ Σ_i |Q_θi(s, a) − ŷ| per sample (eq 30). ``discount`` is :func:`td_target`'s.
+    |δ| = ½ Σ_i |Q_θi(s, a) − ŷ| per sample (eq 30). ``discount`` and ``log_std_bound`` are
+    :func:`td_target`'s.
     """
-    y = td_target(actor_params, target_critic_params, batch, eps_next, alpha, discount)
+    y = td_target(actor_params, target_critic_params, batch, eps_next, alpha, discount,
+                  log_std_bound)
     q = nw.twin_q(critic_params, batch.obs, batch.action)
     delta = q - y[None]
     return jnp.mean(0.5 * delta**2), (jnp.mean(jnp.abs(delta), axis=0), q)
@@ -88,12 +94,13 @@ def critic_loss(critic_params, target_critic_params, actor_params, batch, eps_ne
 # ----------------------------------------------------------------------------- actor (eq 11)
 
 
-def actor_objective(actor_params, critic_params, obs, eps, alpha):
+def actor_objective(actor_params, critic_params, obs, eps, alpha, log_std_bound: str = "clip"):
     """J_π(φ) = E[α ln π(f_φ(s, ε)|s) − min_i Q_θi(s, f_φ(s, ε))] (eqs 11, 19) → (J, H(π)).
 
-    H(π) = the batch mean of −ln π(a|s) for the same actions (design.md §5).
+    H(π) = the batch mean of −ln π(a|s) for the same actions (design.md §5); ``log_std_bound``
+    is :func:`sample_action`'s.
     """
-    a, logp = sample_action(actor_params, obs, eps)
+    a, logp = sample_action(actor_params, obs, eps, log_std_bound)
     q = jnp.min(nw.twin_q(critic_params, obs, a), axis=0)
     return jnp.mean(alpha * logp - q), -jnp.mean(logp)
 
@@ -144,17 +151,18 @@ def cerebellar_step(actor_params, cb_params, s, lambda_nu, kind: str = "sgd", st
 
 
 def cerebellum_objective(cb_params, actor_params_pi, critic_params, obs, eps, alpha, lambda_nu,
-                         kind: str = "sgd", step_state=None):
+                         kind: str = "sgd", step_state=None, log_std_bound: str = "clip"):
     """ΔJ_π = tanh(J_π(φ) − J_π(φ_π)) (eq 17), φ = cerebellar_step(φ_π, ω) → (ΔJ, (φ, step state)).
 
     Same ε and critics in both terms. ∇_ω ΔJ (eq 18) flows through the cerebellar step (second
     order); J_π(φ_π) does not depend on ω and is the baseline. ``kind`` and ``step_state`` are
-    those of :func:`cerebellar_step`; the new step state is returned with φ.
+    those of :func:`cerebellar_step`, ``log_std_bound`` :func:`actor_objective`'s; the new step
+    state is returned with φ.
     """
     phi, step_state = cerebellar_step(actor_params_pi, cb_params, obs, lambda_nu, kind,
                                       step_state)
-    j_phi, _ = actor_objective(phi, critic_params, obs, eps, alpha)
-    j_pi, _ = actor_objective(actor_params_pi, critic_params, obs, eps, alpha)
+    j_phi, _ = actor_objective(phi, critic_params, obs, eps, alpha, log_std_bound)
+    j_pi, _ = actor_objective(actor_params_pi, critic_params, obs, eps, alpha, log_std_bound)
     return jnp.tanh(j_phi - jax.lax.stop_gradient(j_pi)), (phi, step_state)
 
 

@@ -15,7 +15,9 @@ Design choices where the paper is silent:
 
 * ``SNr_GPi`` is a single Dense layer of 2·|A| units split into (χ, log σ), so the whole output
   nucleus is one layer, as every other nucleus is.
-* log σ is clipped to [LOG_STD_MIN, LOG_STD_MAX] = [−20, 2] (the SAC/Stable-Baselines3 range).
+* log σ is held in [LOG_STD_MIN, LOG_STD_MAX] = [−20, 2] (the SAC/Stable-Baselines3 range) by
+  :func:`bound_log_std`: a hard clip (SAC's), or a smooth bound whose gradient never vanishes
+  (``AgentConfig.log_std_bound``).
 * Critic LayerNorm (``AgentConfig.critic_layernorm``, a departure from the paper) sits between
   each hidden Dense layer and its ReLU, named ``VS1_ln`` / ``VS2_ln``.
 
@@ -36,6 +38,18 @@ Params = Mapping[str, Any]
 
 LOG_STD_MIN = -20.0
 LOG_STD_MAX = 2.0
+
+
+def bound_log_std(raw, kind: str = "clip"):
+    """The actor head's log σ in [LOG_STD_MIN, LOG_STD_MAX]: ``"clip"`` clips (no gradient past
+    a bound); ``"soft"`` is max − softplus(max − x), then min + softplus(· − min): smooth, within
+    0.05 of x from 3 units inside either bound (0.13 at 2), its gradient never zero."""
+    if kind == "clip":
+        return jnp.clip(raw, LOG_STD_MIN, LOG_STD_MAX)
+    if kind == "soft":
+        upper = LOG_STD_MAX - jax.nn.softplus(LOG_STD_MAX - raw)
+        return LOG_STD_MIN + jax.nn.softplus(upper - LOG_STD_MIN)
+    raise ValueError(f"log_std_bound: got {kind!r}; allowed: clip | soft")
 
 
 def at_log_std_bound(log_std, tol: float = 1e-3):
@@ -69,10 +83,10 @@ class Actor(nn.Module):
         return self._nuclei(s)[1]
 
     def __call__(self, s):
+        """(χ_φ(s), the unbounded log σ head): :func:`actor_apply` bounds the second."""
         ds, stn = self._nuclei(s)
         out = self.SNr_GPi(jnp.concatenate([stn, ds], axis=-1))
-        mean, log_std = jnp.split(out, 2, axis=-1)
-        return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+        return tuple(jnp.split(out, 2, axis=-1))
 
 
 class Critic(nn.Module):
@@ -140,9 +154,10 @@ def _actor_module(params: Params) -> Actor:
     return Actor(action_dim(params), params["DS"]["kernel"].shape[-1])
 
 
-def actor_apply(params: Params, s):
-    """(χ_φ(s), log σ_φ(s)), each [..., |A|]."""
-    return _actor_module(params).apply({"params": params}, s)
+def actor_apply(params: Params, s, log_std_bound: str = "clip"):
+    """(χ_φ(s), log σ_φ(s)), each [..., |A|]; log σ held by :func:`bound_log_std`."""
+    mean, raw = _actor_module(params).apply({"params": params}, s)
+    return mean, bound_log_std(raw, log_std_bound)
 
 
 def actor_features(params: Params, s):

@@ -186,12 +186,13 @@ def update(
         eps_next,
         alpha,
         discount(batch, hp),
+        cfg.log_std_bound,
     )
     critic, critic_opt = _opt_step(state.critic_params, g_c, state.critic_opt, hp.lr_critic)
 
     # 2. actor, first update → φ_π (eqs 11–13)
     (a_loss, _), g_a = jax.value_and_grad(L.actor_objective, has_aux=True)(
-        state.actor_params, critic, batch.obs, eps, alpha
+        state.actor_params, critic, batch.obs, eps, alpha, cfg.log_std_bound
     )
     actor_pi, actor_opt = _opt_step(state.actor_params, g_a, state.actor_opt, hp.lr_actor)
 
@@ -200,7 +201,7 @@ def update(
         (cb_loss, (actor, psi_opt)), g_w = jax.value_and_grad(
             L.cerebellum_objective, has_aux=True
         )(state.cerebellum_params, actor_pi, critic, batch.obs, eps, alpha, hp.lambda_nu,
-          cfg.cerebellum_step, state.psi_opt)
+          cfg.cerebellum_step, state.psi_opt, cfg.log_std_bound)
         cb, cb_opt = _opt_step(state.cerebellum_params, g_w, state.cerebellum_opt,
                                hp.lr_cerebellum)
     else:
@@ -208,7 +209,7 @@ def update(
         cb, cb_opt = state.cerebellum_params, state.cerebellum_opt
 
     # 5. temperature (eqs 22–23) against H*(ρ) (eq 26) or the fixed target
-    mean_pi, log_std = nw.actor_apply(actor, batch.obs)
+    mean_pi, log_std = nw.actor_apply(actor, batch.obs, cfg.log_std_bound)
     a_pi, logp = L.squashed_gaussian(mean_pi, log_std, eps)
     entropy = -jnp.mean(logp)
     if cfg.adaptive_entropy:
@@ -272,8 +273,10 @@ def update(
     return new, metrics
 
 
-def td_abs(state: AgentState, batch, key, hp: HParams) -> jnp.ndarray:
-    """Per-sample |δ| (eq 30) under the current critics, targets, actor and α; DAER's td_fn."""
+def td_abs(state: AgentState, batch, key, hp: HParams,
+           log_std_bound: str = "clip") -> jnp.ndarray:
+    """Per-sample |δ| (eq 30) under the current critics, targets, actor and α; DAER's td_fn
+    (``log_std_bound``: ``AgentConfig.log_std_bound``)."""
     eps_next = L.draw_noise(key, batch.next_obs, nw.action_dim(state.actor_params))
     _, (td, _) = L.critic_loss(
         state.critic_params,
@@ -283,12 +286,14 @@ def td_abs(state: AgentState, batch, key, hp: HParams) -> jnp.ndarray:
         eps_next,
         jnp.exp(state.log_alpha),
         discount(batch, hp),
+        log_std_bound,
     )
     return td
 
 
-def policy_action(actor_params, obs, key, deterministic: bool) -> jnp.ndarray:
+def policy_action(actor_params, obs, key, deterministic: bool,
+                  log_std_bound: str = "clip") -> jnp.ndarray:
     """Action in [−1, 1]^|A|: tanh(χ_φ(s)) if ``deterministic`` (evaluation), else a sample."""
     if deterministic:
         return L.deterministic_action(actor_params, obs)
-    return L.sample_action_key(actor_params, obs, key)[0]
+    return L.sample_action_key(actor_params, obs, key, log_std_bound)[0]

@@ -74,7 +74,8 @@ def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
         k_sample, k_td = jax.random.split(key)
 
         def td_fn(batch):  # the 2m DAER candidates are scored data-parallel too
-            return agent_lib.td_abs(agent, sharding_lib.constrain_batch(batch, mesh), k_td, hp)
+            return agent_lib.td_abs(agent, sharding_lib.constrain_batch(batch, mesh), k_td, hp,
+                                    a.log_std_bound)
 
         return replay.sample_daer(buf, k_sample, a.batch_size, agent.rho, a.recent_size,
                                   a.sampling_ratio, td_fn)
@@ -115,7 +116,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     warm = state.inserted >= cfg.learning_starts
     hp = state.hparams
     eps = draw_noise(k_act, obs, env.action_dim)
-    policy_a, _ = sample_action(state.agent.actor_params, obs, eps)
+    policy_a, _ = sample_action(state.agent.actor_params, obs, eps, cfg.agent.log_std_bound)
     random_a = jax.random.uniform(k_rand, policy_a.shape, minval=-1.0, maxval=1.0)
     action = jnp.where(warm, policy_a, random_a)
 
