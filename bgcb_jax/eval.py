@@ -42,7 +42,7 @@ from bgcb_jax.config import BurstWindow, ConfigError, NoiseReading, RenderConfig
 
 def abstract_policy(meta: dict):
     """The actor parameters the config in a checkpoint's ``meta`` builds, as shapes and dtypes
-    only (what :func:`checkpoint.load_policy` checks a stored policy against)."""
+    only (what :func:`policy_file.load_policy` checks a stored policy against)."""
     import jax
 
     from bgcb_jax.agent.networks import init_actor
@@ -68,10 +68,10 @@ def evaluate_checkpoint(ckpt: str | Path, pairs: tuple[int, ...] = (20, 1000),
     import numpy as np
 
     from bgcb_jax.env import make_env
-    from bgcb_jax.training import checkpoint
+    from bgcb_jax.training import policy_file
     from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
 
-    params, meta, skipped = checkpoint.load_policy(ckpt, abstract_policy)
+    params, meta, skipped = policy_file.load_policy(ckpt, abstract_policy)
     for e in skipped:
         print(f"warning: {e}; evaluating step {meta['step']}, the newest that restores",
               file=sys.stderr)
@@ -228,11 +228,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 3
     except Exception as e:
-        from bgcb_jax.training import checkpoint, memory
+        from bgcb_jax.training import faults, memory
 
         if not memory.is_out_of_memory(e):
             raise
-        print(f"error: memory: XLA ran out of device memory ({checkpoint.first_line(e)}); "
+        print(f"error: memory: XLA ran out of device memory ({faults.first_line(e)}); "
               "evaluate fewer pairs at a time (--pairs) or use a device with more memory",
               file=sys.stderr)
         return 4

@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except OSError as e:  # a checkpoint save (checkpoint.SaveError) or another write failed
+    except OSError as e:  # a checkpoint save (faults.SaveError) or another write failed
         _report_io_error(e, None if launch is None else launch.run_dir)
         return 3
     except Exception as e:

@@ -134,9 +134,9 @@ def test_rotated_arm_is_the_same_task_in_the_same_coordinates(env, arms):
 
 def _p7():
     from bgcb_jax import config as config_lib
-    from bgcb_jax.training import checkpoint
+    from bgcb_jax.training import policy_file
 
-    params, meta = checkpoint.restore_policy(RESULTS / "policies" / "p7.msgpack")
+    params, meta = policy_file.restore_policy(RESULTS / "policies" / "p7.msgpack")
     return params, config_lib.from_dict(meta["config"]).env
 
 

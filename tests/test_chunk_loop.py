@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from tiny import TINY
 
-from bgcb_jax.training import checkpoint, rundir, runner
+from bgcb_jax.training import checkpoint, policy_file, rundir, runner
 from experiments.baselines import time_to_accuracy as tta
 
 
@@ -117,5 +117,5 @@ def test_time_to_accuracy_runs_at_least_one_chunk_and_saves_it(tmp_path):
     assert point["env_steps"] == TINY.iters_per_chunk * TINY.num_envs
     assert 0 < point["error_mm"] < 1000 and res["best_mm"] == point["error_mm"]
     assert checkpoint.latest_step(tmp_path / "tta") == 1
-    _, meta = checkpoint.restore_policy(tmp_path / "tta")
+    _, meta = policy_file.restore_policy(tmp_path / "tta")
     assert meta["step"] == 1 and meta["env_steps"] == point["env_steps"]

@@ -24,7 +24,16 @@ from bgcb_jax import config as config_lib
 from bgcb_jax import train
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint, memory, rundir, runner, saving, sharding
+from bgcb_jax.training import (
+    checkpoint,
+    diskio,
+    memory,
+    policy_file,
+    rundir,
+    runner,
+    saving,
+    sharding,
+)
 from bgcb_jax.training.learner import init_state
 
 
@@ -113,7 +122,7 @@ def _fill(fs: Path, leave: int) -> Path:
 def test_disk_full_save_exits_3_and_keeps_older_checkpoints(small_fs):
     run = _two_chunks(small_fs / "run")
     before, _ = _leaves(run, 2)
-    step_bytes = checkpoint.disk_bytes(run / "checkpoints" / "2")
+    step_bytes = diskio.disk_bytes(run / "checkpoints" / "2")
     filler = _fill(small_fs, step_bytes // 4)  # room for a quarter of the next checkpoint
 
     r = _cli("--resume", str(run))
@@ -245,8 +254,8 @@ _LOAD_POLICY = """
 import json, sys
 import jax
 from bgcb_jax.eval import abstract_policy
-from bgcb_jax.training import checkpoint
-params, meta, skipped = checkpoint.load_policy(sys.argv[1], abstract_policy)
+from bgcb_jax.training import policy_file
+params, meta, skipped = policy_file.load_policy(sys.argv[1], abstract_policy)
 print(json.dumps({"step": meta["step"], "skipped": [e.step for e in skipped],
                   "leaves": [x.tolist() for x in jax.tree.leaves(params)]}))
 """
@@ -266,7 +275,7 @@ def test_eval_restore_verifies_and_falls_back(tmp_path):
     # a policy of other shapes than its config implies is refused, not evaluated
     wide = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, hidden=32))
     with pytest.raises(ConfigError, match="expected float32"):
-        checkpoint.load_policy(run / "checkpoints" / "1", lambda meta: abstract_policy(
+        policy_file.load_policy(run / "checkpoints" / "1", lambda meta: abstract_policy(
             {**meta, "config": config_lib.to_dict(wide)}))
 
 

@@ -13,7 +13,7 @@ import pytest
 from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig, TrainConfig
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint
+from bgcb_jax.training import checkpoint, policy_file
 from bgcb_jax.training.learner import init_state, iteration, make_chunk, make_train
 
 TINY = TrainConfig(
@@ -122,7 +122,7 @@ def test_checkpoint_roundtrip_bit_for_bit(env, trained, tmp_path):
     _leaves_equal(restored, state, exact=True)
     assert jax.tree.structure(restored) == jax.tree.structure(state)
     assert meta["step"] == 2 and meta["env_steps"] == 80
-    params, meta2 = checkpoint.restore_policy(tmp_path / "checkpoints" / "2")
+    params, meta2 = policy_file.restore_policy(tmp_path / "checkpoints" / "2")
     _leaves_equal(params, state.agent.actor_params, exact=True)
 
 

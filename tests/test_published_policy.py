@@ -1,7 +1,7 @@
 """The policies behind the README's accuracy claims still score them.
 
 ``experiments/results/policies/`` holds one file per published policy (the actor's parameters
-and the checkpoint's meta, ``checkpoint.export_policy``): ``cpu.msgpack`` and ``gpu.msgpack``
+and the checkpoint's meta, ``policy_file.export_policy``): ``cpu.msgpack`` and ``gpu.msgpack``
 (the presets as they are, seed 0, trained on an H200 and an H100), ``levers.msgpack`` (the
 ``cpu`` preset before the actor average, seed 0, H100), ``p7.msgpack`` (P7, the old ``cpu``
 preset with one-step targets, seed 0), ``p9.msgpack`` (P9, the ``cpu`` preset with 3-step
@@ -24,7 +24,7 @@ import pytest
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
 from bgcb_jax.eval import abstract_policy, evaluate_checkpoint, main
-from bgcb_jax.training import checkpoint
+from bgcb_jax.training import checkpoint, policy_file
 from experiments.baselines import time_to_accuracy as tta
 from experiments.studies import failure_modes as fm
 from experiments.tools import results_data
@@ -52,7 +52,7 @@ POLICY = POLICIES / PUBLISHED["G3"][0]
 def _orbax_run(tmp_path: Path, policy: Path = POLICY, elapsed_s: float = 100.0) -> Path:
     """A run directory with one policy-only orbax step holding ``policy``'s parameters, its
     config.json and a timing.jsonl line for that step (``elapsed_s``)."""
-    params, meta, _ = checkpoint.load_policy(policy, abstract_policy)
+    params, meta, _ = policy_file.load_policy(policy, abstract_policy)
     cfg = config_lib.from_dict(meta["config"])
     run = tmp_path / "run"
     mngr = checkpoint.manager(run)
@@ -96,7 +96,7 @@ def test_published_policy_scores_the_20_pair_protocol(run, tmp_path):
 def test_the_paper_policy_is_the_paper_preset_as_run():
     """The published `paper` policy's meta: the preset, its reading of eq 15, seed 0, and the
     steps of the checkpoint it came from."""
-    _, meta, _ = checkpoint.load_policy(POLICIES / PUBLISHED["paper"][0], abstract_policy)
+    _, meta, _ = policy_file.load_policy(POLICIES / PUBLISHED["paper"][0], abstract_policy)
     cfg = config_lib.from_dict(meta["config"])
     assert (cfg.preset, cfg.seed, cfg.agent.cerebellum_step) == ("paper", 0, "sgd")
     assert (cfg.num_envs, cfg.updates_per_iter, cfg.agent.hidden) == (1, 1, 256)
@@ -115,7 +115,7 @@ def test_exported_policy_evaluates_bit_identically_to_its_orbax_step(tmp_path):
     the same leaves, and the eval protocol on the real arm gives bit-identical episodes."""
     run = _orbax_run(tmp_path)
     out = tmp_path / "pol" / "g3.msgpack"
-    meta = checkpoint.export_policy(run, out)
+    meta = policy_file.export_policy(run, out)
     assert out.is_file() and not list(out.parent.glob("*.tmp"))
     a, pa = evaluate_checkpoint(run, pairs=(20,))
     b, pb = evaluate_checkpoint(out, pairs=(20,))
@@ -134,7 +134,7 @@ def test_export_policy_leaves_a_complete_file_or_none(tmp_path, monkeypatch):
 
     monkeypatch.setattr(os, "replace", fail)
     with pytest.raises(OSError):
-        checkpoint.export_policy(POLICY, tmp_path / "p.msgpack")
+        policy_file.export_policy(POLICY, tmp_path / "p.msgpack")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -142,7 +142,7 @@ def test_a_file_that_is_not_a_policy_is_refused(tmp_path):
     bad = tmp_path / "x.msgpack"
     bad.write_bytes(b"not msgpack")
     with pytest.raises(ConfigError, match="not a policy file"):
-        checkpoint.load_policy(bad)
+        policy_file.load_policy(bad)
     assert main([str(bad), "--pairs", "2", "--out", str(tmp_path / "o")]) == 2
 
 

@@ -13,7 +13,7 @@ from tiny import TINY
 
 from bgcb_jax.config import ConfigError, validate
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint, runner, selection
+from bgcb_jax.training import checkpoint, policy_file, runner, selection
 from bgcb_jax.training.evaluation import eval_pairs, evaluate
 
 CFG = dataclasses.replace(TINY, select_pairs=6)
@@ -53,7 +53,7 @@ def test_a_run_keeps_the_best_kept_checkpoint_beside_the_newest(tmp_path):
     assert rows[-1]["select_best_step"] == info["step"]
     assert checkpoint.latest_step(run) == 3  # the newest stays the run's checkpoint
 
-    params, meta = checkpoint.restore_policy(run / selection.BEST_POLICY)
+    params, meta = policy_file.restore_policy(run / selection.BEST_POLICY)
     assert meta["step"] == info["step"] and meta["selected_on"]["step"] == info["step"]
     env = make_env(CFG.env)
     starts, targets = selection.validation_pairs(env, CFG.select_pairs)
@@ -61,7 +61,7 @@ def test_a_run_keeps_the_best_kept_checkpoint_beside_the_newest(tmp_path):
     assert err.mean() == pytest.approx(info["select_error_mm"], rel=1e-6)
 
     # the best step's own checkpoint holds the same policy, leaf for leaf
-    step_params, _ = checkpoint.restore_policy(run / "checkpoints" / str(info["step"]))
+    step_params, _ = policy_file.restore_policy(run / "checkpoints" / str(info["step"]))
     chex.assert_trees_all_equal(params, step_params)
 
     # a resume scores on and keeps the best across both parts

@@ -28,7 +28,7 @@ from bgcb_jax.agent import update as agent_lib
 from bgcb_jax.agent.hparams import HParams
 from bgcb_jax.config import AgentConfig, ConfigError
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint, rundir, runner
+from bgcb_jax.training import checkpoint, policy_file, rundir, runner
 from bgcb_jax.training import sharding as sh
 from bgcb_jax.training.learner import init_state, make_chunk
 
@@ -206,7 +206,7 @@ def test_sharded_training_layout_and_equality(two_devices, one_device_run):
     abstract = jax.eval_shape(lambda: init_state(TINY, env, jax.random.PRNGKey(TINY.seed)))
     one, _ = checkpoint.restore_state(d, abstract)
     two, _ = checkpoint.restore_state(out / "run", abstract)  # 2-device checkpoint, 1 device
-    policy, _ = checkpoint.restore_policy(out / "run")  # what evaluation reads, idem
+    policy, _ = policy_file.restore_policy(out / "run")  # what evaluation reads, idem
     for a, b in zip(jax.tree.leaves(policy), jax.tree.leaves(two.agent.actor_params),
                     strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

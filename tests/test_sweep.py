@@ -137,7 +137,7 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     that agent's config (its variant applied) and policy, and evaluating it on the sweep's
     fixed pairs gives the table's final evaluation error."""
     from bgcb_jax.eval import evaluate_checkpoint
-    from bgcb_jax.training import checkpoint
+    from bgcb_jax.training import checkpoint, policy_file
 
     out = tmp_path / "sw"
     rows, info = sweep.main([
@@ -207,7 +207,7 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     assert curves[1]["eval_error_mm"] == pytest.approx(rows[0]["eval_error_mm"])
     for row in rows:
         run_dir = tmp_path / "pol" / f"agent{row['agent']:03d}"
-        params, meta = checkpoint.restore_policy(run_dir)
+        params, meta = policy_file.restore_policy(run_dir)
         assert (meta["variant"], meta["seed"], meta["step"]) == (row["variant"], 3, 2)
         assert meta["env_steps"] == 80 and meta["config"]["seed"] == 3
         lr = meta["config"]["agent"]["lr_actor"]
@@ -221,8 +221,8 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
         np.testing.assert_allclose(paths["error"], pairs["error_chunk2"][row["agent"]],
                                    rtol=2e-3, atol=1e-6)
     # The two agents' policies differ (different learning rates from the same seed).
-    p0, _ = checkpoint.restore_policy(tmp_path / "pol" / "agent000")
-    p1, _ = checkpoint.restore_policy(tmp_path / "pol" / "agent001")
+    p0, _ = policy_file.restore_policy(tmp_path / "pol" / "agent000")
+    p1, _ = policy_file.restore_policy(tmp_path / "pol" / "agent001")
     diffs = [float(np.max(np.abs(a - b))) for a, b in
              zip(jax.tree.leaves(p0), jax.tree.leaves(p1), strict=True)]
     assert max(diffs) > 0

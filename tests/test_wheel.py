@@ -78,9 +78,9 @@ import json, sys
 import bgcb_jax
 from bgcb_jax import config
 from bgcb_jax.env.arm import check_arm
-from bgcb_jax.training import checkpoint
+from bgcb_jax.training import policy_file
 
-published = config.from_dict(checkpoint.load_policy(sys.argv[1])[1]["config"])
+published = config.from_dict(policy_file.load_policy(sys.argv[1])[1]["config"])
 model = check_arm(config.EnvConfig()).model
 model_old = check_arm(published.env).model
 print(json.dumps({

@@ -15,7 +15,7 @@ import jax
 import numpy as np
 
 from bgcb_jax.config import ConfigError, TrainConfig
-from bgcb_jax.training import checkpoint, sharding
+from bgcb_jax.training import faults, sharding
 
 MEMORY_FIELDS = "num_envs, agent.batch_size and agent.buffer_size"
 
@@ -112,5 +112,5 @@ def is_out_of_memory(e: BaseException) -> bool:
 def report_out_of_memory(e: BaseException, cfg: TrainConfig | None) -> None:
     """XLA's RESOURCE_EXHAUSTED in one line on stderr (its first line, no traceback) with the
     fields to lower; the train and eval commands print this and exit 4."""
-    why = f"XLA ran out of device memory ({checkpoint.first_line(e)})"
+    why = f"XLA ran out of device memory ({faults.first_line(e)})"
     print(f"error: {advice(why, cfg)}", file=sys.stderr)

@@ -26,7 +26,7 @@ checkpoint at the current step, wait until it is on disk, and return normally; t
 is the last line printed, after the bar is closed.
 
 Faults (docs/reliability.md): a config whose start-up memory exceeds what the device has free
-is refused before anything is allocated; a save that fails raises ``checkpoint.SaveError``
+is refused before anything is allocated; a save that fails raises ``faults.SaveError``
 after a warning, ahead of it, when the disk has less room than the last checkpoint took; a
 resume passes over checkpoint steps that do not restore, sets them aside and notes it in the
 next line of ``metrics.jsonl``.

@@ -18,7 +18,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from bgcb_jax.config import TrainConfig
-from bgcb_jax.training import checkpoint, sharding
+from bgcb_jax.training import checkpoint, diskio, faults, sharding
 from bgcb_jax.training.rundir import METRICS, TIMING, truncate_jsonl
 
 SET_ASIDE = "checkpoints_set_aside"
@@ -114,7 +114,7 @@ class Saver:
 
     def save(self, step: int, state) -> None:
         if self.primary and not self.warned:
-            short = checkpoint.space_short(self.mngr)
+            short = diskio.space_short(self.mngr)
             if short is not None:
                 free, need, last = short
                 tqdm.write(f"warning: {free / 2**20:.1f} MiB free on the disk of "
@@ -123,7 +123,7 @@ class Saver:
                 self.warned = True
         try:
             checkpoint.save(self.mngr, step, state, self.cfg)
-        except checkpoint.SaveError:
+        except faults.SaveError:
             self.failed = True
             raise
 

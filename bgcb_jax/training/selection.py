@@ -20,7 +20,7 @@ import jax
 
 from bgcb_jax.config import TrainConfig
 from bgcb_jax.env import Env
-from bgcb_jax.training import checkpoint
+from bgcb_jax.training import diskio, policy_file
 from bgcb_jax.training.evaluation import eval_pairs
 from bgcb_jax.training.learner import make_eval
 
@@ -68,10 +68,10 @@ class Selector:
             self.best = {"step": int(step), **score, "pairs": self.cfg.select_pairs,
                          "seed": VALIDATION_SEED}
             if self.write:
-                meta = checkpoint.policy_meta(step, state.iteration, self.cfg,
-                                              {"selected_on": self.best})
-                checkpoint.write_policy_file(self.run_dir / BEST_POLICY, policy, meta)
-                checkpoint.write_atomic(self.run_dir / BEST_INFO,
-                                        json.dumps(self.best, indent=1).encode())
+                meta = policy_file.policy_meta(step, state.iteration, self.cfg,
+                                               {"selected_on": self.best})
+                policy_file.write_policy_file(self.run_dir / BEST_POLICY, policy, meta)
+                diskio.write_atomic(self.run_dir / BEST_INFO,
+                                    json.dumps(self.best, indent=1).encode())
         return {**score, "select_best_step": self.best["step"]}
 

@@ -1,7 +1,7 @@
 """The paper's noise-robustness protocol (Fig. 11) for one or more policies, every reading.
 
 Each RUN is a run directory of ``python -m bgcb_jax.train`` (its newest checkpoint that
-restores), a policy file (``checkpoint.export_policy``), a policy directory of ``python -m
+restores), a policy file (``policy_file.export_policy``), a policy directory of ``python -m
 experiments.studies.sweep --save-policies DIR``
 (``DIR/agentNNN``) or a step folder ``RUN/checkpoints/STEP``. Every policy is scored on the
 eval command's ``--pairs`` pairs (the fixed evaluation seed) at every level x of ``--sigmas``,
@@ -149,9 +149,9 @@ def load(run: str):
     """(params, meta, env) of a policy as the eval command restores it."""
     from bgcb_jax.env import make_env
     from bgcb_jax.eval import abstract_policy
-    from bgcb_jax.training import checkpoint
+    from bgcb_jax.training import policy_file
 
-    params, meta, skipped = checkpoint.load_policy(run, abstract_policy)
+    params, meta, skipped = policy_file.load_policy(run, abstract_policy)
     for e in skipped:
         print(f"warning: {run}: {e}; using step {meta['step']}")
     return params, meta, make_env(config_lib.from_dict(meta["config"]).env)
