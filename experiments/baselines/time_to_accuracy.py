@@ -68,7 +68,7 @@ import numpy as np
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
 from bgcb_jax.env import make_env
-from bgcb_jax.training import checkpoint, rundir, runner, startup
+from bgcb_jax.training import checkpoint, policy_file, rundir, runner, startup
 from bgcb_jax.training.evaluation import eval_pairs, evaluate, summary
 from bgcb_jax.training.learner import init_state, make_chunk
 from experiments.common import (
@@ -265,7 +265,7 @@ def score_run(run_dir: str, pairs: int, success_pairs: int = SUCCESS_PAIRS) -> d
     score = jax.jit(lambda p: evaluate(env, p, starts, targets).final_error)
     clock = Clock(float("inf"), success_pairs, cfg.env.threshold)
     for step in steps:
-        params, _ = checkpoint.restore_policy(run_dir / checkpoint.CKPT_DIR / str(step))
+        params, _ = policy_file.restore_policy(run_dir / checkpoint.CKPT_DIR / str(step))
         err_mm, success_errors = split_errors(score(params), pairs, success_pairs)
         clock.record(timing[step]["env_steps"], err_mm, elapsed=timing[step]["elapsed_s"],
                      success_errors=success_errors)
