@@ -182,12 +182,14 @@ def has_presets(cls: type) -> bool:
     return any(f.name == "train" for f in dataclasses.fields(cls))
 
 
-def parse(cls: type[T], argv: Sequence[str], prog: str, description: str | None) -> T:
+def parse(cls: type[T], argv: Sequence[str], prog: str, description: str | None,
+          default: T | None = None) -> T:
     """``cls`` (a frozen dataclass whose fields all have defaults) from ``argv`` with tyro
-    (:data:`CONFIG`). With a field ``train`` (:func:`presets`), the preset is checked first
-    (:func:`check_preset`) and the chosen config validated after (``config.validate``):
-    a ``ConfigError`` either way. tyro itself exits with code 2 on an option it does not
-    know or a value of the wrong type."""
+    (:data:`CONFIG`), each option not given taking its value in ``default`` (an instance of
+    ``cls``; None: the fields' own defaults), as ``--help`` shows them. With a field ``train``
+    (:func:`presets`), the preset is checked first (:func:`check_preset`) and the chosen config
+    validated after (``config.validate``): a ``ConfigError`` either way. tyro itself exits with
+    code 2 on an option it does not know or a value of the wrong type."""
     argv = list(argv)
     train = has_presets(cls)
     if train:
@@ -196,7 +198,7 @@ def parse(cls: type[T], argv: Sequence[str], prog: str, description: str | None)
     try:
         with contextlib.redirect_stderr(errors):
             args = tyro.cli(cls, args=argv, prog=prog, description=to_terminal(description),
-                            config=CONFIG, registry=REGISTRY)
+                            config=CONFIG, registry=REGISTRY, default=default)
     except SystemExit as e:
         text = errors.getvalue()
         if e.code not in (0, None) and text:

@@ -1,7 +1,8 @@
 """The Brax adapter of the task (bgcb_jax.env.brax_env) on the real arm: its step is the task's
 step; episodes end at the task's length with the truncation flag and begin at a fresh start
 and target; Brax's PPO and SAC train on it (tiny budgets); experiments.baselines.run runs end to
-end with PPO, SAC and DDPG (slow)."""
+end with PPO, SAC and DDPG (slow), takes Brax's GPU settings with --settings brax-gpu and stops
+on a wall-clock budget."""
 
 from __future__ import annotations
 
@@ -128,6 +129,11 @@ def test_brax_ppo_trains_on_the_adapter(short_env):
     (["--num-evals", "1"], "num_evals"),
     (["--budget-s", "0"], "budget_s"),
     (["--final-noise", "0"], "final_noise"),
+    (["--settings", "brax-gpu", "--algo", "ddpg"], "settings"),
+    (["--reward-scaling", "0"], "reward_scaling"),
+    (["--ppo.resets-per-eval", "-1"], "ppo.resets_per_eval"),
+    (["--ppo.policy-hidden", "0"], "ppo.policy_hidden"),
+    (["--settings", "brax-gpu", "--ppo.num-envs", "1000"], "ppo.num_envs"),
 ])
 def test_baselines_refuses_bad_options_before_compiling(argv, field):
     from bgcb_jax.config import ConfigError
@@ -135,6 +141,93 @@ def test_baselines_refuses_bad_options_before_compiling(argv, field):
 
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         baselines.main(argv)
+
+
+def test_brax_gpu_settings_are_brax_examples():
+    """--settings brax-gpu: train's arguments and the networks of MuJoCo Playground's Brax PPO
+    and SAC configs for its Reacher tasks (Brax's defaults where they set none), the task's own
+    episode length kept; an option on the command line still wins; the paper's untouched."""
+    from experiments.baselines import run as baselines
+    from experiments.common import parse
+
+    def resolved(argv):
+        d = baselines.defaults(baselines._given(argv, "settings", baselines.SETTINGS, "paper"),
+                               baselines._given(argv, "algo", ("ppo", "sac", "ddpg"), "ppo"))
+        a = baselines.validate(parse(baselines.BaselinesArgs, argv, "run", None, d))
+        return a, baselines.brax_settings(a), baselines.networks(a)
+
+    common = {"learning_rate": 1e-3, "num_evals": 10, "num_eval_envs": 100,
+              "deterministic_eval": True, "normalize_observations": True}
+    a, ppo, nets = resolved(["--settings", "brax-gpu"])
+    assert a.algo == "ppo" and a.task_variant == "paper"
+    assert ppo == {**common, "num_timesteps": 60_000_000, "discounting": 0.995,
+                   "reward_scaling": 10.0, "num_envs": 2048, "unroll_length": 30,
+                   "batch_size": 1024, "num_minibatches": 32, "num_updates_per_batch": 16,
+                   "clipping_epsilon": 0.3, "gae_lambda": 0.95, "entropy_cost": 1e-2,
+                   "num_resets_per_eval": 10}
+    assert nets == {"policy": [32] * 4, "value": [256] * 5}
+    a, sac, nets = resolved(["--algo=sac", "--settings", "brax-gpu"])
+    assert sac == {**common, "num_timesteps": 5_000_000, "discounting": 0.99,
+                   "reward_scaling": 1.0, "num_envs": 128, "grad_updates_per_step": 8,
+                   "batch_size": 512, "tau": 0.005, "max_replay_size": 4_194_304,
+                   "min_replay_size": 8192}
+    assert nets == {"policy": [256, 256], "q": [256, 256], "q_layer_norm": True}
+    _, sac, _ = resolved(["--settings", "brax-gpu", "--algo", "sac", "--sac.num-envs", "64",
+                          "--learning-rate", "3e-4"])
+    assert (sac["num_envs"], sac["learning_rate"], sac["batch_size"]) == (64, 3e-4, 512)
+    a, ppo, nets = resolved([])
+    assert a.settings == "paper" and a == baselines.BaselinesArgs()
+    assert (ppo["num_envs"], ppo["reward_scaling"], ppo["num_resets_per_eval"]) == (256, 1.0, 0)
+    assert nets == {"policy": [256, 256], "value": [256, 256]}
+
+
+def test_brax_gpu_ppo_stops_at_the_budget_and_scores_the_protocols(tmp_path):
+    """Brax PPO at --settings brax-gpu (shrunk to a tiny net and batch) under a budget the
+    compile alone outlasts: it stops at its first evaluation (before any training), and that
+    evaluation's policy is scored on every --final-pairs protocol, as a finished run is; the
+    JSON has the wall-clock, the steps reached and the settings."""
+    from experiments.baselines import run as baselines
+
+    out = tmp_path / "ppo_gpu.json"
+    res = baselines.main(["--settings", "brax-gpu", "--algo", "ppo", "--budget-s", "0.5",
+                          "--total-env-steps", "1000000", "--num-evals", "50", "--pairs", "4",
+                          "--final-pairs", "3", "5", "--ppo.num-envs", "4",
+                          "--ppo.unroll-length", "4", "--ppo.minibatch-size", "8",
+                          "--ppo.num-minibatches", "2", "--ppo.policy-hidden", "8",
+                          "--ppo.value-hidden", "8", "--out", str(out)])
+    assert json.loads(out.read_text()) == json.loads(json.dumps(res))
+    assert res["settings"] == "brax-gpu" and res["budget_s"] == 0.5
+    assert res["networks"] == {"policy": [8], "value": [8]}
+    s = res["brax_settings"]
+    assert (s["reward_scaling"], s["num_resets_per_eval"], s["normalize_observations"],
+            s["discounting"], s["num_updates_per_batch"]) == (10.0, 10, True, 0.995, 16)
+    (run,) = res["runs"]
+    assert run["stopped_by"] == "budget" and run["env_steps"] == 0 and len(run["curve"]) == 1
+    assert run["wall_clock_s"] >= 0.5 and run["params_finite"]
+    assert set(run["final"]) == {"3", "5"}
+    for n, v in run["final"].items():
+        assert v["pairs"] == int(n) and 50 < v["mean_mm"] < 600  # untrained: far off
+
+
+@pytest.mark.slow
+def test_brax_gpu_settings_train_ppo_and_sac():
+    """Brax's PPO (its environment resets between evaluations, observation normalisation,
+    reward scaling) and SAC (layer-normed Q networks) train through the adapter at
+    --settings brax-gpu, shrunk to tiny budgets: finite parameters and final scores."""
+    from experiments.baselines import run as baselines
+
+    for algo, extra in (("ppo", ["--ppo.num-envs", "8", "--ppo.unroll-length", "4",
+                                 "--ppo.minibatch-size", "16", "--ppo.num-minibatches", "4",
+                                 "--ppo.policy-hidden", "8", "--ppo.value-hidden", "8"]),
+                        ("sac", ["--hidden", "16", "--sac.num-envs", "8",
+                                 "--sac.batch-size", "32", "--sac.grad-updates-per-step", "1",
+                                 "--sac.learning-starts", "256", "--sac.buffer-size", "4096"])):
+        res = baselines.main(["--settings", "brax-gpu", "--algo", algo, "--total-env-steps",
+                              "2048", "--num-evals", "2", "--pairs", "4", "--final-pairs", "5",
+                              *extra])
+        (run,) = res["runs"]
+        assert run["stopped_by"] == "steps" and run["env_steps"] >= 2048, algo
+        assert run["params_finite"] and np.isfinite(run["final"]["5"]["mean_mm"]), algo
 
 
 @pytest.mark.slow

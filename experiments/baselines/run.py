@@ -1,5 +1,5 @@
 """Brax PPO and SAC, and DDPG on Brax's blocks, on the project's MJX reaching task, at the
-paper's Tables 2–4 settings.
+paper's Tables 2–4 settings or (PPO and SAC) at those Brax's own examples use on one GPU.
 
 The task runs through :mod:`bgcb_jax.env.brax_env` (the task's own step, observation and
 reward; fresh start and target every episode). ``--task-variant paper`` is the ``paper``
@@ -18,25 +18,65 @@ observations with the muscles' activations, bonus 10 and the graded bonus; docs/
   exploration noise N(0, 0.1²) on the action clipped to [−1, 1], replay of 10⁶, batch 256
   (``experiments.baselines.ddpg``: Brax has none).
 
+``--settings brax-gpu`` (PPO and SAC; DDPG has no Brax example) gives every option below its
+value in Brax's own GPU examples instead; an option given on the command line still wins.
+Brax's training colab (google/brax ``notebooks/training.ipynb``, the "Training" cell) has a
+``reacher`` for PPO only, tuned with ``action_repeat=4``, which the adapter cannot take, and SAC
+only for ``hopper`` and ``walker2d``. MuJoCo Playground's DM Control Suite configs
+(google-deepmind/mujoco_playground ``mujoco_playground/config/dm_control_suite_params.py``
+at commit 0b06a59, ``brax_ppo_config`` and ``brax_sac_config``) have both algorithms for
+``ReacherEasy`` and ``ReacherHard``, MJX reaching tasks at one action per control step, which
+both take the functions' base values; those are the values here:
+
+- PPO (``brax_ppo_config``): num_timesteps 6 × 10⁷ (``--total-env-steps``), num_evals 10,
+  reward_scaling 10, normalize_observations, action_repeat 1, unroll_length 30,
+  num_minibatches 32, num_updates_per_batch 16 (``--ppo.epochs``), discounting 0.995
+  (``--gamma``), learning_rate 1e-3, entropy_cost 1e-2, num_envs 2048, batch_size 1024 unrolls
+  (``--ppo.minibatch-size`` 30 720 transitions), num_resets_per_eval 10
+  (``--ppo.resets-per-eval``). Left to Brax's ``ppo.train`` there: clipping_epsilon 0.3,
+  gae_lambda 0.95, no gradient clipping; and to ``ppo.networks.make_ppo_networks``: a 4 × 32
+  policy and a 5 × 256 value network (``--ppo.policy-hidden``, ``--ppo.value-hidden``).
+- SAC (``brax_sac_config``): num_timesteps 5 × 10⁶, num_evals 10, reward_scaling 1,
+  normalize_observations, action_repeat 1, discounting 0.99, learning_rate 1e-3, num_envs 128,
+  batch_size 512, grad_updates_per_step 8, max_replay_size 4 × 2²⁰ = 4 194 304
+  (``--sac.buffer-size``), min_replay_size 8192 (``--sac.learning-starts``), Q networks with
+  layer norm (``--sac.q-layer-norm``). Left to Brax's ``sac.train`` and ``make_sac_networks``:
+  tau 0.005 and 2 × 256 networks. The target entropy stays Brax's −|A|/2.
+- Not carried over: episode_length (the Reacher tasks' 1000): an episode is the task's own
+  ``env.episode_steps`` = 500 steps, at whose end the final error and the 3 mm criterion are
+  read (the adapter's ``wrap`` refuses another length). SAC's num_resets_per_eval 10: Brax
+  0.14.2's ``sac.train`` has no such argument. num_eval_envs and the seed: every evaluation is
+  on the ``--pairs`` held-out pairs and every run on ``--seeds``, as at the paper's settings.
+
+The network sizes, reward scaling and the rest of ``train``'s arguments are in the output JSON
+(``networks``, ``brax_settings``).
+
 Every ``--num-evals`` evaluations Brax's evaluator runs the deterministic policy on the
 ``--pairs`` held-out pairs of ``experiments.baselines.time_to_accuracy`` (seed 777); the mean
 final error
 of each gives the curve and the wall-clock to 10, 5 and 3 mm (clock started before the first
 compile, evaluation inside it). The final policy is scored on the 20- and 1000-pair protocols
 of ``python -m bgcb_jax.eval`` (:func:`bgcb_jax.training.evaluation.evaluate_policy`).
+Under ``--budget-s`` a run ends at the first evaluation past the budget and that evaluation's
+policy is the one scored; its wall-clock and environment steps are each run's ``wall_clock_s``
+and ``env_steps`` in the JSON. The stop can come as late as one evaluation interval
+(``--total-env-steps`` / (``--num-evals`` − 1) steps) past the budget: for a comparison at equal
+wall-clock, raise ``--num-evals`` above the settings' 10 or 20.
 
     python -m experiments.baselines.run --algo ppo --task-variant departures --out ppo.json
     python -m experiments.baselines.run --algo sac --seeds 0 1 --total-env-steps 2_000_000
     python -m experiments.baselines.run --algo ddpg --task-variant departures --out ddpg.json
     python -m experiments.baselines.run --algo ppo --total-env-steps 40_000 --ppo.num-envs 32 \
         --pairs 16 --final-pairs 20 --num-evals 3
+    python -m experiments.baselines.run --settings brax-gpu --algo sac --budget-s 1800 \
+        --num-evals 100 --out sac_gpu.json
 """
 
 from __future__ import annotations
 
 import functools
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import jax
@@ -62,6 +102,9 @@ from experiments.common import (
 VARIANT_PRESET = {"paper": "paper", "departures": "gpu"}
 """The preset whose task (``EnvConfig``) each ``--task-variant`` trains on."""
 
+SETTINGS = ("paper", "brax-gpu")
+"""The names ``--settings`` takes."""
+
 
 @dataclass(frozen=True)
 class PPOSettings:
@@ -85,6 +128,13 @@ class PPOSettings:
     """Entropy bonus weight (the paper gives none; Brax's default)."""
     normalize_observations: bool = False
     """Brax's running observation normalisation (the paper gives none)."""
+    resets_per_eval: int = 0
+    """Brax's num_resets_per_eval: times every training environment is reset (a fresh start and
+    target) between two evaluations (0: never, Brax's default)."""
+    policy_hidden: tuple[int, ...] | None = None
+    """Units of each hidden layer of the policy network (None: --layers layers of --hidden)."""
+    value_hidden: tuple[int, ...] | None = None
+    """Units of each hidden layer of the value network (None: --layers layers of --hidden)."""
 
 
 @dataclass(frozen=True)
@@ -114,6 +164,10 @@ class ReplaySettings:
 class SACSettings(ReplaySettings):
     """Brax SAC's options (Table 4 where it gives them)."""
 
+    q_layer_norm: bool = False
+    """Layer normalisation in the Q networks (Brax's q_network_layer_norm; the paper gives
+    none)."""
+
 
 @dataclass(frozen=True)
 class DDPGSettings(ReplaySettings):
@@ -131,6 +185,11 @@ class BaselinesArgs:
 
     algo: Literal["ppo", "sac", "ddpg"] = "ppo"
     """Brax's PPO or SAC, or DDPG (experiments.baselines.ddpg, on Brax's building blocks)."""
+    settings: Literal["paper", "brax-gpu"] = "paper"
+    """The defaults of the other options: the paper's Tables 2–4, or (PPO and SAC) those of
+    Brax's own GPU examples, MuJoCo Playground's Reacher configs (the module docstring has each
+    value and its source; --help with --settings brax-gpu --algo ALGO shows them). An option
+    given on the command line overrides either."""
     task_variant: Literal["paper", "departures"] = "paper"
     """The task: the `paper` preset's (raw observations, bonus 1000) or the `gpu` preset's
     (env.obs_scaling and env.obs_activations on, bonus 10, graded bonus 10)."""
@@ -151,6 +210,8 @@ class BaselinesArgs:
     """Adam learning rate (Tables 2–4: 3e-4)."""
     gamma: float = 0.99
     """Discount factor (Tables 2–4: 0.99)."""
+    reward_scaling: float = 1.0
+    """Brax's reward_scaling: the factor on the rewards the losses see (the paper: none, 1)."""
     num_evals: int = 20
     """Evaluations on the held-out pairs over the run, the first before training."""
     pairs: int = 100
@@ -170,6 +231,43 @@ class BaselinesArgs:
     """Write the result as JSON here."""
 
 
+BRAX_GPU = {
+    "ppo": {"total_env_steps": 60_000_000, "num_evals": 10, "learning_rate": 1e-3,
+            "gamma": 0.995, "reward_scaling": 10.0,
+            "ppo": PPOSettings(num_envs=2048, unroll_length=30, num_minibatches=32,
+                               minibatch_size=1024 * 30, epochs=16, clip=0.3, gae_lambda=0.95,
+                               entropy_cost=1e-2, normalize_observations=True,
+                               resets_per_eval=10, policy_hidden=(32,) * 4,
+                               value_hidden=(256,) * 5)},
+    "sac": {"total_env_steps": 5_000_000, "num_evals": 10, "learning_rate": 1e-3,
+            "gamma": 0.99, "reward_scaling": 1.0, "hidden": 256, "layers": 2,
+            "sac": SACSettings(num_envs=128, grad_updates_per_step=8, batch_size=512,
+                               tau=0.005, buffer_size=4 * 1_048_576, learning_starts=8192,
+                               normalize_observations=True, q_layer_norm=True)},
+}
+"""``--settings brax-gpu``: the options each algorithm's settings change from their defaults,
+MuJoCo Playground's ``brax_ppo_config`` and ``brax_sac_config`` for its Reacher tasks with
+Brax's own defaults for what they leave unset (module docstring)."""
+
+
+def defaults(settings: str = "paper", algo: str = "ppo") -> BaselinesArgs:
+    """The options' defaults under ``--settings settings`` for ``--algo algo``."""
+    chosen = BRAX_GPU.get(algo, {}) if settings == "brax-gpu" else {}
+    return replace(BaselinesArgs(), algo=algo, settings=settings, **chosen)
+
+
+def _given(argv: list[str], name: str, allowed, default: str) -> str:
+    """The value of option ``--name`` in ``argv`` (its last, as tyro reads it), or ``default``
+    where it is absent or not one of ``allowed`` (tyro then refuses it)."""
+    value = default
+    for i, arg in enumerate(argv):
+        if arg == f"--{name}" and i + 1 < len(argv):
+            value = argv[i + 1]
+        elif arg.startswith(f"--{name}="):
+            value = arg.split("=", 1)[1]
+    return value if value in allowed else default
+
+
 def _require(ok: bool, name: str, value, allowed: str) -> None:
     if not ok:
         raise ConfigError(f"{name}: got {value!r}; allowed: {allowed}")
@@ -178,6 +276,9 @@ def _require(ok: bool, name: str, value, allowed: str) -> None:
 def validate(a: BaselinesArgs) -> BaselinesArgs:
     """Refuse bad options before anything compiles (ConfigError naming the option)."""
     at_least_one("seeds", a.seeds)
+    _require(a.settings == "paper" or a.algo != "ddpg", "settings", a.settings,
+             "paper with --algo ddpg (Brax's examples have no DDPG); paper or brax-gpu with "
+             "ppo and sac")
     at_least_one("final_pairs", a.final_pairs)
     _require(a.total_env_steps >= 1, "total_env_steps", a.total_env_steps, "an integer ≥ 1")
     _require(a.budget_s is None or a.budget_s > 0, "budget_s", a.budget_s,
@@ -188,6 +289,7 @@ def validate(a: BaselinesArgs) -> BaselinesArgs:
     _require(a.layers >= 1, "layers", a.layers, "an integer ≥ 1")
     _require(a.learning_rate > 0, "learning_rate", a.learning_rate, "a number > 0")
     _require(0 < a.gamma < 1, "gamma", a.gamma, "0 < gamma < 1")
+    _require(a.reward_scaling > 0, "reward_scaling", a.reward_scaling, "a number > 0")
     _require(a.num_evals >= 2, "num_evals", a.num_evals, "an integer ≥ 2")
     _require(a.pairs >= 1, "pairs", a.pairs, "an integer ≥ 1")
     _require(all(n >= 1 for n in a.final_pairs), "final_pairs", a.final_pairs,
@@ -207,6 +309,12 @@ def validate(a: BaselinesArgs) -> BaselinesArgs:
         _require(0 < p.clip < 1, "ppo.clip", p.clip, "0 < clip < 1")
         _require(0 <= p.gae_lambda <= 1, "ppo.gae_lambda", p.gae_lambda, "0 ≤ λ ≤ 1")
         _require(p.entropy_cost >= 0, "ppo.entropy_cost", p.entropy_cost, "≥ 0")
+        _require(p.resets_per_eval >= 0, "ppo.resets_per_eval", p.resets_per_eval,
+                 "an integer ≥ 0")
+        for name in ("policy_hidden", "value_hidden"):
+            v = getattr(p, name)
+            _require(v is None or (len(v) >= 1 and all(n >= 1 for n in v)), f"ppo.{name}", v,
+                     "None, or one or more integers ≥ 1")
     else:  # sac and ddpg: the same replay and update options
         s, n = getattr(a, a.algo), a.algo
         for name in ("num_envs", "grad_updates_per_step", "batch_size"):
@@ -234,14 +342,14 @@ def brax_settings(a: BaselinesArgs) -> dict:
     :func:`experiments.baselines.ddpg.train`'s)."""
     common = {"num_timesteps": a.total_env_steps, "learning_rate": a.learning_rate,
               "discounting": a.gamma, "num_evals": a.num_evals, "num_eval_envs": a.pairs,
-              "deterministic_eval": True, "reward_scaling": 1.0}
+              "deterministic_eval": True, "reward_scaling": a.reward_scaling}
     if a.algo == "ppo":
         p = a.ppo
         return {**common, "num_envs": p.num_envs, "unroll_length": p.unroll_length,
                 "batch_size": p.minibatch_size // p.unroll_length,
                 "num_minibatches": p.num_minibatches, "num_updates_per_batch": p.epochs,
                 "clipping_epsilon": p.clip, "gae_lambda": p.gae_lambda,
-                "entropy_cost": p.entropy_cost,
+                "entropy_cost": p.entropy_cost, "num_resets_per_eval": p.resets_per_eval,
                 "normalize_observations": p.normalize_observations}
     s = getattr(a, a.algo)
     extra = {"exploration_noise": s.exploration_noise} if a.algo == "ddpg" else {}
@@ -251,17 +359,31 @@ def brax_settings(a: BaselinesArgs) -> dict:
             "normalize_observations": s.normalize_observations, **extra}
 
 
-def _network_factory(a: BaselinesArgs):
-    sizes = (a.hidden,) * a.layers
+def networks(a: BaselinesArgs) -> dict:
+    """The hidden layer sizes of ``a.algo``'s networks (PPO's policy and value; SAC's and
+    DDPG's policy and Q networks, one size for both) and SAC's Q-network layer norm."""
+    sizes = [a.hidden] * a.layers
     if a.algo == "ppo":
-        from brax.training.agents.ppo import networks
-        return functools.partial(networks.make_ppo_networks, policy_hidden_layer_sizes=sizes,
-                                 value_hidden_layer_sizes=sizes)
+        p = a.ppo
+        return {"policy": sizes if p.policy_hidden is None else list(p.policy_hidden),
+                "value": sizes if p.value_hidden is None else list(p.value_hidden)}
+    out = {"policy": sizes, "q": sizes}
+    return {**out, "q_layer_norm": a.sac.q_layer_norm} if a.algo == "sac" else out
+
+
+def _network_factory(a: BaselinesArgs):
+    n = networks(a)
+    if a.algo == "ppo":
+        from brax.training.agents.ppo import networks as ppo_networks
+        return functools.partial(ppo_networks.make_ppo_networks,
+                                 policy_hidden_layer_sizes=tuple(n["policy"]),
+                                 value_hidden_layer_sizes=tuple(n["value"]))
     if a.algo == "ddpg":
         from experiments.baselines import ddpg
-        return functools.partial(ddpg.make_ddpg_networks, hidden_layer_sizes=sizes)
-    from brax.training.agents.sac import networks
-    return functools.partial(networks.make_sac_networks, hidden_layer_sizes=sizes)
+        return functools.partial(ddpg.make_ddpg_networks, hidden_layer_sizes=tuple(n["q"]))
+    from brax.training.agents.sac import networks as sac_networks
+    return functools.partial(sac_networks.make_sac_networks, hidden_layer_sizes=tuple(n["q"]),
+                             q_network_layer_norm=n["q_layer_norm"])
 
 
 def _scalars(metrics: dict) -> dict:
@@ -328,7 +450,10 @@ def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    a = validate(parse(BaselinesArgs, argv, "python -m experiments.baselines.run", __doc__))
+    argv = sys.argv[1:] if argv is None else list(argv)
+    a = validate(parse(BaselinesArgs, argv, "python -m experiments.baselines.run", __doc__,
+                       defaults(_given(argv, "settings", SETTINGS, "paper"),
+                                _given(argv, "algo", ("ppo", "sac", "ddpg"), "ppo"))))
     env_cfg = task_config(a.task_variant)
     env = make_env(env_cfg)
     runs = []
@@ -338,14 +463,14 @@ def main(argv: list[str] | None = None) -> dict:
         f = " | ".join(f"{n} pairs {v['mean_mm']:.2f} mm (median {v['median_mm']:.2f}, "
                        f"{100 * v['success_rate']:.1f} % ≤ 3 mm)" for n, v in r["final"].items())
         print(f"seed {seed}: {r['wall_clock_s']:.0f} s, {r['env_steps']:,} env steps | {f}")
-    res = {"algo": a.algo, "task_variant": a.task_variant,
+    res = {"algo": a.algo, "settings": a.settings, "task_variant": a.task_variant,
            "env": config_lib.to_dict(config_lib.TrainConfig(env=env_cfg))["env"],
            "brax_settings": brax_settings(a), "hidden": [a.hidden] * a.layers,
+           "networks": networks(a),
            "sac_target_entropy": -0.5 * env.action_dim if a.algo == "sac" else None,
            "thresholds_mm": list(THRESHOLDS_MM), "heldout_seed": HELD_OUT_SEED,
            "hardware": hardware(), "runs": runs, "budget_s": a.budget_s,
-           "command": "python -m experiments.baselines.run " + " ".join(
-               sys.argv[1:] if argv is None else argv)}
+           "command": "python -m experiments.baselines.run " + " ".join(argv)}
     return report(res, a.out)
 
 

@@ -54,12 +54,15 @@ def train_default(name: str, adjust: Callable[[TrainConfig], TrainConfig] | None
     return cli_lib.default(name, adjust)
 
 
-def parse(cls: type[T], argv: list[str] | None, prog: str, description: str | None) -> T:
+def parse(cls: type[T], argv: list[str] | None, prog: str, description: str | None,
+          default: T | None = None) -> T:
     """``cls`` (a frozen dataclass whose fields all have defaults) from ``argv`` (default
     ``sys.argv[1:]``) with tyro, as the train command parses its options
     (:func:`bgcb_jax.cli.parse`): with a field ``train: Train`` the preset is the first
-    argument and the chosen config is validated (:func:`bgcb_jax.config.validate`)."""
-    return cli_lib.parse(cls, sys.argv[1:] if argv is None else argv, prog, description)
+    argument and the chosen config is validated (:func:`bgcb_jax.config.validate`). Options
+    not given take their values in ``default`` (an instance of ``cls``) when one is given."""
+    return cli_lib.parse(cls, sys.argv[1:] if argv is None else argv, prog, description,
+                         default)
 
 
 def at_least_one(name: str, values: tuple) -> None:
