@@ -15,9 +15,11 @@ def test_results_page_shows_the_table_of_the_committed_runs(monkeypatch):
     monkeypatch.chdir(ROOT)
     text = paper_reading.main([])
     lines = text.splitlines()
-    assert len(lines) == 2 + 12  # 2 cerebellar steps × 2 readings of H*_max × 3 seeds
+    # 2 cerebellar steps × (2 readings of H*_max with the clip, the soft bound) × 3 seeds
+    assert len(lines) == 2 + 18
     readings = {ln.split("|")[1].strip() for ln in lines[2:]}
-    assert readings == {"adam/uniform", "adam/squashed", "sgd/uniform", "sgd/squashed"}
+    assert readings == {"adam/uniform", "adam/squashed", "sgd/uniform", "sgd/squashed",
+                        "adam/uniform/soft", "sgd/uniform/soft"}
     assert text in (ROOT / "docs" / "results.md").read_text()
 
 

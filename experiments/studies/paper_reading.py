@@ -10,6 +10,9 @@ another; the sweep would run every update of ``learning_starts`` too under ``jax
         --checkpoint-every 1000 --run-dir runs/mech/$step-$hmax-s$s
     done; done; done
 
+and the soft log σ bound under each cerebellar step (variants ``adam/uniform/soft``,
+``sgd/uniform/soft``): the same with ``--agent.log-std-bound soft`` and H*_max uniform.
+
 ``--add VARIANT=RUN_DIR ...`` writes such runs into ``experiments/results/curves.csv.gz`` (study
 ``--study``, run ``--run``); without it the command prints the table of the committed rows:
 per reading and seed, the policy's entropy H(π), the share of log σ at its clip, the share of
@@ -63,7 +66,7 @@ def _cell(value, fmt: str) -> str:
 
 def table(rows: list[dict]) -> str:
     """The markdown table of one study's runs: a row per reading and seed."""
-    head = ["reading (cerebellar step, H*_max)", "seed", *(c[0] for c in COLUMNS),
+    head = ["reading (cerebellar step, H*_max[, log σ bound if not the clip])", "seed", *(c[0] for c in COLUMNS),
             "largest critic loss"]
     out = ["| " + " | ".join(head) + " |",
            "| --- | " + " | ".join(["---:"] * (len(head) - 1)) + " |"]
