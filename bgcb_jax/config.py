@@ -309,17 +309,19 @@ def _paper() -> TrainConfig:
     )
 
 
-# Departures from the paper in `cpu` and `gpu` (design.md §10); why each value, with its
-# numbers, is in docs/results.md:
-# - observation scaling, critic LayerNorm: §2, "How the presets were found", and §3, "The
-#   component runs";
-# - κ = 10 (ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M): §2, "How the presets were found";
-# - bonus 10 instead of 1000, learning rates 1e-3: §3, "The component runs";
-# - 3-step returns in `cpu` only: §2, "Where the presets stand";
-# - the muscles' activations in s_t and a bonus graded inside 3 mm: §2, "The presets before the
-#   actor average";
+# Departures from the paper in `cpu` and `gpu` (design.md §10); the current evidence is in
+# docs/results.md §2–3, how each value was chosen, with its numbers, in docs/history.md:
+# - observation scaling, critic LayerNorm: history.md §2, "How the presets were found", and
+#   history.md §3, "The component runs";
+# - κ = 10 (ρ reaches 1 in ≈ 46 k updates instead of ≈ 9 M): history.md §2, "How the presets
+#   were found";
+# - bonus 10 instead of 1000, learning rates 1e-3: history.md §3, "The component runs";
+# - 3-step returns in `cpu` only: history.md §2, "The presets before the activations and the
+#   graded bonus";
+# - the muscles' activations in s_t and a bonus graded inside 3 mm: history.md §2, "The presets
+#   before the actor average";
 # - the evaluated actor an average of the learner's (actor_ema 0.999, `cpu` only; at the `gpu`
-#   budget it did not help): §2, "Five seeds of each component and lever".
+#   budget it did not help): results.md §3, "Five seeds of each component and lever".
 _FAST_ENV = EnvConfig(obs_scaling=True, bonus=10.0, obs_activations=True, graded_bonus=10.0)
 
 

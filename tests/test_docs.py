@@ -140,16 +140,18 @@ def _sections(doc: str) -> dict[int, str]:
 
 def test_section_references_in_the_code_exist():
     """Every "DOC.md §N" (or §N–§M) the code cites is a section of that doc, and every
-    '§N, "Title"' names text of its section (results.md's, unless design.md is named)."""
-    sections = {d: _sections(d) for d in ("design", "results")}
+    '§N, "Title"' names text of its section (results.md's, unless design.md or history.md is
+    named)."""
+    sections = {d: _sections(d) for d in ("design", "results", "history")}
     checked = 0
     for path in [*ROOT.glob("bgcb_jax/**/*.py"), *ROOT.glob("experiments/**/*.py")]:
         text = path.read_text()
-        for m in re.finditer(r"(design|results)\.md[^§\n]{0,12}§(\d+)(?:\s*–\s*§?(\d+))?", text):
+        for m in re.finditer(r"(design|results|history)\.md[^§\n]{0,12}§(\d+)(?:\s*–\s*§?(\d+))?",
+                             text):
             for n in range(int(m.group(2)), int(m.group(3) or m.group(2)) + 1):
                 assert n in sections[m.group(1)], f"{path.name}: {m.group(0)}"
                 checked += 1
-        for m in re.finditer(r"(?:(design|results)\.md )?§(\d+), \"([^\"]+)\"", text):
+        for m in re.finditer(r"(?:(design|results|history)\.md )?§(\d+), \"([^\"]+)\"", text):
             body = sections[m.group(1) or "results"].get(int(m.group(2)), "")
             assert _flat(m.group(3)) in body, f"{path.name}: {_flat(m.group(0))}"
             checked += 1

@@ -96,7 +96,7 @@ def _sweep_json(results: Path, name: str, run: str, out: Path) -> Path:
 
 
 def test_plot_sweep_overlays_committed_sweeps_against_updates(tmp_path):
-    """Two recorded sweeps of different N on one updates axis (docs/results.md, replay ratio)."""
+    """Two recorded sweeps of different N on one updates axis (docs/history.md §3, N128)."""
     results = Path(__file__).resolve().parents[1] / "experiments" / "results"
     files = [_sweep_json(results, name, run, tmp_path / f"{name}.json") for name, run in (
         ("study_cpu_n128", "N128"), ("study_cpu_n128_lr1e-3", "N128-lr"))]

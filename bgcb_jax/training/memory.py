@@ -21,7 +21,7 @@ MEMORY_FIELDS = "num_envs, agent.batch_size and agent.buffer_size"
 
 UPDATE_FLOATS_PER_UNIT = 48
 """float32 temporaries of one update per minibatch sample and hidden unit: XLA's
-``memory_analysis`` of the CPU chunk gave 43 at 64 units (docs/results.md §1, "Training
+``memory_analysis`` of the CPU chunk gave 43 at 64 units (docs/history.md §1, "Training
 loop"); 48 leaves a margin."""
 
 ENV_COPIES = 3

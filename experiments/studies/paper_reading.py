@@ -1,5 +1,5 @@
-"""The `paper` preset's readings at short budget: the tables of docs/results.md, "The paper's
-preset", from the committed per-chunk logs.
+"""The `paper` preset's readings at short budget: the table of docs/results.md §6, "Why the Adam
+reading diverges", from the committed per-chunk logs.
 
 The runs are the train command's, one per reading and seed (a CPU runs them one after
 another; the sweep would run every update of ``learning_starts`` too under ``jax.vmap``):

@@ -21,7 +21,7 @@
 #      DIR/NAME.log;
 #   4. copies each -f PATH into DIR, and exits with COMMAND's exit status.
 #
-# The wheels are fetched beforehand on a machine with network access (docs/results.md, "How
+# The wheels are fetched beforehand on a machine with network access (docs/history.md, "How
 # the experiments were run", gives the pip line). Example, the gpu preset's time to accuracy:
 #
 #   experiments/tools/remote_gpu.sh -n tta_s1 -f /tmp/tta_s1.json -f /tmp/tta-run -x state -- \
