@@ -67,10 +67,8 @@ PAPER_VARIANTS = {"base": "`paper` preset", "noCB": "−CB", "noDAER": "−DAER"
 PAPER_READING = {"study": "paper_reading", "run": paper_reading.ReadingArgs.run}
 
 BENCH_TRAIN = {"study": "bench_train"}
-BENCH_UPDATE = {"study": "bench_update", "name": "bench_update_h100_2026-12-21"}
 BENCH_FLOPS = {"study": "bench_flops"}
 SWEEP_THROUGHPUT = {"study": "sweep_throughput"}
-BENCH_REFUSAL = {"study": "bench_refusal"}
 
 
 # -- formatting ------------------------------------------------------------------------------
@@ -158,15 +156,6 @@ def bench_train() -> list[str]:
             "", _caption(rows, "throughput.csv", BENCH_TRAIN)]
 
 
-def bench_update() -> list[str]:
-    rows = _throughput(BENCH_UPDATE)
-    body = [[case, _f(q.get("n_g"), "d"), _f(q.get("launches_per_update"), "d"),
-             _f(q.get("updates_per_s"), ",.0f"), _f(q.get("ms_per_iter"), ".2f")]
-            for (case,), q in _pivot(rows, ("case",)).items()]
-    return [*_table(["case (code)", "n_g", "launches / update", "updates/s", "ms / iteration"],
-                    body), "", _caption(rows, "throughput.csv", BENCH_UPDATE)]
-
-
 def bench_flops() -> list[str]:
     rows = _throughput(BENCH_FLOPS)
     body = []
@@ -201,17 +190,6 @@ def sweep_throughput() -> list[str]:
     return [*_table(["agent, agents", "agents", "run s", "env steps/s, all agents",
                      "updates/s, all agents", "updates/s per agent"], body),
             "", _caption(rows, "throughput.csv", SWEEP_THROUGHPUT)]
-
-
-def bench_refusal() -> list[str]:
-    rows = _throughput(BENCH_REFUSAL)
-    piv = _pivot(rows, ("name", "case"))
-    names = _distinct(r["name"] for r in rows)
-    cases = _distinct(r["case"] for r in rows)
-    body = [[f"`{case}`", *(_f(piv.get((n, case), {}).get("median_s"), ".2f") for n in names)]
-            for case in cases]
-    return [*_table(["command", *(f"median s, {n}" for n in names)], body),
-            "", _caption(rows, "throughput.csv", BENCH_REFUSAL)]
 
 
 # -- sections 2 and 3: how accurate, what each component does --------------------------------
@@ -302,7 +280,8 @@ def baselines() -> list[str]:
             burst = next(r for r in items if r["protocol"] == "burst sigma 1")
             curve = matching(tta, {"run": f"{run}-s{seed}"})
             reached = curve[0]["reached_3mm_s"] if curve else None
-            first = (f"{reached:.0f} s" if reached is not None else
+            bound = "≤ " if curve and "--score-run" in str(curve[0]["command"]) else ""
+            first = (f"{bound}{reached:.0f} s" if reached is not None else
                      f"not reached (best {curve[0]['best_mm']:.1f} mm)" if curve else "")
             body.append([label, str(seed), final["date"], _f(final["wall_s"], ".0f", " s"),
                          _f(final["env_steps"] / 1e6, ".2f", " M"), first,
@@ -391,8 +370,8 @@ def paper_noise() -> list[str]:
                      commands=False) + f" {', '.join(pairs)} pairs; mean over seeds, mm."]
 
 
-TABLES = {"bench_train": bench_train, "bench_update": bench_update, "bench_flops": bench_flops,
-          "sweep_throughput": sweep_throughput, "bench_refusal": bench_refusal,
+TABLES = {"bench_train": bench_train, "bench_flops": bench_flops,
+          "sweep_throughput": sweep_throughput,
           "presets": presets, "components": lambda: components("components_full"),
           "gpu_ema": lambda: components("gpu_ema"), "baselines": baselines, "flips": flips,
           "paper_reading": paper_reading_table, "paper_settings": paper_settings,
