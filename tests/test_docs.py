@@ -158,6 +158,26 @@ def test_section_references_in_the_code_exist():
     assert checked >= 50
 
 
+def test_section_references_in_the_docs_exist():
+    """Every "results.md §N", "history.md §N" or "design.md §N" that README.md and docs/*.md
+    cite is a section of that doc, and a "Title" after it (or after the doc's name alone) is
+    text of that section (of the doc)."""
+    sections = {d: _sections(d) for d in ("design", "results", "history")}
+    whole = {d: _flat((ROOT / "docs" / f"{d}.md").read_text()) for d in sections}
+    checked = 0
+    for doc in _docs():
+        for m in re.finditer(r"(design|results|history)\.md`?(?: §(\d+))?(?:,? \"([^\"]+)\")?",
+                             doc.read_text()):
+            name, number, title = m.groups()
+            if number:
+                assert int(number) in sections[name], f"{doc.name}: {m.group(0)}"
+            if title:
+                body = sections[name][int(number)] if number else whole[name]
+                assert _flat(title) in body, f"{doc.name}: {_flat(m.group(0))}"
+            checked += bool(number or title)
+    assert checked >= 20
+
+
 def test_readme_opens_with_the_two_commands_and_ci_runs_its_test_command():
     """README's first block: set up and train, then the tests; .ci/run runs the same test
     command inside the same fresh .venv and installs the renderer the same way."""

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from experiments.common import cli, parse
+from experiments.figures.paper_figures import PAPER_20_PAIRS, PAPER_NOISE_MM, PAPER_SIGMAS
 from experiments.studies import paper_reading
 from experiments.tools import results_data
 from experiments.tools.results_data import matching, read_csv
@@ -303,7 +304,7 @@ def flips() -> list[str]:
     ran_where = {"study": FLIPS["study"], "name": FLIPS["name"].split(" ")[0], "pairs": 1000}
     ran = matching(_evals(), ran_where)
     body = []
-    for (name, seed), items in results_data.groups(rows, ("name", "seed")).items():
+    for (name, seed), items in sorted(results_data.groups(rows, ("name", "seed")).items()):
         g = {r["group"]: r for r in items}
         fl = g["flipped"]
         body.append([name, str(seed), str(fl["chunks"]),
@@ -333,7 +334,8 @@ def paper_settings() -> list[str]:
     evals = _evals()
     rows = matching(evals, PAPER_SETTINGS)
     cmd = matching(evals, {"study": "paper_settings", "pairs": 20})
-    body = []
+    body = [["the paper (Fig. 8, one policy)", "{:.3f} ± {:.3f}".format(*PAPER_20_PAIRS), "", "",
+             "", ""]]
     for variant, label in PAPER_VARIANTS.items():
         final = sorted(matching(rows, {"variant": variant, "protocol": "pairs"}),
                        key=lambda r: r["seed"])
@@ -359,7 +361,9 @@ def paper_noise() -> list[str]:
     rows = [r for r in matching(_evals(), PAPER_SETTINGS)
             if str(r["protocol"]).startswith("burst sigma ")]
     sigmas = _distinct(str(r["protocol"]).removeprefix("burst sigma ") for r in rows)
-    body = []
+    paper = dict(zip(PAPER_SIGMAS, PAPER_NOISE_MM, strict=True))
+    body = [["the paper (Fig. 11, its own pairs)",
+             *("{:.3f} ± {:.3f}".format(*paper[float(s)]) for s in sigmas)]]
     for variant, label in PAPER_VARIANTS.items():
         cells = [statistics.mean(r["mean_mm"] for r in rows if r["variant"] == variant
                                  and r["protocol"] == f"burst sigma {s}") for s in sigmas]
