@@ -7,7 +7,8 @@ paper's.
 Nothing is trained, and only Fig. 8 evaluates: it draws the 20-pair episodes of a published
 policy (``--trajectories POLICY``, default the G3 policy file), run here on the eval command's
 20 pairs. Every other figure is drawn from the tidy tables of ``experiments/results/``
-(``experiments.tools.results_data``), named by options whose defaults are the committed ones.
+(``experiments.tools.results_data``), named by options whose defaults are the committed ones
+(``experiments/results/figures.csv``: a row per figure and source).
 A source is ``LABEL=PATH#FILTER``: PATH a table, FILTER ``key=value,...`` selecting its rows
 (a bare word is ``variant=WORD``):
 
@@ -38,6 +39,7 @@ are ``python -m experiments.studies.robustness --plot``'s, linked when present.
 
 from __future__ import annotations
 
+import functools  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import os  # noqa: E402
@@ -67,49 +69,48 @@ PAPER_NOISE_MM = ((2.372, 0.123), (2.271, 0.014), (3.148, 0.818), (2.368, 0.144)
 H_ACTIONS = 9  # |A| of the arm: H* = |A| ln 2 − ρ(|A| ln 2 + |A|) (eq 26)
 
 
+FIGURES = Path(__file__).resolve().parents[2] / R / "figures.csv"
+"""Which rows each figure draws by default: ``experiments/results/figures.csv``, one row per
+figure × source (``figure``: the option below; ``label``: the legend's; ``table``: a file under
+``experiments/results/``; ``filter``: its rows, ``key=value,...``). A new run goes into a
+figure by a row there, not by code; an option on the command line replaces its rows."""
+
+
+@functools.cache
+def _selection() -> tuple[dict, ...]:
+    return tuple(results_data.read_csv(FIGURES))
+
+
+def _defaults(figure: str) -> tuple[str, ...]:
+    """The ``[LABEL=]PATH[#FILTER]`` sources of one figure in ``FIGURES``, in its order."""
+    out = []
+    for r in _selection():
+        if r["figure"] == figure:
+            spec = R + str(r["table"]) + (f"#{r['filter']}" if r["filter"] else "")
+            out.append(f"{r['label']}={spec}" if r["label"] else spec)
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class PaperFiguresArgs:
-    """Options of ``python -m experiments.figures.paper_figures``."""
+    """Options of ``python -m experiments.figures.paper_figures`` (the defaults: ``FIGURES``)."""
 
-    curves: tuple[str, ...] = (
-        "full model, S4-GPU=" + CURVES + "#run=S4-GPU,variant=base",
-        "paper preset=" + CURVES + "#study=paper_settings,variant=base")
+    curves: tuple[str, ...] = _defaults("curves")
     """Figs. 6 and 7: reward, final error, H(π) with H*, ρ against environment steps."""
-    ablation: tuple[str, ...] = tuple(
-        f"{label}={CURVES}#study=components_full,variant={variant}"
-        for label, variant in (("full model", "base"), ("no CB (λ_ν = 0)", "noCB"),
-                               ("no DAER", "noDAER"), ("fixed H* (ρ = 1)", "fixedH"),
-                               ("all three off: SAC", "allOff")))
+    ablation: tuple[str, ...] = _defaults("ablation")
     """Fig. 10: the ablation variants (the `cpu` preset's departures)."""
-    ablation_paper: tuple[str, ...] = tuple(
-        f"{label}={CURVES}#study=paper_settings,variant={variant}"
-        for label, variant in (("full model", "base"), ("no CB (λ_ν = 0)", "noCB"),
-                               ("no DAER", "noDAER"), ("SAC (Table 4)", "SAC")))
+    ablation_paper: tuple[str, ...] = _defaults("ablation_paper")
     """Fig. 10's panel at the paper's settings: the `paper` preset and its ablations, drawn
     beside the departures' as ``paper_fig10_paper.png``."""
-    baselines: tuple[str, ...] = tuple(
-        f"{label}, 30 min on 2 CPU cores={TTA}#run={run}-s{seed}"
-        for label, run in (("BG-CB cpu preset", "BG-CB30"), ("Brax PPO", "PPO30"),
-                           ("Brax SAC", "SAC30"), ("DDPG", "DDPG30"))
-        for seed in (0, 1, 2))
+    baselines: tuple[str, ...] = _defaults("baselines")
     """Fig. 9: our model against the baselines (``tta.csv`` runs: each system's error on the
     100 held-out pairs against wall-clock, one curve a seed, a system's seeds in one colour)."""
-    noise: tuple[str, ...] = (
-        R + "robustness.csv",
-        "cpu preset, P9-P13=" + EVALS + "#study=presets,pairs=200")
+    noise: tuple[str, ...] = _defaults("noise")
     """Fig. 11's bars and the noise table: ``python -m experiments.studies.robustness`` rows, and
     ``LABEL=PATH`` to ``python -m bgcb_jax.eval --noise`` results (one ``name`` a seed)."""
-    accuracy: tuple[str, ...] = (
-        *("cpu preset, P9-P13=" + EVALS + "#name=" + n for n in (
-            "p9", *(f"cpu_nstep3_2026-12-18/seed{s}" for s in (1, 2, 3, 4)))),
-        *("cpu preset one-step, P7/P6/P8=" + EVALS + "#name=" + n
-          for n in ("cpu_lr_seed0", "cpu_lr_seed1", "cpu_lr_seed2")),
-        "gpu preset, G2/G3=" + EVALS + "#name=g2",
-        "gpu preset, G2/G3=" + EVALS + "#name=g3",
-        *("paper preset, 540 k steps=" + EVALS + f"#name=paper_cmp_2026-12-23/agent{i:03d}"
-          for i in (0, 1, 2)))
+    accuracy: tuple[str, ...] = _defaults("accuracy")
     """The accuracy table: ``python -m bgcb_jax.eval`` results (one ``name`` a seed)."""
-    trajectories: str = R + "policies/gpu_tta_seed1.msgpack"
+    trajectories: str = _defaults("trajectories")[0]
     """Fig. 8: a published policy file, a run directory or a checkpoint step whose policy's
     20-pair episodes are drawn; left out with a note when missing."""
     paths_figure: str = "docs/robustness_trajectories.png"

@@ -16,6 +16,8 @@ Each file is one table, one row per observation (CSV; ``.csv.gz`` for the per-ch
 - ``throughput.csv``: one row per benchmark case × quantity;
 - ``failures.csv``, ``flips.csv``, ``robustness.csv``: ``experiments.studies.failure_modes`` and
   ``experiments.studies.robustness`` outputs, one row per run × group (× level).
+- ``figures.csv``: no results, a selection: one row per figure × source that
+  ``experiments.figures.paper_figures`` draws by default (figure, label, table, filter).
 
 A cell that is empty reads as None, a number as int or float, anything else as the string.
 :func:`write_csv` writes such a table (None as an empty cell); a ``.gz`` one is compressed with
