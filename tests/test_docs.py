@@ -140,20 +140,42 @@ def _sections(doc: str) -> dict[int, str]:
 
 def test_section_references_in_the_code_exist():
     """Every "DOC.md §N" (or §N–§M) the code cites is a section of that doc, and every
-    '§N, "Title"' names text of its section (results.md's, unless design.md is named)."""
-    sections = {d: _sections(d) for d in ("design", "results")}
+    '§N, "Title"' names text of its section (results.md's, unless design.md or history.md is
+    named)."""
+    sections = {d: _sections(d) for d in ("design", "results", "history")}
     checked = 0
     for path in [*ROOT.glob("bgcb_jax/**/*.py"), *ROOT.glob("experiments/**/*.py")]:
         text = path.read_text()
-        for m in re.finditer(r"(design|results)\.md[^§\n]{0,12}§(\d+)(?:\s*–\s*§?(\d+))?", text):
+        for m in re.finditer(r"(design|results|history)\.md[^§\n]{0,12}§(\d+)(?:\s*–\s*§?(\d+))?",
+                             text):
             for n in range(int(m.group(2)), int(m.group(3) or m.group(2)) + 1):
                 assert n in sections[m.group(1)], f"{path.name}: {m.group(0)}"
                 checked += 1
-        for m in re.finditer(r"(?:(design|results)\.md )?§(\d+), \"([^\"]+)\"", text):
+        for m in re.finditer(r"(?:(design|results|history)\.md )?§(\d+), \"([^\"]+)\"", text):
             body = sections[m.group(1) or "results"].get(int(m.group(2)), "")
             assert _flat(m.group(3)) in body, f"{path.name}: {_flat(m.group(0))}"
             checked += 1
     assert checked >= 50
+
+
+def test_section_references_in_the_docs_exist():
+    """Every "results.md §N", "history.md §N" or "design.md §N" that README.md and docs/*.md
+    cite is a section of that doc, and a "Title" after it (or after the doc's name alone) is
+    text of that section (of the doc)."""
+    sections = {d: _sections(d) for d in ("design", "results", "history")}
+    whole = {d: _flat((ROOT / "docs" / f"{d}.md").read_text()) for d in sections}
+    checked = 0
+    for doc in _docs():
+        for m in re.finditer(r"(design|results|history)\.md`?(?: §(\d+))?(?:,? \"([^\"]+)\")?",
+                             doc.read_text()):
+            name, number, title = m.groups()
+            if number:
+                assert int(number) in sections[name], f"{doc.name}: {m.group(0)}"
+            if title:
+                body = sections[name][int(number)] if number else whole[name]
+                assert _flat(title) in body, f"{doc.name}: {_flat(m.group(0))}"
+            checked += bool(number or title)
+    assert checked >= 20
 
 
 def test_readme_opens_with_the_two_commands_and_ci_runs_its_test_command():
