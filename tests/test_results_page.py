@@ -37,3 +37,9 @@ def test_check_exits_nonzero_when_the_page_differs(tmp_path, monkeypatch, capsys
     assert "python -m experiments.tools.results_page" in capsys.readouterr().err
     results_page.main([])
     assert results_page.main(["--check"]) == (tmp_path / results_page.PAGE).read_text()
+
+
+def test_the_page_and_the_readme_stay_short():
+    """The current state in at most 300 lines (the log is docs/history.md), the README in 150."""
+    assert len((ROOT / results_page.PAGE).read_text().splitlines()) <= 300
+    assert len((ROOT / "README.md").read_text().splitlines()) <= 150

@@ -66,8 +66,8 @@ def _cell(value, fmt: str) -> str:
 
 def table(rows: list[dict]) -> str:
     """The markdown table of one study's runs: a row per reading and seed."""
-    head = ["reading (cerebellar step, H*_max[, log σ bound if not the clip])", "seed", *(c[0] for c in COLUMNS),
-            "largest critic loss"]
+    head = ["reading (cerebellar step, H*_max[, log σ bound if not the clip])", "seed",
+            *(c[0] for c in COLUMNS), "largest critic loss"]
     out = ["| " + " | ".join(head) + " |",
            "| --- | " + " | ".join(["---:"] * (len(head) - 1)) + " |"]
     for (variant, seed), items in results_data.groups(rows, ("variant", "seed")).items():
