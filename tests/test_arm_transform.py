@@ -136,7 +136,8 @@ def _p7():
     from bgcb_jax import config as config_lib
     from bgcb_jax.training import policy_file
 
-    params, meta = policy_file.restore_policy(RESULTS / "policies" / "cpu_onestep_seed0.msgpack")
+    params, meta = policy_file.restore_policy(
+        RESULTS / "policies" / "cpu_onestep_seed0_2026-12-14.msgpack")
     return params, config_lib.from_dict(meta["config"]).env
 
 

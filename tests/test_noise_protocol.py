@@ -20,7 +20,7 @@ from bgcb_jax.eval import main as eval_main
 from bgcb_jax.training import evaluation as ev
 from experiments.studies import robustness, sweep
 
-P7 = "experiments/results/policies/cpu_onestep_seed0.msgpack"
+P7 = "experiments/results/policies/cpu_onestep_seed0_2026-12-14.msgpack"
 
 STEPS = 500
 

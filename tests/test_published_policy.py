@@ -1,12 +1,13 @@
 """The policies behind the README's accuracy claims still score them.
 
 ``experiments/results/policies/`` holds one file per published policy (the actor's parameters
-and the checkpoint's meta, ``policy_file.export_policy``), named by preset, what differs and
-seed: ``cpu.msgpack`` and ``gpu.msgpack`` (the presets as they are, seed 0, trained on an H200
-and an H100), ``cpu_no_average_seed0`` (the ``cpu`` preset before the actor average, H100),
-``cpu_onestep_seed0`` (an earlier ``cpu`` preset with one-step targets), ``cpu_nstep3_seed0``
-and ``cpu_nstep3_seed3`` (the ``cpu`` preset with 3-step returns; seed 3 stopped at 30 minutes
-on a 2.0 GHz Xeon), ``gpu_tta_seed0`` and ``gpu_tta_seed1`` (``time_to_accuracy gpu`` on an
+and the checkpoint's meta, ``policy_file.export_policy``), named by preset, what differs, seed
+and date: ``cpu_seed0_2026-12-21`` and ``gpu_seed0_2026-12-21`` (the presets as they are,
+trained on an H200 and an H100), ``cpu_no_average_seed0_2026-12-21`` (the ``cpu`` preset
+before the actor average, H100), ``cpu_onestep_seed0_2026-12-14`` (an earlier ``cpu`` preset
+with one-step targets), ``cpu_nstep3_seed0_2026-12-18`` and ``cpu_nstep3_seed3_2026-12-18``
+(the ``cpu`` preset with 3-step returns; seed 3 stopped at 30 minutes on a 2.0 GHz Xeon),
+``gpu_tta_seed0_2026-12-15`` and ``gpu_tta_seed1_2026-12-15`` (``time_to_accuracy gpu`` on an
 H200, stopped below 3 mm) and ``paper_seed0_2026-12-23`` (the `paper` preset, 540 k steps on
 an H100). ``experiments/results/evals.csv`` holds what ``python -m
 bgcb_jax.eval`` gave for each on the 2-core CPU (docs/results.md). This restores each as the
@@ -33,14 +34,14 @@ RESULTS = Path(__file__).resolve().parents[1] / "experiments" / "results"
 POLICIES = RESULTS / "policies"
 # policy file, its name in evals.csv, (step, env steps) of its checkpoint
 PUBLISHED = {
-    "cpu": ("cpu.msgpack", "cpu", (150, 2_400_000)),
-    "cpu_no_average_seed0": ("cpu_no_average_seed0.msgpack", "levers", (150, 2_400_000)),
-    "gpu": ("gpu.msgpack", "gpu", (125, 4_000_000)),
-    "gpu_tta_seed0": ("gpu_tta_seed0.msgpack", "g2", (64, 2_048_000)),
-    "gpu_tta_seed1": ("gpu_tta_seed1.msgpack", "g3", (78, 2_496_000)),
-    "cpu_onestep_seed0": ("cpu_onestep_seed0.msgpack", "cpu_lr_seed0", (150, 2_400_000)),
-    "cpu_nstep3_seed0": ("cpu_nstep3_seed0.msgpack", "p9", (150, 2_400_000)),
-    "cpu_nstep3_seed3": ("cpu_nstep3_seed3.msgpack", "cpu_nstep3_2026-12-18/seed3",
+    "cpu": ("cpu_seed0_2026-12-21.msgpack", "cpu", (150, 2_400_000)),
+    "cpu_no_average": ("cpu_no_average_seed0_2026-12-21.msgpack", "levers", (150, 2_400_000)),
+    "gpu": ("gpu_seed0_2026-12-21.msgpack", "gpu", (125, 4_000_000)),
+    "gpu_tta_seed0": ("gpu_tta_seed0_2026-12-15.msgpack", "g2", (64, 2_048_000)),
+    "gpu_tta_seed1": ("gpu_tta_seed1_2026-12-15.msgpack", "g3", (78, 2_496_000)),
+    "cpu_onestep": ("cpu_onestep_seed0_2026-12-14.msgpack", "cpu_lr_seed0", (150, 2_400_000)),
+    "cpu_nstep3_seed0": ("cpu_nstep3_seed0_2026-12-18.msgpack", "p9", (150, 2_400_000)),
+    "cpu_nstep3_seed3": ("cpu_nstep3_seed3_2026-12-18.msgpack", "cpu_nstep3_2026-12-18/seed3",
                          (71, 1_136_000)),
     "paper": ("paper_seed0_2026-12-23.msgpack", "paper_seed0_2026-12-23", (108, 540_000)),
 }
@@ -120,7 +121,7 @@ def test_exported_policy_evaluates_bit_identically_to_its_orbax_step(tmp_path):
     """``export_policy`` of an orbax step writes one file that ``load_policy`` reads back to
     the same leaves, and the eval protocol on the real arm gives bit-identical episodes."""
     run = _orbax_run(tmp_path)
-    out = tmp_path / "pol" / "gpu_tta_seed1.msgpack"
+    out = tmp_path / "pol" / "gpu_tta_seed1_2026-12-15.msgpack"
     meta = policy_file.export_policy(run, out)
     assert out.is_file() and not list(out.parent.glob("*.tmp"))
     a, pa = evaluate_checkpoint(run, pairs=(20,))

@@ -17,7 +17,7 @@ from bgcb_jax.env import render
 from bgcb_jax.eval import evaluate_checkpoint, main
 
 RUN = (Path(__file__).resolve().parents[1] / "experiments" / "results" / "policies"
-       / "gpu_tta_seed1.msgpack")
+       / "gpu_tta_seed1_2026-12-15.msgpack")
 RCFG = RenderConfig(frame_ms=50, hold_frames=2)
 
 

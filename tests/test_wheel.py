@@ -21,7 +21,8 @@ import bounds
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PUBLISHED_POLICY = ROOT / "experiments" / "results" / "policies" / "cpu_onestep_seed0.msgpack"
+PUBLISHED_POLICY = (ROOT / "experiments" / "results" / "policies"
+                    / "cpu_onestep_seed0_2026-12-14.msgpack")
 
 
 def _source_packages() -> set[str]:

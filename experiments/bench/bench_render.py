@@ -37,7 +37,8 @@ def _per_frame(fn, n: int, repeats: int) -> list[float]:
 
 @dataclasses.dataclass(frozen=True)
 class Args:
-    run: str = str(REPO / "experiments" / "results" / "policies" / "gpu_tta_seed1.msgpack")
+    run: str = str(REPO / "experiments" / "results" / "policies"
+                   / "gpu_tta_seed1_2026-12-15.msgpack")
     """Run directory whose policy is rendered."""
     width: int = RenderConfig.width
     """Frame width in pixels."""

@@ -9,7 +9,7 @@ median distance to the target along the episode; then the failure rates by the s
 the target's angular sector around the circle's centre.
 
     python -m experiments.studies.failure_modes \\
-        experiments/results/policies/cpu_onestep_seed0.msgpack \\
+        experiments/results/policies/cpu_onestep_seed0_2026-12-14.msgpack \\
         --out failures.json
 
 ``--flips OUT`` reads instead what

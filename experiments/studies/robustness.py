@@ -21,8 +21,8 @@ compiled per task and number of pairs: the noise-free one and one for every leve
 and window.
 
     python -m experiments.studies.robustness \\
-        experiments/results/policies/cpu_onestep_seed0.msgpack \\
-        experiments/results/policies/gpu_tta_seed1.msgpack \\
+        experiments/results/policies/cpu_onestep_seed0_2026-12-14.msgpack \\
+        experiments/results/policies/gpu_tta_seed1_2026-12-15.msgpack \\
         --pairs 20 --out robustness.json --plot docs/robustness_trajectories.png
 """
 
