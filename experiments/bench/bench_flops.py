@@ -21,8 +21,8 @@ reads as its achieved FLOP/s over that peak. Both run at JAX's default matmul pr
 GPU that may be TF32 for the update and the peak alike).
 
 Cases: ``small``, the ``cpu`` preset's learner (64 units, batch 256, DAER, cerebellum,
-3-step returns); ``wide``, the ``gpu`` preset with 1024 environments, n_g = 4, batch 8192 and
-256 units.
+3-step returns); ``wide``, the ``wide`` preset's (the ``gpu`` preset with 1024 environments,
+n_g = 4, batch 8192 and 256 units).
 
     python -m experiments.bench.bench_flops --out bench_flops.json        # a CPU or a GPU
     python -m experiments.bench.bench_flops --cases small --reps 5
@@ -58,20 +58,8 @@ STUDY = "bench_flops"
 PROG = "python -m experiments.bench.bench_flops"
 
 
-def small() -> config_lib.TrainConfig:
-    """The ``cpu`` preset's learner."""
-    return config_lib.preset("cpu")
-
-
-def wide() -> config_lib.TrainConfig:
-    """The ``gpu`` preset widened: 1024 environments, n_g = 4, batch 8192, 256 units."""
-    cfg = config_lib.preset("gpu")
-    return dataclasses.replace(cfg, num_envs=1024, updates_per_iter=4,
-                               agent=dataclasses.replace(cfg.agent, batch_size=8192,
-                                                         hidden=256))
-
-
-CASES: dict[str, Callable[[], config_lib.TrainConfig]] = {"small": small, "wide": wide}
+CASES = {"small": "cpu", "wide": "wide"}
+"""The preset of each case's learner."""
 UPDATES = {"small": {"cpu": 20, "gpu": 200}, "wide": {"cpu": 2, "gpu": 50}}
 """Updates per timed call by case and platform (a call of a few tenths of a second or more)."""
 MATMUL = {"cpu": (2048, 4), "gpu": (4096, 50)}
@@ -268,12 +256,10 @@ def tidy_rows(res: dict, name: str, note: str | None = None) -> list[dict]:
 def write_tidy(path: str | Path, rows: list[dict]) -> None:
     """Rewrite the tidy table at ``path`` without its rows of the same study and name, then
     ``rows``."""
-    from experiments.tools.results_data import read_csv, write_csv
+    from experiments.tools.results_data import replace_rows
 
     names = {(r["study"], r["name"]) for r in rows}
-    old = read_csv(path) if Path(path).exists() else []
-    fields = list(dict.fromkeys([*(old[0] if old else {}), *rows[0]]))
-    write_csv(path, [r for r in old if (r["study"], r["name"]) not in names] + rows, fields)
+    replace_rows(path, rows, lambda r: (r["study"], r["name"]) in names)
 
 
 def _g(v: float) -> str:
@@ -312,7 +298,8 @@ def main(argv: list[str] | None = None) -> dict:
     rows = {}
     for case in args.cases:
         updates = args.updates or UPDATES[case][platform]
-        r = bench_case(CASES[case](), updates, args.reps, before["flops_per_s"])
+        r = bench_case(config_lib.preset(CASES[case]), updates, args.reps,
+                       before["flops_per_s"])
         rows[case] = r
         print(f"{case}: {r['flops_per_update'] / 1e9:.3f} GFLOP/update, "
               f"{1e3 * r['s_per_update']:.2f} ms/update, {_g(r['flops_per_s'])} GFLOP/s",

@@ -155,7 +155,7 @@ def add_sweep(prefix: str | Path, study: str, run: str, name: str,
     evals, curves = sweep_rows(prefix, study, run, name)
     results = Path(results)
     for table, new in (("evals.csv", evals), ("curves.csv.gz", curves)):
-        _replace(results / table, new, lambda r: (r["study"], r["run"]) == (study, run))
+        replace_rows(results / table, new, lambda r: (r["study"], r["run"]) == (study, run))
     return len(evals), len(curves)
 
 
@@ -180,7 +180,7 @@ def add_runs(run_dirs: list[str | Path], variants: list[str], study: str, run: s
     added."""
     rows = [r for d, v in zip(run_dirs, variants, strict=True)
             for r in run_curves(d, study, run, v, device)]
-    _replace(Path(results) / "curves.csv.gz", rows,
+    replace_rows(Path(results) / "curves.csv.gz", rows,
              lambda r: (r["study"], r["run"]) == (study, run))
     return len(rows)
 
@@ -270,8 +270,13 @@ def eval_rows(results_json: str | Path, study: str, run: str, name: str, **cells
     return rows
 
 
-def _replace(path: Path, new: list[dict], old_of) -> None:
-    """Rewrite the table at ``path`` without the rows ``old_of(row)`` picks, then ``new``."""
+def replace_rows(path: str | Path, new: list[dict], old_of) -> None:
+    """Rewrite the table at ``path`` without the rows ``old_of(row)`` picks, then ``new``; a
+    table not there yet is written with ``new`` alone."""
+    path = Path(path)
+    if not path.exists():
+        write_csv(path, new)
+        return
     with open_text(path) as f:
         fields = next(csv.reader(f))
     kept = [r for r in read_csv(path) if not old_of(r)]
@@ -285,8 +290,8 @@ def _add_seeds(results: str | Path, study: str, run: str, tta: list[dict], evals
     rows of runs ``labels`` and the evals rows of ``study``/``run`` with a seed in ``seeds``
     (compared as text); returns the rows added."""
     results = Path(results)
-    _replace(results / "tta.csv", tta, lambda r: r["run"] in labels)
-    _replace(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) == (study, run)
+    replace_rows(results / "tta.csv", tta, lambda r: r["run"] in labels)
+    replace_rows(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) == (study, run)
              and str(r["seed"]) in seeds)
     return len(tta), len(evals)
 
