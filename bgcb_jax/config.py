@@ -222,6 +222,8 @@ HPARAM_AGENT_FIELDS = _marked(AgentConfig)
 """The :class:`AgentConfig` fields marked with :func:`hparam`, in declaration order."""
 HPARAM_ENV_FIELDS = _marked(EnvConfig)
 """The :class:`EnvConfig` fields marked with :func:`hparam`, in declaration order."""
+HPARAM_FIELDS = HPARAM_AGENT_FIELDS + HPARAM_ENV_FIELDS
+"""Every field :class:`~bgcb_jax.agent.hparams.HParams` carries, in its pytree order."""
 
 
 @dataclass(frozen=True)

@@ -14,13 +14,19 @@ import dataclasses
 import jax.numpy as jnp
 from flax import struct
 
-from bgcb_jax.config import HPARAM_AGENT_FIELDS, HPARAM_ENV_FIELDS, AgentConfig, EnvConfig
+from bgcb_jax.config import (
+    HPARAM_AGENT_FIELDS,
+    HPARAM_ENV_FIELDS,
+    HPARAM_FIELDS,
+    AgentConfig,
+    EnvConfig,
+)
 
 AGENT_FIELDS = HPARAM_AGENT_FIELDS
 """The :class:`AgentConfig` fields that HParams carries."""
 ENV_FIELDS = HPARAM_ENV_FIELDS
 """The :class:`EnvConfig` fields that HParams carries."""
-FIELDS = AGENT_FIELDS + ENV_FIELDS
+FIELDS = HPARAM_FIELDS
 """Every HParams field, in pytree order."""
 
 

@@ -77,7 +77,7 @@ from __future__ import annotations
 import functools
 import sys
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Literal, get_args
 
 import jax
 import numpy as np
@@ -102,8 +102,9 @@ from experiments.common import (
 VARIANT_PRESET = {"paper": "paper", "departures": "gpu"}
 """The preset whose task (``EnvConfig``) each ``--task-variant`` trains on."""
 
-SETTINGS = ("paper", "brax-gpu")
+Settings = Literal["paper", "brax-gpu"]
 """The names ``--settings`` takes."""
+SETTINGS = get_args(Settings)
 
 
 @dataclass(frozen=True)
@@ -185,7 +186,7 @@ class BaselinesArgs:
 
     algo: Literal["ppo", "sac", "ddpg"] = "ppo"
     """Brax's PPO or SAC, or DDPG (experiments.baselines.ddpg, on Brax's building blocks)."""
-    settings: Literal["paper", "brax-gpu"] = "paper"
+    settings: Settings = "paper"
     """The defaults of the other options: the paper's Tables 2–4, or (PPO and SAC) those of
     Brax's own GPU examples, MuJoCo Playground's Reacher configs (the module docstring has each
     value and its source; --help with --settings brax-gpu --algo ALGO shows them). An option

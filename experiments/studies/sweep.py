@@ -50,8 +50,8 @@ import tyro
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import (
-    HPARAM_AGENT_FIELDS,
     HPARAM_ENV_FIELDS,
+    HPARAM_FIELDS,
     BurstWindow,
     ConfigError,
     NoiseReading,
@@ -60,8 +60,7 @@ from experiments.common import Train, cli, hardware, parse
 
 # JAX and the trainer are imported where they are used, so that a bad command is refused before
 # JAX starts (a second, not the several that its import takes).
-ENV_FIELDS = HPARAM_ENV_FIELDS
-HP_FIELDS = HPARAM_AGENT_FIELDS + HPARAM_ENV_FIELDS
+ENV_FIELDS, HP_FIELDS = HPARAM_ENV_FIELDS, HPARAM_FIELDS
 
 SUMMARY_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "train_final_error_mm",
                 "episode_return", "policy_entropy", "target_entropy", "rho_state",
