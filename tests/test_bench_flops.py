@@ -23,14 +23,15 @@ def _with(**agent) -> TrainConfig:
 def measured():
     """The base case's row (one update timed, against a small product's peak) and the FLOPs
     of one update with twice the batch and with twice the width (compiled for the shapes of
-    their states alone)."""
-    from experiments.bench.bench_flops import bench_case, matmul_peak, update_cost
+    their states alone), and with each part of the update turned off."""
+    from experiments.bench.bench_flops import PARTS, bench_case, matmul_peak, update_cost, without
 
     peak = matmul_peak(256, 2, 2)
     row = bench_case(BASE, updates=1, reps=1, peak_flops_per_s=peak["flops_per_s"])
     flops = {"base": row["flops_per_update"],
              "batch2": update_cost(_with(batch_size=128))["flops"],
-             "hidden2": update_cost(_with(hidden=64))["flops"]}
+             "hidden2": update_cost(_with(hidden=64))["flops"],
+             **{f"-{p}": update_cost(without(BASE, p))["flops"] for p in PARTS}}
     return peak, row, flops
 
 
@@ -53,6 +54,21 @@ def test_flops_grow_with_batch_and_width(measured):
     assert 1.6 < flops["batch2"] / flops["base"] <= 2.05  # 2.05: the top-k's n log n
     # Units × units layers are quadratic in the width, the input and output layers linear.
     assert 2.0 < flops["hidden2"] / flops["base"] < 4.0
+
+
+def test_each_part_of_the_update_costs_flops(measured):
+    from experiments.bench.bench_flops import add_shares
+
+    _, row, flops = measured
+    # DAER scores the newest 2·batch rows; the cerebellum adds its step and a second-order
+    # gradient: turning either off leaves fewer FLOPs, but not none.
+    for part in ("-DAER", "-CB"):
+        assert 0 < flops[part] < flops["base"]
+    rows = add_shares({"base": row, "base -CB": {**row, "flops_per_update": flops["-CB"],
+                                                 "s_per_update": row["s_per_update"] / 2}})
+    assert rows["base -CB"]["flops_share"] == 1 - flops["-CB"] / flops["base"]
+    assert rows["base -CB"]["time_share"] == 0.5
+    assert "flops_share" not in rows["base"]
 
 
 def test_fraction_of_a_measured_peak(measured):

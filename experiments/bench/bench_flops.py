@@ -24,6 +24,12 @@ Cases: ``small``, the ``cpu`` preset's learner (64 units, batch 256, DAER, cereb
 3-step returns); ``wide``, the ``wide`` preset's (the ``gpu`` preset with 1024 environments,
 n_g = 4, batch 8192 and 256 units).
 
+**Where the time goes.** With ``--parts`` (the default) each case is measured again with one
+part of the update turned off, as ``CASE -DAER`` (``use_daer`` off: uniform minibatches, no
+scoring of the newest 2·batch rows) and ``CASE -CB`` (``use_cerebellum`` off: no cerebellar
+step on ψ and no second-order update of ω); 1 − its FLOPs (or seconds) over the full case's is
+that part's share of the update.
+
     python -m experiments.bench.bench_flops --out bench_flops.json        # a CPU or a GPU
     python -m experiments.bench.bench_flops --cases small --reps 5
     python -m experiments.bench.bench_flops --tidy experiments/results/throughput.csv
@@ -64,6 +70,8 @@ UPDATES = {"small": {"cpu": 20, "gpu": 200}, "wide": {"cpu": 2, "gpu": 50}}
 """Updates per timed call by case and platform (a call of a few tenths of a second or more)."""
 MATMUL = {"cpu": (2048, 4), "gpu": (4096, 50)}
 """(size, products per timed call) of the peak's product by platform."""
+PARTS = {"DAER": {"use_daer": False}, "CB": {"use_cerebellum": False}}
+"""The update's parts that ``--parts`` turns off, one at a time: the agent fields off."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +88,8 @@ class BenchFlopsArgs:
     """Side of the peak's square float32 product (default 2048 on a CPU, 4096 on a GPU)."""
     matmul_products: int | None = None
     """Products per timed call of the peak (default 4 on a CPU, 50 on a GPU)."""
+    parts: bool = True
+    """Also measure each case with each part of :data:`PARTS` off (cases ``CASE -PART``)."""
     matmul_reps: int = 5
     """Timed calls of the peak, before the cases and again after them."""
     out: str | None = None
@@ -190,6 +200,11 @@ def matmul_peak(size: int, products: int, reps: int, seed: int = 0) -> dict:
             "flops_per_s_best": flops * products / min(times)}
 
 
+def without(cfg: config_lib.TrainConfig, part: str) -> config_lib.TrainConfig:
+    """``cfg`` with the update's ``part`` (a key of :data:`PARTS`) turned off."""
+    return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **PARTS[part]))
+
+
 def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_per_s: float,
                state=None) -> dict:
     """One learner's row: cost of one update, achieved FLOP/s over ``updates`` updates (one
@@ -229,6 +244,20 @@ TIDY = ("flops_per_update", "bytes_per_update", "transcendentals_per_update", "f
         "s_per_update_best", "flops_per_s", "flops_per_s_best", "peak_flops_per_s",
         "fraction_of_peak", "compile_s", "skipped_updates")
 """A case's quantities in the tidy table."""
+SHARES = ("flops_share", "time_share")
+"""A ``CASE -PART`` row's quantities beside :data:`TIDY`: the part's share of the full case's
+FLOPs and seconds per update (:func:`add_shares`)."""
+
+
+def add_shares(rows: dict[str, dict]) -> dict[str, dict]:
+    """Each ``CASE -PART`` row of ``rows`` with :data:`SHARES` added: 1 − its FLOPs (seconds)
+    per update over those of its ``CASE`` row, where that row was measured."""
+    for label, r in rows.items():
+        full = rows.get(label.split(" -")[0]) if " -" in label else None
+        if full is not None:
+            r["flops_share"] = 1 - r["flops_per_update"] / full["flops_per_update"]
+            r["time_share"] = 1 - r["s_per_update"] / full["s_per_update"]
+    return rows
 
 
 def tidy_rows(res: dict, name: str, note: str | None = None) -> list[dict]:
@@ -244,7 +273,8 @@ def tidy_rows(res: dict, name: str, note: str | None = None) -> list[dict]:
                       f"{res['loadavg_end']} at end" + (f" ({note})" if note else ""))}
     rows = []
     for case, r in res["rows"].items():
-        rows += [{**cells, "case": case, "quantity": q, "value": r[q]} for q in TIDY]
+        rows += [{**cells, "case": case, "quantity": q, "value": r[q]}
+                 for q in (*TIDY, *SHARES) if q in r]
     for when in ("before", "after"):
         p = res["matmul"][when]
         case = f"matmul {p['size']}x{p['size']} float32 ({when})"
@@ -266,6 +296,12 @@ def _g(v: float) -> str:
     return f"{v / 1e9:,.2f}"
 
 
+def _shares(r: dict) -> str:
+    if "flops_share" not in r:
+        return ""
+    return f"{100 * r['flops_share']:.0f} %, {100 * r['time_share']:.0f} %"
+
+
 def table(res: dict) -> str:
     hw, peak = res["hardware"], res["peak_flops_per_s"]
     lines = [f"Hardware: {hw['jax_device']} ({hw['jax_platform']}), {hw['cpu']}, "
@@ -275,14 +311,14 @@ def table(res: dict) -> str:
              f"before {_g(res['matmul']['before']['flops_per_s'])}, after "
              f"{_g(res['matmul']['after']['flops_per_s'])})", "",
              "| case | batch | hidden | GFLOP / update | MB accessed / update | FLOP / byte "
-             "| ms / update | GFLOP/s | fraction of peak |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "| ms / update | GFLOP/s | fraction of peak | part's share: FLOPs, time |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for case, r in res["rows"].items():
         mb = "" if r["bytes_per_update"] is None else f"{r['bytes_per_update'] / 1e6:,.1f}"
         fb = "" if r["flops_per_byte"] is None else f"{r['flops_per_byte']:.2f}"
         lines.append(f"| {case} | {r['batch']} | {r['hidden']} | {r['flops_per_update'] / 1e9:.3f}"
                      f" | {mb} | {fb} | {1e3 * r['s_per_update']:.2f} | {_g(r['flops_per_s'])} "
-                     f"| {r['fraction_of_peak']:.3f} |")
+                     f"| {r['fraction_of_peak']:.3f} | {_shares(r)} |")
     return "\n".join(lines)
 
 
@@ -298,15 +334,19 @@ def main(argv: list[str] | None = None) -> dict:
     rows = {}
     for case in args.cases:
         updates = args.updates or UPDATES[case][platform]
-        r = bench_case(config_lib.preset(CASES[case]), updates, args.reps,
-                       before["flops_per_s"])
-        rows[case] = r
-        print(f"{case}: {r['flops_per_update'] / 1e9:.3f} GFLOP/update, "
-              f"{1e3 * r['s_per_update']:.2f} ms/update, {_g(r['flops_per_s'])} GFLOP/s",
-              flush=True)
+        cfg = config_lib.preset(CASES[case])
+        cases = {case: cfg} | ({f"{case} -{p}": without(cfg, p) for p in PARTS}
+                               if args.parts else {})
+        for label, c in cases.items():
+            r = bench_case(c, updates, args.reps, before["flops_per_s"])
+            rows[label] = r
+            print(f"{label}: {r['flops_per_update'] / 1e9:.3f} GFLOP/update, "
+                  f"{1e3 * r['s_per_update']:.2f} ms/update, {_g(r['flops_per_s'])} GFLOP/s",
+                  flush=True)
     after = matmul_peak(size, products, args.matmul_reps)
     print(f"matmul {size}² after: {_g(after['flops_per_s'])} GFLOP/s", flush=True)
     peak = max(before["flops_per_s"], after["flops_per_s"])
+    add_shares(rows)
     for r in rows.values():
         r["peak_flops_per_s"] = peak
         r["fraction_of_peak"] = r["flops_per_s"] / peak

@@ -157,8 +157,16 @@ def bench_train() -> list[str]:
             "", _caption(rows, "throughput.csv", BENCH_TRAIN)]
 
 
+def _newest_per_device(rows: list[dict]) -> list[dict]:
+    """The rows of each device's newest date (the older ones stay in the table's file)."""
+    newest: dict[str, str] = {}
+    for r in rows:
+        newest[r["device"]] = max(newest.get(r["device"], ""), str(r["date"]))
+    return [r for r in rows if str(r["date"]) == newest[r["device"]]]
+
+
 def bench_flops() -> list[str]:
-    rows = _throughput(BENCH_FLOPS)
+    rows = _newest_per_device(_throughput(BENCH_FLOPS))
     body = []
     for (name, case), q in _pivot(rows, ("name", "case")).items():
         if "flops_per_update" not in q:
@@ -166,10 +174,13 @@ def bench_flops() -> list[str]:
         body.append([f"{name.rsplit('_', 1)[-1]}, {case}", _f(q["flops_per_update"] / 1e9, ".3g"),
                      _f(q.get("bytes_per_update", 0) / 1e9, ".3g"),
                      _f(1e3 * q["s_per_update"], ",.1f"), _f(q["flops_per_s"] / 1e9, ".1f"),
-                     _f(q["peak_flops_per_s"] / 1e9, ".1f"), _f(q["fraction_of_peak"], ".2f")])
+                     _f(q["peak_flops_per_s"] / 1e9, ".1f"), _f(q["fraction_of_peak"], ".2f"),
+                     (f"{_pct(q['flops_share'])}, {_pct(q['time_share'])}"
+                      if "flops_share" in q else "")])
     return [*_table(["run, case", "GFLOP / update", "GB accessed / update", "ms / update",
-                     "GFLOP/s", "peak GFLOP/s", "fraction of peak"], body),
-            "", _caption(rows, "throughput.csv", BENCH_FLOPS)]
+                     "GFLOP/s", "peak GFLOP/s", "fraction of peak",
+                     "part's share: FLOPs, time"], body),
+            "", _caption(rows, "throughput.csv", {**BENCH_FLOPS, "date": "each device's newest"})]
 
 
 def sweep_throughput() -> list[str]:
