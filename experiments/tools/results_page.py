@@ -65,6 +65,8 @@ FLIPS = {"study": "levers_full", "name": "cpu5 (H100)"}
 PAPER_SETTINGS = {"study": "paper_settings", "name": "paper_cmp_2026-12-23"}
 PAPER_VARIANTS = {"base": "`paper` preset", "noCB": "−CB", "noDAER": "−DAER",
                   "SAC": "SAC (Table 4)"}
+PAPER_BASELINES = {"study": "paper_settings", "name": "paper_baselines_2026-12-24"}
+PAPER_BASELINE_SYSTEMS = {"brax ppo": "PPO (Table 3)", "ddpg": "DDPG (Table 2)"}
 PAPER_READING = {"study": "paper_reading", "run": paper_reading.ReadingArgs.run}
 
 BENCH_TRAIN = {"study": "bench_train"}
@@ -341,47 +343,75 @@ def paper_reading_table() -> list[str]:
             + " `python -m experiments.studies.paper_reading` prints this table."]
 
 
-def paper_settings() -> list[str]:
-    evals = _evals()
-    rows = matching(evals, PAPER_SETTINGS)
-    cmd = matching(evals, {"study": "paper_settings", "pairs": 20})
-    body = [["the paper (Fig. 8, one policy)", "{:.3f} ± {:.3f}".format(*PAPER_20_PAIRS), "", "",
-             "", ""]]
+def _paper_systems(evals: list[dict]) -> list[tuple[str, list[dict], list[dict], list[dict]]]:
+    """Each system of the paper-settings table as (label, its 1000-pair rows, its 20-pair rows,
+    its burst rows), one row per seed in each: BG–CB and its variants from the sweep (20 pairs
+    by the eval command, names ``SWEEP/...``), then the baselines' final policies."""
+    sweep, cmd = matching(evals, PAPER_SETTINGS), matching(evals, {"study": "paper_settings",
+                                                                   "pairs": 20})
+    out = []
     for variant, label in PAPER_VARIANTS.items():
-        final = sorted(matching(rows, {"variant": variant, "protocol": "pairs"}),
+        final = sorted(matching(sweep, {"variant": variant, "protocol": "pairs"}),
                        key=lambda r: r["seed"])
         twenty = [next(r for r in cmd if r["variant"] == variant and r["seed"] == f["seed"]
                        and str(r["name"]).startswith(f"{PAPER_SETTINGS['name']}/"))
                   for f in final]
+        bursts = [r for r in sweep if r["variant"] == variant
+                  and str(r["protocol"]).startswith("burst sigma ")]
+        out.append((label, final, twenty, bursts))
+    base = matching(evals, PAPER_BASELINES)
+    for system, label in PAPER_BASELINE_SYSTEMS.items():
+        rows = sorted(matching(base, {"variant": system}), key=lambda r: r["seed"])
+        if rows:
+            out.append((label, [r for r in rows if r["protocol"] == "pairs" and r["pairs"] == 1000],
+                        [r for r in rows if r["protocol"] == "pairs" and r["pairs"] == 20],
+                        [r for r in rows if str(r["protocol"]).startswith("burst sigma ")]))
+    return out
+
+
+def _steps(rows: list[dict]) -> str:
+    return " / ".join(_distinct(f"{r['env_steps'] / 1e3:,.0f} k" for r in rows))
+
+
+def paper_settings() -> list[str]:
+    evals = _evals()
+    body = [["the paper (Fig. 8, one policy)", "", "1,000 k",
+             "{:.3f} ± {:.3f}".format(*PAPER_20_PAIRS), "", "", "", ""]]
+    for label, final, twenty, _ in _paper_systems(evals):
         means = [r["mean_mm"] for r in final]
-        body.append([label, " / ".join(f"{r['mean_mm']:.1f}" for r in twenty),
+        spread = f" ± {statistics.stdev(means):.1f}" if len(means) > 1 else ""
+        body.append([label, " / ".join(str(r["seed"]) for r in final), _steps(final),
+                     " / ".join(f"{r['mean_mm']:.1f}" for r in twenty),
                      " / ".join(f"{m:.1f}" for m in means),
-                     f"{statistics.mean(means):.1f} ± {statistics.stdev(means):.1f}",
+                     f"{statistics.mean(means):.1f}{spread}",
                      " / ".join(f"{r['median_mm']:.1f}" for r in final),
                      " / ".join(f"{100 * r['success_rate']:.1f}" for r in final) + " %"])
-    seeds = " / ".join(str(r["seed"]) for r in final)
-    return [*_table(["variant", f"20 pairs (eval command), mm (seeds {seeds})",
-                     f"1000 pairs, mm (seeds {seeds})", "1000 pairs, mean ± sd over seeds",
-                     "median, mm", "≤ 3 mm"], body, left=1), "",
-            _caption(rows, "evals.csv", PAPER_SETTINGS) + "  ",
-            _caption([r for r in cmd if str(r["name"]).startswith(PAPER_SETTINGS["name"])],
-                     "evals.csv", {"study": "paper_settings", "pairs": 20})]
+    cmd = [r for r in matching(evals, {"study": "paper_settings", "pairs": 20})
+           if str(r["name"]).startswith(PAPER_SETTINGS["name"])]
+    base = matching(evals, PAPER_BASELINES)
+    return [*_table(["system", "seeds", "env steps", "20 pairs, mm", "1000 pairs, mm",
+                     "1000 pairs, mean ± sd over seeds", "median, mm", "≤ 3 mm"], body, left=1),
+            "", _caption(matching(evals, PAPER_SETTINGS), "evals.csv", PAPER_SETTINGS) + "  ",
+            _caption(cmd, "evals.csv", {"study": "paper_settings", "pairs": 20})
+            + ("  " if base else ""),
+            *([_caption(base, "evals.csv", PAPER_BASELINES)] if base else [])]
 
 
 def paper_noise() -> list[str]:
-    rows = [r for r in matching(_evals(), PAPER_SETTINGS)
-            if str(r["protocol"]).startswith("burst sigma ")]
-    sigmas = _distinct(str(r["protocol"]).removeprefix("burst sigma ") for r in rows)
+    systems = _paper_systems(_evals())
+    rows = [r for *_, bursts in systems for r in bursts]
+    sigmas = sorted(_distinct(str(r["protocol"]).removeprefix("burst sigma ") for r in rows),
+                    key=float)
     paper = dict(zip(PAPER_SIGMAS, PAPER_NOISE_MM, strict=True))
     body = [["the paper (Fig. 11, its own pairs)",
              *("{:.3f} ± {:.3f}".format(*paper[float(s)]) for s in sigmas)]]
-    for variant, label in PAPER_VARIANTS.items():
-        cells = [statistics.mean(r["mean_mm"] for r in rows if r["variant"] == variant
-                                 and r["protocol"] == f"burst sigma {s}") for s in sigmas]
-        body.append([label, *(f"{c:.1f}" for c in cells)])
+    for label, *_, bursts in systems:
+        cells = [[r["mean_mm"] for r in bursts if r["protocol"] == f"burst sigma {s}"]
+                 for s in sigmas]
+        body.append([label, *(f"{statistics.mean(c):.1f}" if c else "" for c in cells)])
     pairs = _distinct(r["pairs"] for r in rows)
     return [*_table(["σ", *sigmas], body), "",
-            _caption(rows, "evals.csv", {**PAPER_SETTINGS, "protocol": "burst sigma σ"},
+            _caption(rows, "evals.csv", {"study": "paper_settings", "protocol": "burst sigma σ"},
                      commands=False) + f" {', '.join(pairs)} pairs; mean over seeds, mm."]
 
 
