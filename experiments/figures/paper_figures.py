@@ -105,6 +105,11 @@ class PaperFiguresArgs:
     baselines: tuple[str, ...] = _defaults("baselines")
     """Fig. 9: our model against the baselines (``tta.csv`` runs: each system's error on the
     100 held-out pairs against wall-clock, one curve a seed, a system's seeds in one colour)."""
+    baselines_paper: tuple[str, ...] = _defaults("baselines_paper")
+    """Fig. 9's panel at the paper's settings, drawn as ``paper_fig9_paper.png``: the `paper`
+    preset and SAC (Table 4) from the sweep's per-chunk logs, the baselines at Tables 2–3 from
+    their held-out curves (``tta.csv``), each against environment steps: the budget there is
+    the paper's 10⁶ steps, not wall-clock."""
     noise: tuple[str, ...] = _defaults("noise")
     """Fig. 11's bars and the noise table: ``python -m experiments.studies.robustness`` rows, and
     ``LABEL=PATH`` to ``python -m bgcb_jax.eval --noise`` results (one ``name`` a seed)."""
@@ -635,9 +640,9 @@ def main(argv: list[str] | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     k = args.smooth
     made = []
-    curves, baselines, ablation, ablation_paper = (
+    curves, baselines, ablation, ablation_paper, baselines_paper = (
         pooled(args.curves), pooled(args.baselines), pooled(args.ablation),
-        pooled(args.ablation_paper))
+        pooled(args.ablation_paper), pooled(args.baselines_paper))
     if reward_error_figure(curves, out / "paper_fig6.png",
                            "Fig. 6: learning curves (mean ± std over seeds)", k):
         made.append(str(out / "paper_fig6.png"))
@@ -648,6 +653,9 @@ def main(argv: list[str] | None = None) -> dict:
     drawn = wallclock_figure(args.baselines, out / "paper_fig9.png")
     if drawn:
         made.append(str(out / "paper_fig9.png"))
+    if reward_error_figure(baselines_paper, out / "paper_fig9_paper.png",
+                           "Fig. 9 at the paper's settings (mean ± std over seeds)", k):
+        made.append(str(out / "paper_fig9_paper.png"))
     if reward_error_figure(ablation, out / "paper_fig10.png",
                            "Fig. 10: ablations (mean ± std over seeds)", k):
         made.append(str(out / "paper_fig10.png"))
@@ -660,6 +668,7 @@ def main(argv: list[str] | None = None) -> dict:
     used = {"Figs. 6 and 7": _present(args.curves), "Fig. 9": drawn,
             "Fig. 10": _present(args.ablation),
             "Fig. 10 at the paper's settings": _present(args.ablation_paper),
+            "Fig. 9 at the paper's settings": _present(args.baselines_paper),
             "Fig. 8": [args.trajectories] if Path(args.trajectories).exists() else [],
             "Fig. 11 and the noise table":
             _present(args.noise),
@@ -671,10 +680,13 @@ def main(argv: list[str] | None = None) -> dict:
                       for label, seeds in groups.items()}
                for what, groups in (("Figs. 6 and 7", curves), ("Fig. 9", baselines),
                                     ("Fig. 10", ablation),
-                                    ("Fig. 10 at the paper's settings", ablation_paper))}
+                                    ("Fig. 10 at the paper's settings", ablation_paper),
+                                    ("Fig. 9 at the paper's settings", baselines_paper))}
     notes = ["Fig. 9's errors are on the 100 held-out pairs of "
              "`python -m experiments.baselines.time_to_accuracy` (seed 777), against "
-             "wall-clock with compilation."]
+             "wall-clock with compilation.",
+             "Fig. 9 at the paper's settings: the BG–CB rows' errors are the sweep's per-chunk "
+             "log pairs, the baselines' the same 100 held-out pairs, against environment steps."]
     if any(x.get("h_star_from_rho") for seeds in curves.values() for x in seeds):
         notes.append("Fig. 7's H* for a sweep that did not log it is eq 26 of its logged ρ.")
     text = table(accuracy_rows(args.accuracy), noise, used, rel, Path(args.table), summary,
