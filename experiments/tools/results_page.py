@@ -66,7 +66,7 @@ PAPER_SETTINGS = {"study": "paper_settings", "name": "paper_cmp_2026-12-23"}
 PAPER_VARIANTS = {"base": "`paper` preset", "noCB": "−CB", "noDAER": "−DAER",
                   "SAC": "SAC (Table 4)"}
 PAPER_BASELINES = {"study": "paper_settings", "name": "paper_baselines_2026-12-24"}
-PAPER_BASELINE_SYSTEMS = {"brax ppo": "PPO (Table 3)", "ddpg": "DDPG (Table 2)"}
+PAPER_BASELINE_SYSTEMS = {"brax ppo": "Brax PPO (Table 3)", "ddpg": "DDPG (Table 2)"}
 PAPER_READING = {"study": "paper_reading", "run": paper_reading.ReadingArgs.run}
 
 BENCH_TRAIN = {"study": "bench_train"}
@@ -159,30 +159,36 @@ def bench_train() -> list[str]:
             "", _caption(rows, "throughput.csv", BENCH_TRAIN)]
 
 
-def _newest_per_device(rows: list[dict]) -> list[dict]:
-    """The rows of each device's newest date (the older ones stay in the table's file)."""
+def _machine(r: dict) -> str:
+    """A bench row's machine in a few words: the GPU's name, or the CPU's and its cores."""
+    return str(r["cpu"]) if str(r["device"]).lower() == "cpu" else str(r["device"])
+
+
+def _newest_per_machine(rows: list[dict]) -> list[dict]:
+    """The rows of each machine's newest date (the older ones stay in the table's file)."""
     newest: dict[str, str] = {}
     for r in rows:
-        newest[r["device"]] = max(newest.get(r["device"], ""), str(r["date"]))
-    return [r for r in rows if str(r["date"]) == newest[r["device"]]]
+        newest[_machine(r)] = max(newest.get(_machine(r), ""), str(r["date"]))
+    return [r for r in rows if str(r["date"]) == newest[_machine(r)]]
 
 
 def bench_flops() -> list[str]:
-    rows = _newest_per_device(_throughput(BENCH_FLOPS))
+    rows = _newest_per_machine(_throughput(BENCH_FLOPS))
+    machine = {(r["name"], r["case"]): f"{r['date']}, {_machine(r)}" for r in rows}
     body = []
-    for (name, case), q in _pivot(rows, ("name", "case")).items():
+    for key, q in _pivot(rows, ("name", "case")).items():
         if "flops_per_update" not in q:
             continue
-        body.append([f"{name.rsplit('_', 1)[-1]}, {case}", _f(q["flops_per_update"] / 1e9, ".3g"),
+        body.append([f"{machine[key]}: {key[1]}", _f(q["flops_per_update"] / 1e9, ".3g"),
                      _f(q.get("bytes_per_update", 0) / 1e9, ".3g"),
                      _f(1e3 * q["s_per_update"], ",.1f"), _f(q["flops_per_s"] / 1e9, ".1f"),
                      _f(q["peak_flops_per_s"] / 1e9, ".1f"), _f(q["fraction_of_peak"], ".2f"),
                      (f"{_pct(q['flops_share'])}, {_pct(q['time_share'])}"
                       if "flops_share" in q else "")])
-    return [*_table(["run, case", "GFLOP / update", "GB accessed / update", "ms / update",
+    return [*_table(["run: case", "GFLOP / update", "GB accessed / update", "ms / update",
                      "GFLOP/s", "peak GFLOP/s", "fraction of peak",
                      "part's share: FLOPs, time"], body),
-            "", _caption(rows, "throughput.csv", {**BENCH_FLOPS, "date": "each device's newest"})]
+            "", _caption(rows, "throughput.csv", {**BENCH_FLOPS, "date": "each machine's newest"})]
 
 
 def sweep_throughput() -> list[str]:
@@ -343,30 +349,38 @@ def paper_reading_table() -> list[str]:
             + " `python -m experiments.studies.paper_reading` prints this table."]
 
 
-def _paper_systems(evals: list[dict]) -> list[tuple[str, list[dict], list[dict], list[dict]]]:
-    """Each system of the paper-settings table as (label, its 1000-pair rows, its 20-pair rows,
-    its burst rows), one row per seed in each: BG–CB and its variants from the sweep (20 pairs
-    by the eval command, names ``SWEEP/...``), then the baselines' final policies."""
-    sweep, cmd = matching(evals, PAPER_SETTINGS), matching(evals, {"study": "paper_settings",
-                                                                   "pairs": 20})
-    out = []
-    for variant, label in PAPER_VARIANTS.items():
-        final = sorted(matching(sweep, {"variant": variant, "protocol": "pairs"}),
-                       key=lambda r: r["seed"])
-        twenty = [next(r for r in cmd if r["variant"] == variant and r["seed"] == f["seed"]
-                       and str(r["name"]).startswith(f"{PAPER_SETTINGS['name']}/"))
-                  for f in final]
-        bursts = [r for r in sweep if r["variant"] == variant
-                  and str(r["protocol"]).startswith("burst sigma ")]
-        out.append((label, final, twenty, bursts))
-    base = matching(evals, PAPER_BASELINES)
+def _paper_sources(evals: list[dict]) -> tuple[list[dict], list[dict], list[dict]]:
+    """The paper-settings table's rows: (the sweep's, the eval command's 20 pairs of the sweep's
+    policies, the baselines')."""
+    cmd = [r for r in matching(evals, {"study": "paper_settings", "pairs": 20})
+           if str(r["name"]).startswith(f"{PAPER_SETTINGS['name']}/")]
+    return matching(evals, PAPER_SETTINGS), cmd, matching(evals, PAPER_BASELINES)
+
+
+def _paper_systems(evals: list[dict]) -> list[tuple[str, dict[int, dict]]]:
+    """Each system of the paper-settings table as (label, {seed: its rows}), a seed's rows
+    ``final`` (1000 pairs), ``twenty`` (20 pairs; None where missing) and ``bursts`` (one per σ):
+    BG–CB and its variants from the sweep, their 20 pairs by the eval command; then the
+    baselines, every protocol from their own run's final policy."""
+    sweep, cmd, base = _paper_sources(evals)
+
+    def seeds(rows, twenty_rows):
+        out = {}
+        for r in sorted(rows, key=lambda r: r["seed"]):
+            if r["protocol"] == "pairs" and r["pairs"] == 1000:
+                twenty = [t for t in twenty_rows if t["seed"] == r["seed"]]
+                out[r["seed"]] = {"final": r, "twenty": twenty[0] if twenty else None,
+                                  "bursts": [b for b in rows if b["seed"] == r["seed"] and
+                                             str(b["protocol"]).startswith("burst sigma ")]}
+        return out
+
+    out = [(label, seeds(matching(sweep, {"variant": v}), matching(cmd, {"variant": v})))
+           for v, label in PAPER_VARIANTS.items()]
     for system, label in PAPER_BASELINE_SYSTEMS.items():
-        rows = sorted(matching(base, {"variant": system}), key=lambda r: r["seed"])
-        if rows:
-            out.append((label, [r for r in rows if r["protocol"] == "pairs" and r["pairs"] == 1000],
-                        [r for r in rows if r["protocol"] == "pairs" and r["pairs"] == 20],
-                        [r for r in rows if str(r["protocol"]).startswith("burst sigma ")]))
-    return out
+        rows = matching(base, {"variant": system})
+        out.append((label, seeds(rows, [r for r in rows if r["protocol"] == "pairs"
+                                        and r["pairs"] == 20])))
+    return [(label, by_seed) for label, by_seed in out if by_seed]
 
 
 def _steps(rows: list[dict]) -> str:
@@ -377,21 +391,21 @@ def paper_settings() -> list[str]:
     evals = _evals()
     body = [["the paper (Fig. 8, one policy)", "", "1,000 k",
              "{:.3f} ± {:.3f}".format(*PAPER_20_PAIRS), "", "", "", ""]]
-    for label, final, twenty, _ in _paper_systems(evals):
+    for label, by_seed in _paper_systems(evals):
+        final = [x["final"] for x in by_seed.values()]
         means = [r["mean_mm"] for r in final]
         spread = f" ± {statistics.stdev(means):.1f}" if len(means) > 1 else ""
-        body.append([label, " / ".join(str(r["seed"]) for r in final), _steps(final),
-                     " / ".join(f"{r['mean_mm']:.1f}" for r in twenty),
+        body.append([label, " / ".join(str(k) for k in by_seed), _steps(final),
+                     " / ".join("–" if x["twenty"] is None else f"{x['twenty']['mean_mm']:.1f}"
+                                for x in by_seed.values()),
                      " / ".join(f"{m:.1f}" for m in means),
                      f"{statistics.mean(means):.1f}{spread}",
                      " / ".join(f"{r['median_mm']:.1f}" for r in final),
                      " / ".join(f"{100 * r['success_rate']:.1f}" for r in final) + " %"])
-    cmd = [r for r in matching(evals, {"study": "paper_settings", "pairs": 20})
-           if str(r["name"]).startswith(PAPER_SETTINGS["name"])]
-    base = matching(evals, PAPER_BASELINES)
+    sweep, cmd, base = _paper_sources(evals)
     return [*_table(["system", "seeds", "env steps", "20 pairs, mm", "1000 pairs, mm",
                      "1000 pairs, mean ± sd over seeds", "median, mm", "≤ 3 mm"], body, left=1),
-            "", _caption(matching(evals, PAPER_SETTINGS), "evals.csv", PAPER_SETTINGS) + "  ",
+            "", _caption(sweep, "evals.csv", PAPER_SETTINGS) + "  ",
             _caption(cmd, "evals.csv", {"study": "paper_settings", "pairs": 20})
             + ("  " if base else ""),
             *([_caption(base, "evals.csv", PAPER_BASELINES)] if base else [])]
@@ -399,14 +413,15 @@ def paper_settings() -> list[str]:
 
 def paper_noise() -> list[str]:
     systems = _paper_systems(_evals())
-    rows = [r for *_, bursts in systems for r in bursts]
+    rows = [b for _, by_seed in systems for x in by_seed.values() for b in x["bursts"]]
     sigmas = sorted(_distinct(str(r["protocol"]).removeprefix("burst sigma ") for r in rows),
                     key=float)
     paper = dict(zip(PAPER_SIGMAS, PAPER_NOISE_MM, strict=True))
     body = [["the paper (Fig. 11, its own pairs)",
              *("{:.3f} ± {:.3f}".format(*paper[float(s)]) for s in sigmas)]]
-    for label, *_, bursts in systems:
-        cells = [[r["mean_mm"] for r in bursts if r["protocol"] == f"burst sigma {s}"]
+    for label, by_seed in systems:
+        mine = [b for x in by_seed.values() for b in x["bursts"]]
+        cells = [[r["mean_mm"] for r in mine if r["protocol"] == f"burst sigma {s}"]
                  for s in sigmas]
         body.append([label, *(f"{statistics.mean(c):.1f}" if c else "" for c in cells)])
     pairs = _distinct(r["pairs"] for r in rows)
