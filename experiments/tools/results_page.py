@@ -357,12 +357,14 @@ def _paper_sources(evals: list[dict]) -> tuple[list[dict], list[dict], list[dict
     return matching(evals, PAPER_SETTINGS), cmd, matching(evals, PAPER_BASELINES)
 
 
-def _paper_systems(evals: list[dict]) -> list[tuple[str, dict[int, dict]]]:
-    """Each system of the paper-settings table as (label, {seed: its rows}), a seed's rows
+def _paper_systems(sources: tuple[list[dict], list[dict], list[dict]]
+                   ) -> list[tuple[str, dict[int, dict]]]:
+    """Each system of the paper-settings table (``sources``: :func:`_paper_sources`) as
+    (label, {seed: its rows}), a seed's rows
     ``final`` (1000 pairs), ``twenty`` (20 pairs; None where missing) and ``bursts`` (one per σ):
     BG–CB and its variants from the sweep, their 20 pairs by the eval command; then the
     baselines, every protocol from their own run's final policy."""
-    sweep, cmd, base = _paper_sources(evals)
+    sweep, cmd, base = sources
 
     def seeds(rows, twenty_rows):
         out = {}
@@ -388,10 +390,10 @@ def _steps(rows: list[dict]) -> str:
 
 
 def paper_settings() -> list[str]:
-    evals = _evals()
+    sweep, cmd, base = sources = _paper_sources(_evals())
     body = [["the paper (Fig. 8, one policy)", "", "1,000 k",
              "{:.3f} ± {:.3f}".format(*PAPER_20_PAIRS), "", "", "", ""]]
-    for label, by_seed in _paper_systems(evals):
+    for label, by_seed in _paper_systems(sources):
         final = [x["final"] for x in by_seed.values()]
         means = [r["mean_mm"] for r in final]
         spread = f" ± {statistics.stdev(means):.1f}" if len(means) > 1 else ""
@@ -402,7 +404,6 @@ def paper_settings() -> list[str]:
                      f"{statistics.mean(means):.1f}{spread}",
                      " / ".join(f"{r['median_mm']:.1f}" for r in final),
                      " / ".join(f"{100 * r['success_rate']:.1f}" for r in final) + " %"])
-    sweep, cmd, base = _paper_sources(evals)
     return [*_table(["system", "seeds", "env steps", "20 pairs, mm", "1000 pairs, mm",
                      "1000 pairs, mean ± sd over seeds", "median, mm", "≤ 3 mm"], body, left=1),
             "", _caption(sweep, "evals.csv", PAPER_SETTINGS) + "  ",
@@ -412,7 +413,7 @@ def paper_settings() -> list[str]:
 
 
 def paper_noise() -> list[str]:
-    systems = _paper_systems(_evals())
+    systems = _paper_systems(_paper_sources(_evals()))
     rows = [b for _, by_seed in systems for x in by_seed.values() for b in x["bursts"]]
     sigmas = sorted(_distinct(str(r["protocol"]).removeprefix("burst sigma ") for r in rows),
                     key=float)
