@@ -148,12 +148,9 @@ def test_brax_gpu_settings_are_brax_examples():
     and SAC configs for its Reacher tasks (Brax's defaults where they set none), the task's own
     episode length kept; an option on the command line still wins; the paper's untouched."""
     from experiments.baselines import run as baselines
-    from experiments.common import parse
 
     def resolved(argv):
-        d = baselines.defaults(baselines._given(argv, "settings", baselines.SETTINGS, "paper"),
-                               baselines._given(argv, "algo", ("ppo", "sac", "ddpg"), "ppo"))
-        a = baselines.validate(parse(baselines.BaselinesArgs, argv, "run", None, d))
+        a = baselines.parse_args(argv, None)
         return a, baselines.brax_settings(a), baselines.networks(a)
 
     common = {"learning_rate": 1e-3, "num_evals": 10, "num_eval_envs": 100,

@@ -105,6 +105,9 @@ VARIANT_PRESET = {"paper": "paper", "departures": "gpu"}
 Settings = Literal["paper", "brax-gpu"]
 """The names ``--settings`` takes."""
 SETTINGS = get_args(Settings)
+Algo = Literal["ppo", "sac", "ddpg"]
+"""The names ``--algo`` takes."""
+ALGOS = get_args(Algo)
 
 
 @dataclass(frozen=True)
@@ -184,7 +187,7 @@ class DDPGSettings(ReplaySettings):
 class BaselinesArgs:
     """Options of ``python -m experiments.baselines.run``."""
 
-    algo: Literal["ppo", "sac", "ddpg"] = "ppo"
+    algo: Algo = "ppo"
     """Brax's PPO or SAC, or DDPG (experiments.baselines.ddpg, on Brax's building blocks)."""
     settings: Settings = "paper"
     """The defaults of the other options: the paper's Tables 2–4, or (PPO and SAC) those of
@@ -450,11 +453,17 @@ def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
             "best_heldout_mm": res["best_mm"], "curve": clock.curve}
 
 
+def parse_args(argv: list[str], description: str | None = __doc__) -> BaselinesArgs:
+    """The checked options of ``argv``, each one not given taking its default under the
+    ``--settings`` and ``--algo`` that ``argv`` names (:func:`defaults`)."""
+    return validate(parse(BaselinesArgs, argv, "python -m experiments.baselines.run", description,
+                          defaults(_given(argv, "settings", SETTINGS, "paper"),
+                                   _given(argv, "algo", ALGOS, "ppo"))))
+
+
 def main(argv: list[str] | None = None) -> dict:
     argv = sys.argv[1:] if argv is None else list(argv)
-    a = validate(parse(BaselinesArgs, argv, "python -m experiments.baselines.run", __doc__,
-                       defaults(_given(argv, "settings", SETTINGS, "paper"),
-                                _given(argv, "algo", ("ppo", "sac", "ddpg"), "ppo"))))
+    a = parse_args(argv)
     env_cfg = task_config(a.task_variant)
     env = make_env(env_cfg)
     runs = []
