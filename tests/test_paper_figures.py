@@ -99,3 +99,11 @@ def test_fig11_pools_evaluations_of_one_label_over_seeds(tmp_path, monkeypatch):
     (tmp_path / "fixed.json").write_text(json.dumps(other))
     with pytest.raises(ValueError, match="different protocols.*fixed"):
         pf.noise_rows(["two=" + files[1], "two=" + str(tmp_path / "fixed.json")])
+
+
+def test_the_sources_list_names_only_sources_that_give_rows(monkeypatch):
+    """paper_figures.md's list of inputs leaves out a table whose filter selects no row, as the
+    figure itself does, and a file that is missing."""
+    monkeypatch.chdir(ROOT)
+    hit = "PPO=" + R + "tta.csv#run=PPO-paper-s0"
+    assert pf._present([hit, R + "tta.csv#run=no-such-run", R + "absent.json"]) == [hit]

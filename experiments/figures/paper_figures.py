@@ -631,7 +631,13 @@ def trajectories_figure(run: str, out: Path) -> bool:
 
 
 def _present(specs) -> list[str]:
-    return [s for s in specs if _spec(s)[1].exists()]
+    """The specs whose file exists and, for a tidy table, whose filter selects a row."""
+    out = []
+    for s in specs:
+        _, path, where = _spec(s)
+        if path.exists() and (not _is_table(path) or _table(path, where)):
+            out.append(s)
+    return out
 
 
 def main(argv: list[str] | None = None) -> dict:
