@@ -141,8 +141,17 @@ def _is_table(path: Path) -> bool:
     return path.name.endswith((".csv", ".csv.gz"))
 
 
+@functools.cache
+def _table_rows(path: Path, stamp: tuple[int, int]) -> tuple[dict, ...]:
+    """Every row of the tidy table at ``path``, read once per version (``stamp``: its mtime
+    and size) however many sources select from it; callers only read the rows."""
+    return tuple(results_data.read_csv(path))
+
+
 def _table(path: Path, where: str | None) -> list[dict]:
-    return results_data.matching(results_data.read_csv(path), results_data.parse_filter(where))
+    st = path.stat()
+    return results_data.matching(_table_rows(path.resolve(), (st.st_mtime_ns, st.st_size)),
+                                 results_data.parse_filter(where))
 
 
 def _eval_results(rows: list[dict]) -> dict:
