@@ -107,3 +107,21 @@ def test_the_sources_list_names_only_sources_that_give_rows(monkeypatch):
     monkeypatch.chdir(ROOT)
     hit = "PPO=" + R + "tta.csv#run=PPO-paper-s0"
     assert pf._present([hit, R + "tta.csv#run=no-such-run", R + "absent.json"]) == [hit]
+
+
+def test_fig7_target_of_a_sweep_that_logged_only_rho(tmp_path):
+    """A sweep that kept ρ but not H* is drawn with H*(ρ) of the trainer's own schedule (eq 26,
+    ``agent.entropy_max = "uniform"``), and the source says it was derived."""
+    from bgcb_jax.agent.entropy import target_entropy
+
+    rho = [0.01, 0.1, 0.5, 1.0]
+    data = {"info": {"iters_per_chunk": 10, "num_envs": 2},
+            "rows": [{"variant": "base", "curves": {"rho_state": rho,
+                                                   "policy_entropy": [5.0, 3.0, 0.0, -8.0]}}]}
+    path = tmp_path / "sweep.json"
+    path.write_text(json.dumps(data))
+    ((label, series),) = pf.load_source(f"{path}#base")
+    assert label == "base" and series["h_star_from_rho"]
+    np.testing.assert_allclose(series["steps"], [20, 40, 60, 80])
+    np.testing.assert_allclose(series["target_entropy"], target_entropy(np.array(rho), 9),
+                               rtol=1e-6)

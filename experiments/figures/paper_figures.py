@@ -53,6 +53,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
+from bgcb_jax.agent.entropy import ENTROPY_MAX  # noqa: E402
 from bgcb_jax.config import ConfigError  # noqa: E402
 from experiments.common import cli, parse  # noqa: E402
 from experiments.figures import plot_tta  # noqa: E402
@@ -66,7 +67,13 @@ PAPER_20_PAIRS = (2.147, 0.176)  # mean ± std final error in mm, 20 pairs (sect
 PAPER_SIGMAS = (0.0, 0.5, 0.75, 1.0, 1.5, 2.0)
 PAPER_NOISE_MM = ((2.372, 0.123), (2.271, 0.014), (3.148, 0.818), (2.368, 0.144),
                   (4.706, 2.295), (5.547, 2.347))
-H_ACTIONS = 9  # |A| of the arm: H* = |A| ln 2 − ρ(|A| ln 2 + |A|) (eq 26)
+H_ACTIONS = 9  # |A| of the arm
+
+
+def _h_star(rho: list[float]) -> list[float]:
+    """H*(ρ) of eq 26 with H*_max = |A| ln 2, for a log that kept ρ but not the target."""
+    h_max = H_ACTIONS * ENTROPY_MAX["uniform"]
+    return [h_max - p * (h_max + H_ACTIONS) for p in rho]
 
 
 FIGURES = Path(__file__).resolve().parents[2] / R / "figures.csv"
@@ -234,8 +241,7 @@ def _from_rows(data: dict, variant: str | None, label: str | None) -> list[tuple
         rho = c.get("rho_state", c.get("rho"))
         h_star = c.get("target_entropy")
         if h_star is None and rho is not None:
-            h_max = H_ACTIONS * math.log(2.0)
-            h_star = [h_max - p * (h_max + H_ACTIONS) for p in rho]
+            h_star = _h_star(rho)
         out.append((label or name, {**_series(
             steps, episode_return=c.get("episode_return"), eval_error_mm=c.get("eval_error_mm"),
             policy_entropy=c.get("policy_entropy"), target_entropy=h_star, rho=rho),
@@ -273,8 +279,7 @@ def _from_table(path: Path, where: str | None, label: str | None) -> list[tuple[
         from_rho = h_star is None or any(v is None for v in (r.get("target_entropy")
                                                              for r in items))
         if from_rho and rho is not None:
-            h_max = H_ACTIONS * math.log(2.0)
-            h_star = [h_max - p * (h_max + H_ACTIONS) for p in rho]
+            h_star = _h_star(rho)
         name = run if agent is None else f"{run} agent {agent}"
         out.append((label or name, {**_series(
             [r["env_steps"] for r in items], episode_return=col(items, "episode_return", ended),
