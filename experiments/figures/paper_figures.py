@@ -53,7 +53,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
-from bgcb_jax.agent.entropy import ENTROPY_MAX  # noqa: E402
+from bgcb_jax.agent.entropy import target_entropy  # noqa: E402
 from bgcb_jax.config import ConfigError  # noqa: E402
 from experiments.common import cli, parse  # noqa: E402
 from experiments.figures import plot_tta  # noqa: E402
@@ -70,10 +70,10 @@ PAPER_NOISE_MM = ((2.372, 0.123), (2.271, 0.014), (3.148, 0.818), (2.368, 0.144)
 H_ACTIONS = 9  # |A| of the arm
 
 
-def _h_star(rho: list[float]) -> list[float]:
-    """H*(ρ) of eq 26 with H*_max = |A| ln 2, for a log that kept ρ but not the target."""
-    h_max = H_ACTIONS * ENTROPY_MAX["uniform"]
-    return [h_max - p * (h_max + H_ACTIONS) for p in rho]
+def _h_star(rho: list[float]) -> np.ndarray:
+    """H*(ρ) of the trainer's schedule (eq 26, ``entropy_max = "uniform"``), for a log that
+    kept ρ but not the target."""
+    return np.asarray(target_entropy(np.asarray(rho, float), H_ACTIONS), float)
 
 
 FIGURES = Path(__file__).resolve().parents[2] / R / "figures.csv"
