@@ -8,8 +8,8 @@ before the actor average, H100), ``cpu_onestep_seed0_2026-12-14`` (an earlier ``
 with one-step targets), ``cpu_nstep3_seed0_2026-12-18`` and ``cpu_nstep3_seed3_2026-12-18``
 (the ``cpu`` preset with 3-step returns; seed 3 stopped at 30 minutes on a 2.0 GHz Xeon),
 ``gpu_tta_seed0_2026-12-15`` and ``gpu_tta_seed1_2026-12-15`` (``time_to_accuracy gpu`` on an
-H200, stopped below 3 mm) and ``paper_seed0_2026-12-23`` (the `paper` preset, 540 k steps on
-an H100). ``experiments/results/evals.csv`` holds what ``python -m
+H200, stopped below 3 mm) and ``paper_seed0_2026-12-24`` (the `paper` preset, its 10⁶ steps on
+an H200). ``experiments/results/evals.csv`` holds what ``python -m
 bgcb_jax.eval`` gave for each on the 2-core CPU (docs/results.md). This restores each as the
 CLI does and re-runs the paper's 20-pair protocol (and, marked slow, the 1000 pairs). The
 evaluation is deterministic, but a 500-step closed loop amplifies float differences between
@@ -43,11 +43,11 @@ PUBLISHED = {
     "cpu_nstep3_seed0": ("cpu_nstep3_seed0_2026-12-18.msgpack", "p9", (150, 2_400_000)),
     "cpu_nstep3_seed3": ("cpu_nstep3_seed3_2026-12-18.msgpack", "cpu_nstep3_2026-12-18/seed3",
                          (71, 1_136_000)),
-    "paper": ("paper_seed0_2026-12-23.msgpack", "paper_seed0_2026-12-23", (108, 540_000)),
+    "paper": ("paper_seed0_2026-12-24.msgpack", "paper_seed0_2026-12-24", (200, 1_000_000)),
 }
 NOT_PRECISE = {"paper"}
 """Published to be checked, not for their precision: the `paper` preset's seed 0 at the last
-checkpoint of its 540 k-step run (docs/results.md §6), still ≈ 0.15 m off."""
+checkpoint of its 10⁶-step run (docs/results.md §6), ≈ 70 mm off on average."""
 POLICY = POLICIES / PUBLISHED["gpu_tta_seed1"][0]
 
 
@@ -107,7 +107,7 @@ def test_the_paper_policy_is_the_paper_preset_as_run():
     cfg = config_lib.from_dict(meta["config"])
     assert (cfg.preset, cfg.seed, cfg.agent.cerebellum_step) == ("paper", 0, "sgd")
     assert (cfg.num_envs, cfg.updates_per_iter, cfg.agent.hidden) == (1, 1, 256)
-    assert (meta["step"], meta["env_steps"], meta["variant"]) == (108, 540_000, "base")
+    assert (meta["step"], meta["env_steps"], meta["variant"]) == (200, 1_000_000, "base")
 
 
 @pytest.mark.slow
