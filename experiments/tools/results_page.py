@@ -62,7 +62,7 @@ BASELINES = {"BG-CB30": "BG–CB, `cpu` preset", "PPO30": "Brax PPO", "SAC30": "
 FLIPS = {"study": "levers_full", "name": "cpu5 (H100)"}
 """flips.csv rows: the `cpu` preset before the actor average, its last five checkpoints."""
 
-PAPER_SETTINGS = {"study": "paper_settings", "name": "paper_cmp_2026-12-23"}
+PAPER_SETTINGS = {"study": "paper_settings", "name": "paper_cmp_2026-12-24"}
 PAPER_VARIANTS = {"base": "`paper` preset", "noCB": "−CB", "noDAER": "−DAER",
                   "SAC": "SAC (Table 4)"}
 PAPER_BASELINES = {"study": "paper_settings", "name": "paper_baselines_2026-12-24"}
