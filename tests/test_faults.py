@@ -184,14 +184,6 @@ def test_injected_write_error_exits_3(tmp_path, monkeypatch, capfd):
 # --------------------------------------------------------------------------- corruption
 
 
-def _truncate_largest(step_dir: Path, item: str = "state") -> Path:
-    """Cut the largest data file of one item of a step to 1000 bytes (half, if smaller)."""
-    files = [p for p in (step_dir / item).glob("ocdbt.process_*/d/*") if p.is_file()]
-    big = max(files, key=lambda p: p.stat().st_size)
-    os.truncate(big, min(1000, big.stat().st_size // 2))
-    return big
-
-
 def _truncate_all(step_dir: Path, item: str) -> None:
     """Cut every data file of one item of a step, so that no read of it can miss the damage
     (which file holds what is the storage layer's choice)."""
@@ -203,7 +195,7 @@ def test_corrupt_newest_checkpoint_falls_back_bit_for_bit(tmp_path):
     bad = _two_chunks(tmp_path / "bad")
     good = tmp_path / "good"
     shutil.copytree(bad, good)
-    _truncate_largest(bad / "checkpoints" / "2")
+    _truncate_all(bad / "checkpoints" / "2", "state")
 
     r = _cli("--resume", str(bad))
     assert r.returncode == 0, r.stderr[-3000:]
@@ -232,7 +224,7 @@ def test_corrupt_newest_checkpoint_falls_back_bit_for_bit(tmp_path):
 def test_no_checkpoint_restores_exits_2_listing_steps(tmp_path):
     run = _two_chunks(tmp_path / "run")
     for s in (1, 2):
-        _truncate_largest(run / "checkpoints" / str(s))
+        _truncate_all(run / "checkpoints" / str(s), "state")
     r = _cli("--resume", str(run))
     assert r.returncode == 2, r.stderr[-3000:]
     assert "Traceback" not in r.stderr
