@@ -73,8 +73,11 @@ def test_each_part_of_the_update_costs_flops(measured):
 
 def test_fraction_of_a_measured_peak(measured):
     peak, row, _ = measured
-    assert peak["flops_per_product"] >= 2 * 256**3
+    # The lowered product counts 2·n³ FLOPs and its 1/√n scaling n² more, on every backend.
+    assert peak["flops_per_product"] == 2 * 256**3 + 256**2
     assert row["flops_per_update"] > 0 and row["bytes_per_update"] > 0
+    # The compiled program is XLA's optimised one: close to the lowered count on a CPU.
+    assert 0.8 < row["compiled_flops_per_update"] / row["flops_per_update"] < 1.2
     assert row["timed_program_flops"] == row["flops_per_update"]  # the same program of one
     assert row["skipped_updates"] == 0
     assert 0 < row["fraction_of_peak"] <= 1.5

@@ -5,17 +5,21 @@ where the config has it, then ``agent.update``; the function an iteration runs n
 compiled twice on a state from ``init_state`` whose replay buffer holds ``4·batch`` random
 transitions (``bench_train.prefill``):
 
-1. with n_g = 1, for XLA's cost analysis of one update (``compiled.cost_analysis()``: FLOPs,
-   bytes accessed, transcendentals). XLA counts a while loop's body once, whatever its trip
-   count, so one update is read from a program of one; the timed program's own count is
-   reported beside it (``timed_program_flops``), which shows how the running XLA counts loops;
+1. with n_g = 1, for XLA's cost analysis of one update (FLOPs, bytes accessed,
+   transcendentals) of the program as lowered, before XLA optimises it
+   (``Lowered.cost_analysis()``): every backend counts the same program there, whereas the
+   compiled program's count depends on the backend (a GPU leaves out the products it hands to
+   cuBLAS: a 4096² float32 product counts −1 FLOP there). The compiled count is reported
+   beside it (``compiled_flops_per_update``). XLA counts a while loop's body once, whatever
+   its trip count, so one update is read from a program of one; the timed program's own count
+   is reported beside it (``timed_program_flops``), which shows how XLA counts loops;
 2. with n_g = ``--updates`` (the updates under one ``jax.lax.scan``, as the learner runs them),
    timed: one warm-up call, then ``--reps`` calls, each ended by ``block_until_ready``.
    Achieved FLOP/s = FLOPs per update × updates ÷ the median call's seconds (best call beside it).
 
 In the same run, before the cases and after them, the matrix-product peak: a float32
 ``--matmul-size``² product repeated ``--matmul-products`` times in one jitted loop (each product
-on the previous result, so none can be hoisted), its FLOPs from the same cost analysis, the
+on the previous result, so none can be hoisted), its FLOPs from the same lowered count, the
 median of ``--matmul-reps`` calls; the peak is the higher of the two medians, and every case
 reads as its achieved FLOP/s over that peak. Both run at JAX's default matmul precision (on a
 GPU that may be TF32 for the update and the peak alike).
@@ -106,11 +110,12 @@ def _platform() -> str:
     return "gpu" if jax.default_backend() == "gpu" else "cpu"
 
 
-def cost(compiled) -> dict:
-    """FLOPs, bytes accessed and transcendentals of a compiled program from XLA's cost
-    analysis; ``cost_analysis()`` returns a dict in newer JAX, a list of one dict per program
-    in older ones (the first, this device's, is read). A quantity XLA does not report is None."""
-    ca = compiled.cost_analysis()
+def cost(stage) -> dict:
+    """FLOPs, bytes accessed and transcendentals of a lowered or compiled program from XLA's
+    cost analysis; ``cost_analysis()`` returns a dict in newer JAX, a list of one dict per
+    program in older ones (the first, this device's, is read). A quantity XLA does not report
+    is None."""
+    ca = stage.cost_analysis()
     if isinstance(ca, (list, tuple)):
         ca = ca[0] if ca else None
     if not ca or "flops" not in ca:
@@ -141,20 +146,21 @@ KEY = 2
 
 def compile_updates(cfg: config_lib.TrainConfig, state, n: int):
     """n of the learner's updates under one scan, ``f(state, buffer, key) -> (agent, mean
-    metrics)``, compiled for ``state``; with its compile seconds."""
+    metrics)``, lowered and compiled for ``state``; with its compile seconds."""
     c = dataclasses.replace(cfg, updates_per_iter=n)
     t0 = time.perf_counter()
-    compiled = jax.jit(lambda state, buf, key: learner._updates(c, state, buf, key)).lower(
-        state, state.buffer, jax.random.PRNGKey(KEY)).compile()
-    return compiled, time.perf_counter() - t0
+    lowered = jax.jit(lambda state, buf, key: learner._updates(c, state, buf, key)).lower(
+        state, state.buffer, jax.random.PRNGKey(KEY))
+    compiled = lowered.compile()
+    return lowered, compiled, time.perf_counter() - t0
 
 
 def update_cost(cfg: config_lib.TrainConfig, state=None) -> dict:
     """XLA's cost analysis of one update (a program of n_g = 1) and its compile seconds;
     ``state``: the learner's state or its shapes (default: those of :func:`learner_state`)."""
     state = learner_state(cfg, abstract=True) if state is None else state
-    compiled, seconds = compile_updates(cfg, state, 1)
-    return {**cost(compiled), "compile_s": seconds}
+    lowered, _, seconds = compile_updates(cfg, state, 1)
+    return {**cost(lowered), "compile_s": seconds}
 
 
 def _timed(fn: Callable[[], object], reps: int) -> list[float]:
@@ -168,21 +174,21 @@ def _timed(fn: Callable[[], object], reps: int) -> list[float]:
     return times
 
 
-def time_updates(compiled, state, reps: int) -> dict:
-    """Seconds per call of a program of :func:`compile_updates`, the FLOPs XLA counts for it,
-    and the updates its non-finite guard skipped."""
+def time_updates(lowered, compiled, state, reps: int) -> dict:
+    """Seconds per call of a program of :func:`compile_updates`, the FLOPs XLA counts for it
+    as lowered, and the updates its non-finite guard skipped."""
     key = jax.random.PRNGKey(KEY)
     times = _timed(lambda: compiled(state, state.buffer, key), reps)
     agent, _ = compiled(state, state.buffer, key)
     skipped = int(agent.skipped_updates) - int(state.agent.skipped_updates)
-    return {"times": times, "timed_program_flops": cost(compiled)["flops"],
+    return {"times": times, "timed_program_flops": cost(lowered)["flops"],
             "skipped_updates": skipped}
 
 
 def matmul_peak(size: int, products: int, reps: int, seed: int = 0) -> dict:
     """FLOP/s of a float32 ``size``² product, ``products`` of them in one jitted loop, each on
     the previous result (scaled by 1/√size to keep it finite); FLOPs per product from XLA's
-    cost analysis of one."""
+    cost analysis of one as lowered."""
     k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
     a = jax.random.normal(k1, (size, size), jnp.float32)
     c = jax.random.normal(k2, (size, size), jnp.float32)
@@ -191,7 +197,7 @@ def matmul_peak(size: int, products: int, reps: int, seed: int = 0) -> dict:
     def step(a, c):
         return jnp.dot(a, c) * scale
 
-    flops = cost(jax.jit(step).lower(a, c).compile())["flops"]
+    flops = cost(jax.jit(step).lower(a, c))["flops"]
     run = jax.jit(lambda a, c: jax.lax.fori_loop(0, products, lambda i, c: step(a, c), c))
     times = _timed(lambda: run(a, c), reps)
     med = statistics.median(times)
@@ -212,13 +218,13 @@ def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_
     ``state``: the learner's state for ``cfg`` (default :func:`learner_state`)."""
     cfg = config_lib.validate(cfg)
     state = learner_state(cfg) if state is None else state
-    compiled, one_s = compile_updates(cfg, state, 1)
-    one = cost(compiled)
+    lowered, compiled, one_s = compile_updates(cfg, state, 1)
+    one, compiled_flops = cost(lowered), cost(compiled)["flops"]
     if updates != 1:
-        compiled, timed_s = compile_updates(cfg, state, updates)
+        lowered, compiled, timed_s = compile_updates(cfg, state, updates)
     else:
         timed_s = 0.0
-    t = time_updates(compiled, state, reps)
+    t = time_updates(lowered, compiled, state, reps)
     med, best = statistics.median(t["times"]), min(t["times"])
     achieved = one["flops"] * updates / med
     a = cfg.agent
@@ -226,7 +232,8 @@ def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_
         "preset": cfg.preset, "num_envs": cfg.num_envs, "batch": a.batch_size,
         "hidden": a.hidden, "use_daer": a.use_daer, "use_cerebellum": a.use_cerebellum,
         "n_step": a.n_step, "updates": updates, "reps": reps,
-        "flops_per_update": one["flops"], "bytes_per_update": one["bytes_accessed"],
+        "flops_per_update": one["flops"], "compiled_flops_per_update": compiled_flops,
+        "bytes_per_update": one["bytes_accessed"],
         "transcendentals_per_update": one["transcendentals"],
         "flops_per_byte": (one["flops"] / one["bytes_accessed"]
                            if one["bytes_accessed"] else None),
@@ -239,7 +246,7 @@ def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_
     }
 
 
-TIDY = ("flops_per_update", "bytes_per_update", "transcendentals_per_update", "flops_per_byte",
+TIDY = ("flops_per_update", "compiled_flops_per_update", "bytes_per_update", "transcendentals_per_update", "flops_per_byte",
         "timed_program_flops", "batch", "hidden", "num_envs", "updates", "reps", "s_per_update",
         "s_per_update_best", "flops_per_s", "flops_per_s_best", "peak_flops_per_s",
         "fraction_of_peak", "compile_s", "skipped_updates")
@@ -269,7 +276,7 @@ def tidy_rows(res: dict, name: str, note: str | None = None) -> list[dict]:
              "command": res["command"],
              "note": (f"JAX {hw['jax']} ({hw['jax_platform']}), matmul precision "
                       f"{res['matmul_precision']}; FLOPs and bytes per update from XLA's cost "
-                      f"analysis; 1-min load average {hw['loadavg_start']} at start, "
+                      f"analysis of the lowered program; 1-min load average {hw['loadavg_start']} at start, "
                       f"{res['loadavg_end']} at end" + (f" ({note})" if note else ""))}
     rows = []
     for case, r in res["rows"].items():
