@@ -154,3 +154,28 @@ def test_no_gl_backend_exits_2_with_what_to_install(tmp_path):
     assert r.returncode == 2, r.stderr[-2000:]
     assert "MUJOCO_GL" in r.stderr and "osmesa" in r.stderr and "glfw" in r.stderr
     assert not (tmp_path / "x.mp4").exists()
+
+
+def test_bench_render_writes_its_tidy_rows_in_place_of_the_same_name(tmp_path):
+    """``bench_render --tidy``: one throughput.csv row per measurement × quantity, with the
+    device and host; a second run of the same name replaces its rows, other rows stay."""
+    from experiments.bench import bench_render
+    from experiments.tools import results_data
+
+    table = tmp_path / "throughput.csv"
+    results_data.write_csv(table, [{"study": "render", "name": "other", "case": "frame",
+                                    "quantity": "min_ms", "value": 1.0}])
+    args = ["--run", str(RUN), "--width", "64", "--height", "48", "--repeats", "1",
+            "--tidy", str(table), "--name", "probe"]
+    for _ in range(2):
+        res = bench_render.main(args)
+    rows = results_data.read_csv(table)
+    mine = [r for r in rows if r["name"] == "probe"]
+    assert {(r["case"], r["quantity"]) for r in mine} == {
+        *((c, q) for c in ("frame", "frame_shadows") for q in ("min_ms", "median_ms", "frames")),
+        ("text_only", "min_ms"), ("text_only", "median_ms")}
+    assert len(mine) == 8 and len(rows) == 9
+    frame = {r["quantity"]: r["value"] for r in mine if r["case"] == "frame"}
+    assert frame["median_ms"] == res["frame"]["median_ms"] > 0 and frame["frames"] == 51
+    assert {r["device"] for r in mine} == {res["hardware"]["jax_device"]}
+    assert all("64x48" in r["note"] and r["date"] == res["date"] for r in mine)

@@ -7,6 +7,7 @@ without MuJoCo's shadow pass, and the text overlay alone.
 
     python -m experiments.bench.bench_render                       # 320x240, the G3 policy
     MUJOCO_GL=egl python -m experiments.bench.bench_render --width 640 --height 480 --out r.json
+    python -m experiments.bench.bench_render --tidy experiments/results/throughput.csv
 """
 
 from __future__ import annotations
@@ -48,6 +49,28 @@ class Args:
     """Timed repetitions of each measurement."""
     out: str | None = None
     """JSON file to write (default: print only)."""
+    tidy: str | None = None
+    """Write the rows into this tidy table (throughput.csv's columns, study render), in place of
+    earlier rows of the same name."""
+    name: str | None = None
+    """The tidy rows' name (default render_<GL backend>_<date>)."""
+
+
+STUDY = "render"
+CASES = ("frame", "frame_shadows", "text_only")
+"""The measurements of a result, each a dict of min_ms, median_ms (and frames)."""
+
+
+def tidy_rows(res: dict, name: str) -> list[dict]:
+    """``throughput.csv`` rows of a result: one per measurement × quantity, with the result's
+    hardware (the first JAX device, the host's CPU and cores)."""
+    hw = res["hardware"]
+    note = (f"{res['what']}; {res['size']}, {res['gl']}; policy {res['run']}; load average "
+            f"{res['load_average_1min_at_end']:.2f} at end")
+    return [{"study": STUDY, "name": name, "case": case, "quantity": q, "value": v,
+             "device": hw["jax_device"], "cpu": f"{hw['cpu']}, {hw['cores']} cores",
+             "date": res["date"], "command": res["command"], "note": note}
+            for case in CASES for q, v in res[case].items()]
 
 
 def main(argv=None) -> dict:
@@ -61,7 +84,9 @@ def main(argv=None) -> dict:
     res = {"what": "ms per frame of ArmRenderer.episode (one 500 ms episode, a frame per 10 ms)",
            "run": Path(args.run).name, "size": f"{args.width}x{args.height}",
            "gl": render.backend(), "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
-           "cores": os.cpu_count(), "date": time.strftime("%Y-%m-%d")}
+           "cores": os.cpu_count(), "date": time.strftime("%Y-%m-%d"),
+           "hardware": common.hardware(),
+           "command": " ".join(["python -m experiments.bench.bench_render", *(argv or [])])}
     q, a, target = st["qpos"][0], st["act"][0], st["targets"][0]
     lines = ("g3_run", "episode 1/1", "t = 0 ms", "error 1.0 mm")
     for name, rcfg in (("frame", base), ("frame_shadows", dataclasses.replace(base, shadows=True))):
@@ -82,6 +107,13 @@ def main(argv=None) -> dict:
     for k in ("frame", "frame_shadows", "text_only"):
         print(f"{k:14s} min {res[k]['min_ms']:6.1f} ms  median {res[k]['median_ms']:6.1f} ms")
     print(f"({res['size']}, GL backend {res['gl']}, load {res['load_average_1min_at_end']:.1f})")
+    if args.tidy:
+        from experiments.tools.results_data import replace_rows
+
+        name = args.name or f"{STUDY}_{res['gl']}_{res['date']}"
+        replace_rows(args.tidy, tidy_rows(res, name),
+                     lambda r: (r["study"], r["name"]) == (STUDY, name))
+        print(f"wrote rows {name} into {args.tidy}")
     return common.report(res, args.out)
 
 
