@@ -204,11 +204,25 @@ def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
     others = results_data.matching(before, {"study": "baselines_cpu30", "run": "BG-CB30"})
     assert {r["seed"] for r in others} >= {0, 1}
     cells = {"wall_s": 172, "device": "cpu", "date": "2026-12-21", "command": "train"}
-    for _ in range(2):
-        n = results_data.add_run([tmp_path / "ev" / "results.json"], tmp_path / "tta.json",
-                                 "baselines_cpu30", "BG-CB30", "probe", 9, cells, "score",
-                                 "the run's", results=tables)
-        assert n == (1, 1)
+    n = results_data.add_run([tmp_path / "ev" / "results.json"], tmp_path / "tta.json",
+                             "baselines_cpu30", "BG-CB30", "probe", 9, cells, "score",
+                             "the run's", results=tables)
+    assert n == (1, 1)
+    # The command line's --trainer mode adds the same rows, in place of the function's, and
+    # the run's per-chunk log beside them.
+    (run / "metrics.jsonl").write_text("".join(json.dumps({"chunk": c, "eval_error_mm": e})
+                                               + "\n" for c, e in ((1, 9.5), (2, 4.25))))
+    n = results_data.main([str(tmp_path / "ev" / "results.json"), "--trainer", "--seed", "9",
+                           "--study", "baselines_cpu30", "--run", "BG-CB30", "--name", "probe",
+                           "--date", "2026-12-21", "--command", "train", "--wall-s", "172",
+                           "--tta", str(tmp_path / "tta.json"), "--tta-command", "score",
+                           "--tta-hardware", "the run's", "--curves", str(run),
+                           "--results", str(tables)])
+    assert n == (1, 1, 2)
+    curves = results_data.matching(results_data.read_csv(tables / "curves.csv.gz"),
+                                   {"study": "baselines_cpu30", "run": "BG-CB30", "seed": 9})
+    assert [(r["chunk"], r["eval_error_mm"], r["variant"]) for r in curves] == [
+        (1, 9.5, "base"), (2, 4.25, "base")]
     evals = results_data.read_csv(tables / "evals.csv")
     assert len(evals) == len(before) + 1
     mine = results_data.matching(evals, {"study": "baselines_cpu30", "run": "BG-CB30"})
@@ -226,6 +240,18 @@ def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
     assert all(r["reached_99pct_s"] is None and r["success_pairs"] is None
                for r in results_data.matching(results_data.read_csv(tables / "tta.csv"),
                                               {"run": "G2"}))
+
+
+def test_results_data_trainer_mode_refuses_a_missing_seed_or_file(tmp_path):
+    """``results_data --trainer`` names the missing field, or the file that is not there,
+    before it reads or writes a table."""
+    base = ["--trainer", "--study", "s", "--run", "r", "--name", "n", "--results", str(tmp_path)]
+    with pytest.raises(ConfigError, match="seed: missing"):
+        results_data.main([str(tmp_path / "results.json"), *base, "--date", "2026-12-24"])
+    with pytest.raises(ConfigError, match="is not a file"):
+        results_data.main([str(tmp_path / "results.json"), *base, "--seed", "0", "--date",
+                           "2026-12-24"])
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys, monkeypatch,

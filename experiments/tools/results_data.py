@@ -35,6 +35,7 @@ from pathlib import Path
 
 import tyro
 
+from bgcb_jax.config import ConfigError
 from experiments.common import SUCCESS_KEY, THRESHOLDS_MM, cli, parse
 
 RESULTS = Path("experiments") / "results"
@@ -325,12 +326,24 @@ def add_run(eval_results: list[str | Path], tta_json: str | Path, study: str, ru
 
 @dataclass(frozen=True)
 class AddSweepArgs:
-    """Add a sweep's held-out rows and curves to evals.csv and curves.csv.gz, or (``--baseline``)
-    a baseline's held-out curves and final scores to tta.csv and evals.csv."""
+    """Add a sweep's held-out rows and curves to evals.csv and curves.csv.gz; or (``--baseline``)
+    a baseline's held-out curves and final scores to tta.csv and evals.csv; or (``--trainer``)
+    one seed of a trainer run: its checkpoint's eval command results to evals.csv, with
+    ``--tta`` its scored curve to tta.csv and with ``--curves`` its per-chunk log to
+    curves.csv.gz.
+
+        python -m experiments.tools.results_data PREFIX --study S --run LABEL --name NAME
+        python -m experiments.tools.results_data base.json --baseline --study S --run R --name N
+        python -m experiments.tools.results_data EVAL/results.json --trainer --seed 0 \\
+            --study S --run R --name N --date 2026-12-24 --command "python -m bgcb_jax.train ..." \\
+            --tta tta.json --tta-command "python -m experiments.baselines.time_to_accuracy ..." \\
+            --curves RUN_DIR
+    """
 
     prefix: tyro.conf.Positional[str]
     """The sweep's ``--out PREFIX`` (PREFIX.json and PREFIX.tidy.csv); with --baseline the
-    ``experiments.baselines.run --out`` JSON."""
+    ``experiments.baselines.run --out`` JSON; with --trainer the eval command's results.json
+    (``python -m bgcb_jax.eval RUN --out DIR``: DIR/results.json)."""
     study: str
     """The study its rows belong to."""
     run: str
@@ -340,17 +353,85 @@ class AddSweepArgs:
     baseline: bool = False
     """PREFIX is an ``experiments.baselines.run`` result."""
     command: str | None = None
-    """With --baseline: the command, for a result that did not record it."""
+    """With --baseline: the command, for a result that did not record it; with --trainer: the
+    commands that made the run and its evaluation (evals.csv's command)."""
+    trainer: bool = False
+    """PREFIX is the eval command's results.json of one seed of a trainer run."""
+    seed: int | None = None
+    """With --trainer: the run's seed."""
+    date: str | None = None
+    """With --trainer: the date the run was made (YYYY-MM-DD)."""
+    cpu: str | None = None
+    """With --trainer: the host the run trained on (evals.csv's cpu), e.g. "Intel Xeon, 16 cores"."""
+    wall_s: float | None = None
+    """With --trainer: the run's wall-clock in seconds (default: the last point of --tta)."""
+    eval_device: str | None = None
+    """With --trainer: where the eval command ran (default: the device it names)."""
+    note: str | None = None
+    """With --trainer: evals.csv's note."""
+    tta: str | None = None
+    """With --trainer: ``time_to_accuracy --score-run RUN --out TTA`` of the run, added to
+    tta.csv as run ``RUN-sSEED``."""
+    tta_command: str = ""
+    """With --tta: the scoring command (tta.csv's command)."""
+    tta_hardware: str | None = None
+    """With --tta: the hardware the run trained on (tta.csv's hardware; default: the eval
+    results' device)."""
+    curves: str | None = None
+    """With --trainer: the run directory (its config.json and metrics.jsonl), added to
+    curves.csv.gz under the study, the run and --seed, variant ``base``."""
+    results: str = str(RESULTS)
+    """The folder of the tables."""
 
 
-def main(argv: list[str] | None = None) -> tuple[int, int]:
+def add_trainer(a: AddSweepArgs) -> tuple[int, int, int]:
+    """Rows of one seed of a trainer run (``--trainer``): (evals rows, tta rows, curves rows)."""
+    for field, value in (("seed", a.seed), ("date", a.date)):
+        if value is None:
+            raise ConfigError(f"{field}: missing; --trainer needs --seed and --date")
+    if not Path(a.prefix).is_file():
+        raise ConfigError(f"prefix: {a.prefix!r} is not a file; with --trainer it is the eval "
+                          "command's results.json")
+    res = json.loads(Path(a.prefix).read_text())
+    device = res.get("device")
+    tta = json.loads(Path(a.tta).read_text()) if a.tta else None
+    wall_s = a.wall_s if a.wall_s is not None or tta is None else tta["curve"][-1]["elapsed_s"]
+    cells = {"variant": "base", "wall_s": wall_s, "device": device, "cpu": a.cpu,
+             "date": a.date, "command": a.command, "eval_device": a.eval_device or device,
+             "note": a.note}
+    results = Path(a.results)
+    if tta is not None:
+        n_t, n_e = add_run([a.prefix], a.tta, a.study, a.run, a.name, a.seed, cells,
+                           a.tta_command, a.tta_hardware or device, results)
+    else:
+        evals = eval_rows(a.prefix, a.study, a.run, a.name, seed=a.seed, **cells)
+        replace_rows(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) ==
+                     (a.study, a.run) and str(r["seed"]) == str(a.seed))
+        n_t, n_e = 0, len(evals)
+    n_c = 0
+    if a.curves:
+        rows = [{**r, "seed": a.seed}
+                for r in run_curves(a.curves, a.study, a.run, "base", device)]
+        replace_rows(results / "curves.csv.gz", rows, lambda r: (r["study"], r["run"]) ==
+                     (a.study, a.run) and str(r["seed"]) == str(a.seed))
+        n_c = len(rows)
+    return n_e, n_t, n_c
+
+
+def main(argv: list[str] | None = None) -> tuple[int, ...]:
     """``python -m experiments.tools.results_data PREFIX --study S --run LABEL --name NAME``."""
     a = parse(AddSweepArgs, argv, "python -m experiments.tools.results_data", __doc__)
+    if a.trainer:
+        n = add_trainer(a)
+        print(f"{n[0]} evals rows, {n[1]} tta rows and {n[2]} curves rows for {a.study} / "
+              f"{a.run}, seed {a.seed}")
+        return n
     if a.baseline:
-        n_t, n_e = add_baseline(a.prefix, a.study, a.run, a.name, command=a.command)
+        n_t, n_e = add_baseline(a.prefix, a.study, a.run, a.name, command=a.command,
+                                results=a.results)
         print(f"{n_t} tta rows and {n_e} evals rows for {a.study} / {a.run}")
         return n_t, n_e
-    n_e, n_c = add_sweep(a.prefix, a.study, a.run, a.name)
+    n_e, n_c = add_sweep(a.prefix, a.study, a.run, a.name, results=a.results)
     print(f"{n_e} evals rows and {n_c} curves rows for {a.study} / {a.run}")
     return n_e, n_c
 
