@@ -246,7 +246,8 @@ def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_
     }
 
 
-TIDY = ("flops_per_update", "compiled_flops_per_update", "bytes_per_update", "transcendentals_per_update", "flops_per_byte",
+TIDY = ("flops_per_update", "compiled_flops_per_update", "bytes_per_update",
+        "transcendentals_per_update", "flops_per_byte",
         "timed_program_flops", "batch", "hidden", "num_envs", "updates", "reps", "s_per_update",
         "s_per_update_best", "flops_per_s", "flops_per_s_best", "peak_flops_per_s",
         "fraction_of_peak", "compile_s", "skipped_updates")
@@ -276,8 +277,9 @@ def tidy_rows(res: dict, name: str, note: str | None = None) -> list[dict]:
              "command": res["command"],
              "note": (f"JAX {hw['jax']} ({hw['jax_platform']}), matmul precision "
                       f"{res['matmul_precision']}; FLOPs and bytes per update from XLA's cost "
-                      f"analysis of the lowered program; 1-min load average {hw['loadavg_start']} at start, "
-                      f"{res['loadavg_end']} at end" + (f" ({note})" if note else ""))}
+                      f"analysis of the lowered program; 1-min load average "
+                      f"{hw['loadavg_start']} at start, {res['loadavg_end']} at end"
+                      + (f" ({note})" if note else ""))}
     rows = []
     for case, r in res["rows"].items():
         rows += [{**cells, "case": case, "quantity": q, "value": r[q]}

@@ -362,7 +362,7 @@ class AddSweepArgs:
     date: str | None = None
     """With --trainer: the date the run was made (YYYY-MM-DD)."""
     cpu: str | None = None
-    """With --trainer: the host the run trained on (evals.csv's cpu), e.g. "Intel Xeon, 16 cores"."""
+    """With --trainer: the host the run trained on (evals.csv's cpu), e.g. "Xeon, 16 cores"."""
     wall_s: float | None = None
     """With --trainer: the run's wall-clock in seconds (default: the last point of --tta)."""
     eval_device: str | None = None
