@@ -39,6 +39,15 @@ TARGET = {"last_success": 0.99, "last_mean_mm": 1.5, "five_success": 0.97, "burs
 """The presets' precision target, per seed: the last checkpoint ≥ 99 % within 3 mm and a mean
 ≤ 1.5 mm on the eval command's 1000 pairs, each of the last five ≥ 97 %, σ = 1 mean ≤ 3 mm."""
 
+WIDE = {"study": "wide_preset"}
+"""The `wide` preset's seeds: the eval command on each one's last checkpoint (evals.csv) and
+its kept checkpoints scored on the same 1000 pairs (tta.csv, run RUN-sSEED)."""
+
+WIDE_99PCT_S = 180.0
+"""The `wide` preset's target beside :data:`TARGET`: the median over seeds of the first time
+≥ 99 % of the 1000 pairs end within 3 mm, at most this many seconds on one GPU, compile
+included."""
+
 PRESETS = (("`cpu`", {"study": "components_full", "variant": "ema999"}),
            ("`gpu`", {"study": "levers_full", "name": "gpu3"}))
 """The presets as they are: (label, filter of evals.csv) a preset."""
@@ -173,7 +182,13 @@ def _newest_per_machine(rows: list[dict]) -> list[dict]:
 
 
 def bench_flops() -> list[str]:
-    rows = _newest_per_machine(_throughput(BENCH_FLOPS))
+    rows = _throughput(BENCH_FLOPS)
+    # The runs that counted FLOPs on the lowered program (their rows record the compiled count
+    # beside it); earlier runs read the compiled count, which a GPU gets wrong.
+    quantities = results_data.groups(rows, ("name",))
+    lowered = {name for (name,), rs in quantities.items()
+               if {"flops_per_update", "compiled_flops_per_update"} <= {r["quantity"] for r in rs}}
+    rows = _newest_per_machine([r for r in rows if r["name"] in lowered])
     machine = {(r["name"], r["case"]): f"{r['date']}, {_machine(r)}" for r in rows}
     body = []
     for key, q in _pivot(rows, ("name", "case")).items():
@@ -188,7 +203,8 @@ def bench_flops() -> list[str]:
     return [*_table(["run: case", "GFLOP / update", "GB accessed / update", "ms / update",
                      "GFLOP/s", "peak GFLOP/s", "fraction of peak",
                      "part's share: FLOPs, time"], body),
-            "", _caption(rows, "throughput.csv", {**BENCH_FLOPS, "date": "each machine's newest"})]
+            "", _caption(rows, "throughput.csv", {**BENCH_FLOPS, "FLOPs": "of the lowered program",
+                                                  "date": "each machine's newest"})]
 
 
 def sweep_throughput() -> list[str]:
@@ -256,6 +272,39 @@ def presets() -> list[str]:
                      "last: mean ± std (median), p99", "last ≤ 3 mm",
                      "last five ≤ 3 mm: min / median / max", "σ = 1 burst: mean (≤ 3 mm)",
                      "target"], body, left=1), "", *(c + "  " for c in caps[:-1]), caps[-1]]
+
+
+def wide_preset() -> list[str]:
+    evals = matching(_evals(), WIDE)
+    tta = read_csv(RESULTS / "tta.csv")
+    body, firsts = [], []
+    for (run, seed), items in sorted(results_data.groups(evals, ("run", "seed")).items()):
+        last = next(r for r in items if r["protocol"] == "pairs" and r["pairs"] == 1000)
+        burst = next(r for r in items if r["protocol"] == "burst sigma 1")
+        curve = sorted(matching(tta, {"run": f"{run}-s{seed}"}), key=lambda r: r["point"])
+        five = [p["success_rate"] for p in curve[-5:]]
+        first = next((p for p in curve if p["success_rate"] >= 0.99), None)
+        firsts.append(first["elapsed_s"] if first else float("inf"))
+        met = (last["success_rate"] >= TARGET["last_success"]
+               and last["mean_mm"] <= TARGET["last_mean_mm"]
+               and min(five) >= TARGET["five_success"]
+               and burst["mean_mm"] <= TARGET["burst_mean_mm"])
+        body.append([f"{seed}", _f(last["env_steps"] / 1e6, ".1f", " M"),
+                     _f(last["wall_s"], ".0f", " s"),
+                     (f"{first['elapsed_s']:.0f} s ({first['env_steps'] / 1e6:.1f} M)"
+                      if first else "not reached"),
+                     f"{last['mean_mm']:.2f} ± {last['std_mm']:.2f} mm ({last['median_mm']:.2f})",
+                     _pct(last["success_rate"]), _pct(min(five)),
+                     f"{burst['mean_mm']:.2f} mm ({_pct(burst['success_rate'])})",
+                     "yes" if met else "no"])
+    median = statistics.median(firsts)
+    return [*_table(["seed", "env steps", "train s", "first ≥ 99 % ≤ 3 mm",
+                     "last: mean ± std (median)", "last ≤ 3 mm", "last five: min ≤ 3 mm",
+                     "σ = 1 burst: mean (≤ 3 mm)", "target"], body), "",
+            _caption(evals, "evals.csv", WIDE)
+            + f" Kept checkpoints on the same 1000 pairs: `tta.csv`, run=RUN-sSEED; time from"
+            f" the chunk loop's start, compile included. Median first ≥ 99 %: {median:.0f} s"
+            f" (target ≤ {WIDE_99PCT_S:.0f} s)."]
 
 
 def _per_seed(agents: list[dict], cell) -> str:
@@ -433,7 +482,8 @@ def paper_noise() -> list[str]:
 
 TABLES = {"bench_train": bench_train, "bench_flops": bench_flops,
           "sweep_throughput": sweep_throughput,
-          "presets": presets, "components": lambda: components("components_full"),
+          "presets": presets, "wide_preset": wide_preset,
+          "components": lambda: components("components_full"),
           "gpu_ema": lambda: components("gpu_ema"), "baselines": baselines, "flips": flips,
           "paper_reading": paper_reading_table, "paper_settings": paper_settings,
           "paper_noise": paper_noise}
