@@ -2,7 +2,9 @@
 states, and as the time-to-accuracy script drives it."""
 
 import re
+import subprocess
 import sys
+import time
 
 import jax
 import jax.numpy as jnp
@@ -48,6 +50,10 @@ def test_runner_hooks_see_the_logged_rows_and_stop_with_a_checkpoint(tmp_path):
     assert [r for _, r, _ in rows] == rundir.read_jsonl(d / rundir.METRICS)
     timing = rundir.read_jsonl(d / rundir.TIMING)
     assert [t["elapsed_s"] for t in timing] == [round(e, 3) for _, _, e in rows]
+    # process_s counts from the process's start: the same offset on every line, the test
+    # process's age when the loop started.
+    offsets = [t["process_s"] - t["elapsed_s"] for t in timing]
+    assert offsets[0] > 0 and max(offsets) - min(offsets) < 0.002
     assert checkpoint.latest_step(d) == 2
     runner.run(None, d, resume=True, progress=False, tensorboard=False)
     assert [r["chunk"] for r in rundir.read_jsonl(d / rundir.METRICS)] == [1, 2, 3, 4]
@@ -181,3 +187,16 @@ def test_time_to_accuracy_runs_at_least_one_chunk_and_saves_it(tmp_path):
     assert point["success_rate"] == pytest.approx(want["success_rate"])
     assert (res["success_pairs"], res["success_threshold_mm"]) == (16, pytest.approx(450.0))
     assert "99pct" in res["reached_s"] and res["reached_s"]["99pct"] is None
+
+
+def test_process_age_counts_from_the_process_start():
+    """``rundir.process_age_s``: the seconds since the process started, imports included, not
+    since the module was imported."""
+    code = ("import time; time.sleep(0.5); from bgcb_jax.training.rundir import process_age_s; "
+            "print(process_age_s())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120).stdout
+    assert 0.5 <= float(out) < 60
+    a = rundir.process_age_s()
+    time.sleep(0.05)
+    assert 0.04 < rundir.process_age_s() - a < 1

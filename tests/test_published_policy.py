@@ -52,10 +52,12 @@ POLICY = POLICIES / PUBLISHED["gpu_tta_seed1"][0]
 
 
 def _orbax_run(tmp_path: Path, policy: Path = POLICY, elapsed_s: float = 100.0,
-               *earlier: tuple[Path, float]) -> Path:
+               *earlier: tuple[Path, float], started: float | None = None) -> Path:
     """A run directory with one policy-only orbax step holding ``policy``'s parameters, its
-    config.json and a timing.jsonl line for that step (``elapsed_s``); each of ``earlier``
-    (policy, elapsed s), whose step must come before, adds its step and line first."""
+    config.json and a timing.jsonl line for that step (``elapsed_s``, and ``process_s`` that
+    much later where ``started``, the seconds from the process's start to the chunk loop's, is
+    given); each of ``earlier`` (policy, elapsed s), whose step must come before, adds its step
+    and line first."""
     run = tmp_path / "run"
     mngr = checkpoint.manager(run)
     lines = []
@@ -63,8 +65,10 @@ def _orbax_run(tmp_path: Path, policy: Path = POLICY, elapsed_s: float = 100.0,
         params, meta, _ = policy_file.load_policy(path, abstract_policy)
         cfg = config_lib.from_dict(meta["config"])
         checkpoint.save_policy(mngr, meta["step"], params, meta["iteration"], cfg)
+        times = {"elapsed_s": elapsed} | ({} if started is None
+                                          else {"process_s": round(started + elapsed, 3)})
         lines.append(json.dumps({"chunk": meta["step"], "env_steps": meta["env_steps"],
-                                 "elapsed_s": elapsed}) + "\n")
+                                 **times}) + "\n")
     checkpoint.close(mngr)
     config_lib.save(cfg, run / "config.json")
     (run / "timing.jsonl").write_text("".join(lines))
@@ -159,12 +163,14 @@ def test_time_to_accuracy_scores_a_finished_run(tmp_path):
     eval command's pairs is the one evals.csv holds for that policy (gpu_tta_seed0: 17 of 20,
     gpu_tta_seed1: all 20), and the time to 99 % is that of the first checkpoint that has it
     (gpu_tta_seed1's here)."""
-    run = _orbax_run(tmp_path, POLICIES / PUBLISHED["gpu_tta_seed1"][0], 172.02,
-                     (POLICIES / PUBLISHED["gpu_tta_seed0"][0], 128.5))
+    run = _orbax_run(tmp_path, POLICIES / PUBLISHED["gpu_tta_seed1"][0], 162.02,
+                     (POLICIES / PUBLISHED["gpu_tta_seed0"][0], 118.5), started=10.0)
     res = tta.score_run(str(run), pairs=8, success_pairs=20)
     g2, g3 = res["curve"]
     assert [p["env_steps"] for p in res["curve"]] == [2_048_000, 2_496_000]
+    # The times count from the process's start where timing.jsonl has them (process_s).
     assert [p["elapsed_s"] for p in res["curve"]] == pytest.approx([128.5, 172.02])
+    assert res["clock"] == "from the process's start"
     assert all(0 < p["error_mm"] < 500 for p in res["curve"])
     assert res["best_mm"] == min(g2["error_mm"], g3["error_mm"])
     # evals.csv holds the float32 share
@@ -194,8 +200,9 @@ def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
 
     run = _orbax_run(tmp_path, elapsed_s=172.02)
     assert main([str(run), "--pairs", "8", "--out", str(tmp_path / "ev")]) == 0
-    (tmp_path / "tta.json").write_text(json.dumps(tta.score_run(str(run), pairs=8,
-                                                                success_pairs=20)))
+    res = tta.score_run(str(run), pairs=8, success_pairs=20)
+    assert res["clock"] == "from the chunk loop's start"  # a timing.jsonl of elapsed_s alone
+    (tmp_path / "tta.json").write_text(json.dumps(res))
     tables = tmp_path / "results"
     tables.mkdir()
     for t in ("evals.csv", "tta.csv"):
@@ -232,6 +239,7 @@ def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
     (point,) = results_data.matching(results_data.read_csv(tables / "tta.csv"),
                                      {"run": "BG-CB30-s9"})
     assert (point["hardware"], point["command"]) == ("the run's", "score")
+    assert point["clock"] == "from the chunk loop's start"
     assert point["elapsed_s"] == pytest.approx(172.02) and point["env_steps"] == 2_496_000
     # gpu_tta_seed1 has all 20 of the eval command's pairs within 3 mm: its time to 99 % is its own.
     assert (point["success_pairs"], point["success_rate"]) == (20, 1.0)

@@ -2,7 +2,9 @@
 
 A run directory holds ``config.json`` (the config, fixed when the run starts),
 ``metrics.jsonl`` (deterministic numbers only, one line per chunk), ``timing.jsonl``
-(wall-clock seconds per chunk), TensorBoard's ``tb/`` and the checkpoints (``saving``,
+(wall-clock seconds per chunk: ``elapsed_s`` from the chunk loop's start, before the compile,
+and ``process_s`` from the process's start, its imports and start-up included, where the
+system records when a process started), TensorBoard's ``tb/`` and the checkpoints (``saving``,
 ``checkpoint``). :func:`prepare` checks a new run's config or reads a resumed run's, runs the
 start-up (``startup.start``) once, and only then writes ``config.json``; :class:`Logger`
 appends the lines, :func:`read_jsonl` reads them back.
@@ -11,6 +13,8 @@ appends the lines, :func:`read_jsonl` reads them back.
 from __future__ import annotations
 
 import json
+import os
+import time
 from pathlib import Path
 
 import jax
@@ -23,6 +27,18 @@ from bgcb_jax.training.startup import Startup, start
 METRICS = "metrics.jsonl"
 TIMING = "timing.jsonl"
 CONFIG = "config.json"
+
+
+def process_age_s() -> float | None:
+    """Seconds since this process started, from the kernel's record of its start (Linux:
+    ``/proc/self/stat``'s start time against CLOCK_BOOTTIME, to a clock tick, 10 ms); None
+    where the system has no such record."""
+    try:
+        fields = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()
+        started = int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22, counted from 3
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - started
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
 
 
 def read_jsonl(path: str | Path) -> list[dict]:
@@ -70,13 +86,18 @@ class Logger:
 
             self.tb = SummaryWriter(str(run_dir / "tb"))
 
-    def log(self, row: dict, elapsed: float) -> None:
+    def log(self, row: dict, elapsed: float, process_s: float | None = None) -> None:
+        """Append a chunk's lines: ``row`` to metrics.jsonl, ``elapsed`` (and ``process_s``
+        where given) to timing.jsonl, both to TensorBoard."""
         if not self.enabled:
             return
         _append(self.metrics, json.dumps({**row, **self.pending}, sort_keys=True) + "\n")
         self.pending = {}
+        times = {"elapsed_s": round(elapsed, 3)}
+        if process_s is not None:
+            times["process_s"] = round(process_s, 3)
         _append(self.timing, json.dumps({"chunk": row["chunk"], "env_steps": row["env_steps"],
-                                         "elapsed_s": round(elapsed, 3)}) + "\n")
+                                         **times}) + "\n")
         if self.tb is not None:
             for k, v in row.items():
                 if isinstance(v, float | int) and k != "chunk":

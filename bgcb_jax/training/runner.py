@@ -20,10 +20,10 @@ time to accuracy, benchmarks). Each concern around the loop has its module:
 Before the loop :func:`execute` compiles the learner chunk and the logged evaluation, with a
 line on the terminal when it starts and one when it ends (the seconds and what the persistent
 compilation cache did). Between chunks it writes metrics (``timing.jsonl``'s seconds count from
-before the compile), shows progress (a bar whose rate and ETA leave out the compile and the
-warm-up chunks) and saves checkpoints. SIGTERM and Ctrl-C finish the current chunk, save a
-checkpoint at the current step, wait until it is on disk, and return normally; the stop message
-is the last line printed, after the bar is closed.
+before the compile, and from the process's start), shows progress (a bar whose rate and ETA
+leave out the compile and the warm-up chunks) and saves checkpoints. SIGTERM and Ctrl-C finish
+the current chunk, save a checkpoint at the current step, wait until it is on disk, and return
+normally; the stop message is the last line printed, after the bar is closed.
 
 Faults (docs/reliability.md): a config whose start-up memory exceeds what the device has free
 is refused before anything is allocated; a save that fails raises ``faults.SaveError``
@@ -48,7 +48,7 @@ from bgcb_jax import compile_cache
 from bgcb_jax.config import TrainConfig
 from bgcb_jax.training import saving, selection, sharding
 from bgcb_jax.training.learner import make_chunk, make_eval, num_chunks
-from bgcb_jax.training.rundir import Logger, prepare
+from bgcb_jax.training.rundir import Logger, prepare, process_age_s
 from bgcb_jax.training.startup import Startup
 
 
@@ -133,7 +133,7 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
               f"({jax.process_count()} process(es)); run dir {run_dir}")
     # The clock of timing.jsonl and max_seconds counts the compile, as time to accuracy and
     # the equal-wall-clock comparisons with the baselines count theirs; the bar's does not.
-    t0 = time.perf_counter()
+    t0, age = time.perf_counter(), process_age_s()
     chunk_fn, eval_fn = _compile(cfg, env, mesh, shardings, rep, state, primary)
     selector = (selection.Selector(cfg, env, run_dir, write=primary)
                 if cfg.select_pairs else None)
@@ -174,7 +174,7 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
         kept = (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or signalled
         if kept and selector is not None:
             row.update(selector(c + 1, state))
-        logger.log(row, elapsed)
+        logger.log(row, elapsed, None if age is None else age + elapsed)
         if row["learning_fraction"] < 1:
             bar.leave = False  # cleared, not left on a line of its own
             bar.close()

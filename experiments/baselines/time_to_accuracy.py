@@ -23,8 +23,10 @@ on the same pairs is then chosen by the stop, not an independent measurement.
 
 ``--score-run RUN_DIR`` scores a run the trainer already made (``python -m bgcb_jax.train``,
 on any machine): every checkpoint's policy on the same pairs, at the wall-clock its
-``timing.jsonl`` gives for that chunk (from the start of the chunk loop, the first compile
-included). A threshold's time (99 % on ``--success-pairs`` of them included) is then that of
+``timing.jsonl`` gives for that chunk: from the process's start (``process_s``: imports,
+start-up and the first compile included) where every scored chunk has it, else from the start
+of the chunk loop (``elapsed_s``, the first compile included); the result's ``clock`` says
+which. A threshold's time (99 % on ``--success-pairs`` of them included) is then that of
 the first checkpoint that reaches it, an upper bound on the crossing (checkpoints are kept every
 ``checkpoint_every`` chunks, the last 3 only), with the threshold of the run's own config.
 
@@ -250,6 +252,10 @@ def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
     return clock.result(cfg.preset, pairs)
 
 
+CLOCKS = {"process_s": "from the process's start", "elapsed_s": "from the chunk loop's start"}
+"""What a scored run's seconds count from, by the timing.jsonl field they were read from."""
+
+
 def score_run(run_dir: str, pairs: int, success_pairs: int = SUCCESS_PAIRS) -> dict:
     """Every checkpoint of a finished run directory on the held-out pairs and the eval
     command's ``success_pairs`` (module docstring)."""
@@ -264,14 +270,16 @@ def score_run(run_dir: str, pairs: int, success_pairs: int = SUCCESS_PAIRS) -> d
     starts, targets = scored_pairs(env, pairs, success_pairs)
     score = jax.jit(lambda p: evaluate(env, p, starts, targets).final_error)
     clock = Clock(float("inf"), success_pairs, cfg.env.threshold)
+    since = "process_s" if all("process_s" in timing[s] for s in steps) else "elapsed_s"
     for step in steps:
         params, _ = policy_file.restore_policy(run_dir / checkpoint.CKPT_DIR / str(step))
         err_mm, success_errors = split_errors(score(params), pairs, success_pairs)
-        clock.record(timing[step]["env_steps"], err_mm, elapsed=timing[step]["elapsed_s"],
+        clock.record(timing[step]["env_steps"], err_mm, elapsed=timing[step][since],
                      success_errors=success_errors)
-    clock.budget_s = timing[max(timing)]["elapsed_s"]
-    return clock.result(f"{cfg.preset} (run {run_dir.name}, checkpoints {steps})", pairs,
-                        hw="as the run's (see its log)")
+    clock.budget_s = timing[max(timing)][since]
+    res = clock.result(f"{cfg.preset} (run {run_dir.name}, checkpoints {steps})", pairs,
+                       hw="as the run's (see its log)")
+    return {**res, "clock": CLOCKS[since]}
 
 
 def score_sb3(model, envs: list, starts: np.ndarray, targets: np.ndarray
@@ -357,6 +365,8 @@ def main(argv: list[str] | None = None) -> dict:
                        for v in res["reached_s"].values())
     best = "n/a" if res["best_mm"] is None else f"{res['best_mm']:.1f}"
     print(f"| {res['preset']} | {res['hardware']} | {res['budget_s']:.0f} | {best} | {cells} |")
+    if "clock" in res:
+        print(f"seconds {res['clock']}")
     return report(res, args.out)
 
 

@@ -188,17 +188,18 @@ def add_runs(run_dirs: list[str | Path], variants: list[str], study: str, run: s
 
 def _tta_points(label: str, name: str, system: str, hardware: str, date: str, command: str,
                 budget_s, pairs: int, reached: dict, best_mm, curve: list[dict],
-                success_pairs: int | None = None) -> list[dict]:
+                success_pairs: int | None = None, clock: str | None = None) -> list[dict]:
     """tta.csv rows of one run: one per held-out evaluation on its curve. Every threshold gets
     its column, None where the run did not reach it or (the 99 % share, with
-    ``success_pairs`` None) did not record it."""
+    ``success_pairs`` None) did not record it; ``clock``: what a scored run's seconds count
+    from (``time_to_accuracy.score_run``), None for a run timed by its own clock."""
     reached = {f"{t:g}mm": None for t in THRESHOLDS_MM} | {SUCCESS_KEY: None} | reached
     return [{"run": label, "name": name, "preset": system, "hardware": hardware, "date": date,
              "command": command, "budget_s": budget_s, "pairs": pairs,
              "success_pairs": success_pairs,
              **{f"reached_{k}_s": v for k, v in reached.items()}, "best_mm": best_mm,
              "point": i + 1, "elapsed_s": p["elapsed_s"], "env_steps": p["env_steps"],
-             "error_mm": p["error_mm"], "success_rate": p.get("success_rate")}
+             "error_mm": p["error_mm"], "success_rate": p.get("success_rate"), "clock": clock}
             for i, p in enumerate(curve)]
 
 
@@ -250,7 +251,7 @@ def tta_rows(path: str | Path, run: str, name: str, command: str, date: str,
     res = json.loads(Path(path).read_text())
     return _tta_points(run, name, res["preset"], hardware or res["hardware"], date, command,
                        res["budget_s"], res["pairs"], res["reached_s"], res["best_mm"],
-                       res["curve"], res.get("success_pairs"))
+                       res["curve"], res.get("success_pairs"), res.get("clock"))
 
 
 def eval_rows(results_json: str | Path, study: str, run: str, name: str, **cells) -> list[dict]:

@@ -277,8 +277,9 @@ def presets() -> list[str]:
 def wide_preset() -> list[str]:
     evals = matching(_evals(), WIDE)
     tta = read_csv(RESULTS / "tta.csv")
-    body, firsts = [], []
+    body, firsts, labels = [], [], set()
     for (run, seed), items in sorted(results_data.groups(evals, ("run", "seed")).items()):
+        labels.add(f"{run}-s{seed}")
         last = next(r for r in items if r["protocol"] == "pairs" and r["pairs"] == 1000)
         burst = next(r for r in items if r["protocol"] == "burst sigma 1")
         curve = sorted(matching(tta, {"run": f"{run}-s{seed}"}), key=lambda r: r["point"])
@@ -302,8 +303,9 @@ def wide_preset() -> list[str]:
                      "last: mean ± std (median)", "last ≤ 3 mm", "last five: min ≤ 3 mm",
                      "σ = 1 burst: mean (≤ 3 mm)", "target"], body), "",
             _caption(evals, "evals.csv", WIDE)
-            + f" Kept checkpoints on the same 1000 pairs: `tta.csv`, run=RUN-sSEED; time from"
-            f" the chunk loop's start, compile included. Median first ≥ 99 %: {median:.0f} s"
+            + " Kept checkpoints on the same 1000 pairs: `tta.csv`, run=RUN-sSEED; seconds "
+            + ", ".join(_distinct(r["clock"] for r in tta if r["run"] in labels))
+            + f", compile included. Median first ≥ 99 %: {median:.0f} s"
             f" (target ≤ {WIDE_99PCT_S:.0f} s)."]
 
 
