@@ -266,8 +266,9 @@ class ArmRenderer:
             out[sl] = (out[sl] * 0.2).astype(np.uint8)
         y0, y1 = boxes[len(lines)][1], boxes[len(lines)][3]
         out[y0:y1, x_bar - 2:x_bar + bar_w + 2] = 0
-        out[y0:y1, x_bar:x_bar + bar_w] = (255 * muscle_rgb(np.linspace(0, 1, bar_w))).astype(
-            np.uint8)[None]
+        bar = out[y0:y1, x_bar:x_bar + bar_w]  # clipped where a small frame ends first
+        bar[...] = (255 * muscle_rgb(np.linspace(0, 1, bar_w))).astype(np.uint8)[None,
+                                                                                 :bar.shape[1]]
         img = Image.fromarray(out)
         draw = ImageDraw.Draw(img)
         for xy, line, fill in [*spots, ((x_bar + bar_w + 4, y_scale), "1", white)]:
