@@ -251,15 +251,19 @@ def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
 
 
 def test_results_data_trainer_mode_refuses_a_missing_seed_or_file(tmp_path):
-    """``results_data --trainer`` names the missing field, or the file that is not there,
-    before it reads or writes a table."""
+    """``results_data --trainer`` names the missing field, or the input file that is not
+    there, before it writes a table."""
     base = ["--trainer", "--study", "s", "--run", "r", "--name", "n", "--results", str(tmp_path)]
     with pytest.raises(ConfigError, match="seed: missing"):
         results_data.main([str(tmp_path / "results.json"), *base, "--date", "2026-12-24"])
-    with pytest.raises(ConfigError, match="is not a file"):
+    with pytest.raises(ConfigError, match="prefix: .* is not a file"):
         results_data.main([str(tmp_path / "results.json"), *base, "--seed", "0", "--date",
                            "2026-12-24"])
-    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "results.json").write_text("{}")
+    with pytest.raises(ConfigError, match="curves: .*metrics.jsonl' is not a file"):
+        results_data.main([str(tmp_path / "results.json"), *base, "--seed", "0", "--date",
+                           "2026-12-24", "--curves", str(tmp_path / "run")])
+    assert [p.name for p in tmp_path.iterdir()] == ["results.json"]  # no table written
 
 
 def test_time_to_accuracy_refuses_a_run_dir_that_holds_checkpoints(capsys, monkeypatch,

@@ -390,9 +390,13 @@ def add_trainer(a: AddSweepArgs) -> tuple[int, int, int]:
     for field, value in (("seed", a.seed), ("date", a.date)):
         if value is None:
             raise ConfigError(f"{field}: missing; --trainer needs --seed and --date")
-    if not Path(a.prefix).is_file():
-        raise ConfigError(f"prefix: {a.prefix!r} is not a file; with --trainer it is the eval "
-                          "command's results.json")
+    files = {"prefix": (a.prefix, "the eval command's results.json"),
+             "tta": (a.tta, "time_to_accuracy --score-run's JSON"),
+             "curves": (a.curves and str(Path(a.curves) / "metrics.jsonl"),
+                        "a run directory's metrics.jsonl")}
+    for field, (path, what) in files.items():  # all read before any table is written
+        if path is not None and not Path(path).is_file():
+            raise ConfigError(f"{field}: {path!r} is not a file; allowed: {what}")
     res = json.loads(Path(a.prefix).read_text())
     device = res.get("device")
     tta = json.loads(Path(a.tta).read_text()) if a.tta else None
