@@ -16,6 +16,7 @@ evaluation is deterministic, but a 500-step closed loop amplifies float differen
 CPUs, so the comparison allows a little slack.
 """
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -44,6 +45,7 @@ PUBLISHED = {
     "cpu_nstep3_seed3": ("cpu_nstep3_seed3_2026-12-18.msgpack", "cpu_nstep3_2026-12-18/seed3",
                          (71, 1_136_000)),
     "paper": ("paper_seed0_2026-12-24.msgpack", "paper_seed0_2026-12-24", (200, 1_000_000)),
+    "wide": ("wide_seed0_2026-12-24.msgpack", "wide_seed0_2026-12-24", (40, 40_960_000)),
 }
 NOT_PRECISE = {"paper"}
 """Published to be checked, not for their precision: the `paper` preset's seed 0 at the last
@@ -112,6 +114,17 @@ def test_the_paper_policy_is_the_paper_preset_as_run():
     assert (cfg.preset, cfg.seed, cfg.agent.cerebellum_step) == ("paper", 0, "sgd")
     assert (cfg.num_envs, cfg.updates_per_iter, cfg.agent.hidden) == (1, 1, 256)
     assert (meta["step"], meta["env_steps"], meta["variant"]) == (200, 1_000_000, "base")
+
+
+def test_the_wide_policy_is_the_wide_preset_as_run():
+    """The published `wide` policy's meta: the preset, its 1024 environments and 256 units,
+    seed 0, and the last checkpoint of the preset's whole budget."""
+    _, meta, _ = policy_file.load_policy(POLICIES / PUBLISHED["wide"][0], abstract_policy)
+    cfg = config_lib.from_dict(meta["config"])
+    assert (cfg.preset, cfg.seed, cfg.num_envs, cfg.agent.hidden) == ("wide", 0, 1024, 256)
+    # The preset as it is, but for the run's kept checkpoints (every one, to score them all).
+    assert cfg == dataclasses.replace(config_lib.preset("wide"), seed=0, keep_checkpoints=20)
+    assert (meta["step"], meta["env_steps"]) == (40, cfg.total_env_steps)
 
 
 @pytest.mark.slow
