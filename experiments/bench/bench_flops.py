@@ -7,10 +7,10 @@ transitions (``bench_train.prefill``):
 
 1. with n_g = 1, for XLA's cost analysis of one update (FLOPs, bytes accessed,
    transcendentals) of the program as lowered, before XLA optimises it
-   (``Lowered.cost_analysis()``): every backend counts the same program there, whereas the
-   compiled program's count depends on the backend (a GPU leaves out the products it hands to
-   cuBLAS: a 4096² float32 product counts −1 FLOP there). The compiled count is reported
-   beside it (``compiled_flops_per_update``). XLA counts a while loop's body once, whatever
+   (``Lowered.cost_analysis()``), before the backend's passes, whereas the compiled
+   program's count depends on them (on a GPU it leaves out some matrix products: a lone
+   4096² float32 product counts −1 FLOP there). The compiled count is reported beside it
+   (``compiled_flops_per_update``). XLA counts a while loop's body once, whatever
    its trip count, so one update is read from a program of one; the timed program's own count
    is reported beside it (``timed_program_flops``), which shows how XLA counts loops;
 2. with n_g = ``--updates`` (the updates under one ``jax.lax.scan``, as the learner runs them),
