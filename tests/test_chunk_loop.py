@@ -177,6 +177,7 @@ def test_time_to_accuracy_runs_at_least_one_chunk_and_saves_it(tmp_path):
     res = tta.run(cfg, budget_s=0.0, pairs=2, run_dir=str(tmp_path / "tta"), success_pairs=16)
     (point,) = res["curve"]
     assert point["env_steps"] == TINY.iters_per_chunk * TINY.num_envs
+    assert res["startup_s"] > 0  # the test process's imports and start-up, before the clock
     assert 0 < point["error_mm"] < 1000 and res["best_mm"] == point["error_mm"]
     assert 0 < point["eval_s"] < res["curve"][0]["elapsed_s"]
     assert checkpoint.latest_step(tmp_path / "tta") == 1

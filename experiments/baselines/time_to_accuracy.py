@@ -1,7 +1,9 @@
 """Wall-clock until the mean final error on 100 held-out pairs falls below 10, 5 and 3 mm,
 and until 99 % of the eval command's 1000 pairs end within the task's threshold.
 
-The clock starts before the first compile (compile time included). After every chunk the
+The clock starts before the first compile (compile time included), after the start-up checks;
+the result's ``startup_s`` is the seconds from the process's start to the clock's (imports and
+start-up, left out of every time; ``rundir.process_age_s``). After every chunk the
 deterministic policy is evaluated on ``--pairs`` pairs drawn from a seed disjoint from the
 training and logging pairs (evaluation time is inside the clock). Prints a table with the
 hardware named and writes JSON. ``--run-dir`` also saves the final train state as a run
@@ -218,6 +220,7 @@ def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
     check_pairs(pairs, success_pairs)
     env = startup.start(cfg, jax.devices()[:1]).env  # checks, before the clock starts
     clock = Clock(budget_s, success_pairs, cfg.env.threshold)
+    age = rundir.process_age_s()
     starts, targets = scored_pairs(env, pairs, success_pairs)
     chunk = jax.jit(make_chunk(cfg, env, with_eval=False), donate_argnums=0)
     score = jax.jit(lambda p: evaluate(env, p, starts, targets).final_error)
@@ -249,7 +252,8 @@ def run(cfg: config_lib.TrainConfig, budget_s: float, pairs: int,
         mngr = checkpoint.manager(run_dir)
         checkpoint.save(mngr, chunks, state, cfg, {"elapsed_s": clock.elapsed()})
         mngr.close()
-    return clock.result(cfg.preset, pairs)
+    return {**clock.result(cfg.preset, pairs),
+            "startup_s": None if age is None else round(age, 2)}
 
 
 CLOCKS = {"process_s": "from the process's start", "elapsed_s": "from the chunk loop's start"}
