@@ -280,7 +280,7 @@ def score_run(run_dir: str, pairs: int, success_pairs: int = SUCCESS_PAIRS) -> d
         err_mm, success_errors = split_errors(score(params), pairs, success_pairs)
         clock.record(timing[step]["env_steps"], err_mm, elapsed=timing[step][since],
                      success_errors=success_errors)
-    clock.budget_s = timing[max(timing)][since]
+    clock.budget_s = timing[max(timing)].get(since, timing[steps[-1]][since])  # the run's end
     res = clock.result(f"{cfg.preset} (run {run_dir.name}, checkpoints {steps})", pairs,
                        hw="as the run's (see its log)")
     return {**res, "clock": CLOCKS[since]}
