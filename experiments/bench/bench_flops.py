@@ -144,23 +144,28 @@ KEY = 2
 """Seed of the key the measured updates draw from."""
 
 
-def compile_updates(cfg: config_lib.TrainConfig, state, n: int):
+def lower_updates(cfg: config_lib.TrainConfig, state, n: int):
     """n of the learner's updates under one scan, ``f(state, buffer, key) -> (agent, mean
-    metrics)``, lowered and compiled for ``state``; with its compile seconds."""
+    metrics)``, lowered for ``state`` (its values or only its shapes)."""
     c = dataclasses.replace(cfg, updates_per_iter=n)
-    t0 = time.perf_counter()
-    lowered = jax.jit(lambda state, buf, key: learner._updates(c, state, buf, key)).lower(
+    return jax.jit(lambda state, buf, key: learner._updates(c, state, buf, key)).lower(
         state, state.buffer, jax.random.PRNGKey(KEY))
+
+
+def compile_updates(cfg: config_lib.TrainConfig, state, n: int):
+    """:func:`lower_updates`, and the program compiled; with the seconds of both."""
+    t0 = time.perf_counter()
+    lowered = lower_updates(cfg, state, n)
     compiled = lowered.compile()
     return lowered, compiled, time.perf_counter() - t0
 
 
 def update_cost(cfg: config_lib.TrainConfig, state=None) -> dict:
-    """XLA's cost analysis of one update (a program of n_g = 1) and its compile seconds;
-    ``state``: the learner's state or its shapes (default: those of :func:`learner_state`)."""
+    """XLA's cost analysis of one update (a program of n_g = 1) as lowered, nothing
+    compiled; ``state``: the learner's state or its shapes (default: those of
+    :func:`learner_state`)."""
     state = learner_state(cfg, abstract=True) if state is None else state
-    lowered, _, seconds = compile_updates(cfg, state, 1)
-    return {**cost(lowered), "compile_s": seconds}
+    return cost(lower_updates(cfg, state, 1))
 
 
 def _timed(fn: Callable[[], object], reps: int) -> list[float]:
