@@ -84,8 +84,8 @@ def test_fraction_of_a_measured_peak(measured):
 
 
 def test_tidy_rows_have_the_tables_columns_and_replace_their_own(tmp_path):
-    from experiments.bench.bench_flops import TIDY, tidy_rows, write_tidy
-    from experiments.tools.results_data import read_csv, write_csv
+    from experiments.bench.bench_flops import TIDY, tidy_rows
+    from experiments.tools.results_data import read_csv, replace_named, write_csv
 
     hw = {"jax_device": "cpu", "jax_platform": "cpu", "cpu": "X", "cores": 2, "jax": "0",
           "date": "2000-01-01", "loadavg_start": 1.0}
@@ -98,7 +98,7 @@ def test_tidy_rows_have_the_tables_columns_and_replace_their_own(tmp_path):
               "note"]
     write_csv(path, [{**dict.fromkeys(header, "x"), "study": "other"}], header)
     for _ in range(2):  # the second write replaces the first's rows
-        write_tidy(path, tidy_rows(res, "n", note="busy"))
+        replace_named(path, tidy_rows(res, "n", note="busy"))
     rows = read_csv(path)
     assert list(rows[0]) == header
     assert [r["study"] for r in rows].count("other") == 1

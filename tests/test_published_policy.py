@@ -261,6 +261,13 @@ def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
     assert all(r["reached_99pct_s"] is None and r["success_pairs"] is None
                for r in results_data.matching(results_data.read_csv(tables / "tta.csv"),
                                               {"run": "G2"}))
+    # Without --tta only evals.csv gains the seed's rows; tta.csv is not rewritten.
+    tta_bytes = (tables / "tta.csv").read_bytes()
+    n = results_data.main([str(tmp_path / "ev" / "results.json"), "--trainer", "--seed", "8",
+                           "--study", "baselines_cpu30", "--run", "BG-CB30", "--name", "probe",
+                           "--date", "2026-12-21", "--results", str(tables)])
+    assert n == (1, 0, 0) and (tables / "tta.csv").read_bytes() == tta_bytes
+    assert len(results_data.read_csv(tables / "evals.csv")) == len(before) + 2
 
 
 def test_results_data_trainer_mode_refuses_a_missing_seed_or_file(tmp_path):

@@ -52,7 +52,6 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
 import jax
@@ -297,15 +296,6 @@ def tidy_rows(res: dict, name: str, note: str | None = None) -> list[dict]:
     return rows
 
 
-def write_tidy(path: str | Path, rows: list[dict]) -> None:
-    """Rewrite the tidy table at ``path`` without its rows of the same study and name, then
-    ``rows``."""
-    from experiments.tools.results_data import replace_rows
-
-    names = {(r["study"], r["name"]) for r in rows}
-    replace_rows(path, rows, lambda r: (r["study"], r["name"]) in names)
-
-
 def _g(v: float) -> str:
     return f"{v / 1e9:,.2f}"
 
@@ -373,7 +363,9 @@ def main(argv: list[str] | None = None) -> dict:
     print(table(res))
     if args.tidy:
         name = args.name or f"{STUDY}_{platform}_{hw['date']}"
-        write_tidy(args.tidy, tidy_rows(res, name, args.note))
+        from experiments.tools.results_data import replace_named
+
+        replace_named(args.tidy, tidy_rows(res, name, args.note))
         print(f"wrote rows {name} into {args.tidy}")
     return report(res, args.out)
 

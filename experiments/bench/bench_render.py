@@ -104,15 +104,14 @@ def main(argv=None) -> dict:
                 t = _per_frame(texts, n, args.repeats)
                 res["text_only"] = {"min_ms": min(t), "median_ms": statistics.median(t)}
     res["load_average_1min_at_end"] = os.getloadavg()[0]
-    for k in ("frame", "frame_shadows", "text_only"):
+    for k in CASES:
         print(f"{k:14s} min {res[k]['min_ms']:6.1f} ms  median {res[k]['median_ms']:6.1f} ms")
     print(f"({res['size']}, GL backend {res['gl']}, load {res['load_average_1min_at_end']:.1f})")
     if args.tidy:
-        from experiments.tools.results_data import replace_rows
+        from experiments.tools.results_data import replace_named
 
         name = args.name or f"{STUDY}_{res['gl']}_{res['date']}"
-        replace_rows(args.tidy, tidy_rows(res, name),
-                     lambda r: (r["study"], r["name"]) == (STUDY, name))
+        replace_named(args.tidy, tidy_rows(res, name))
         print(f"wrote rows {name} into {args.tidy}")
     return common.report(res, args.out)
 

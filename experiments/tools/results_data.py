@@ -286,13 +286,21 @@ def replace_rows(path: str | Path, new: list[dict], old_of) -> None:
     write_csv(path, kept + new, fields + extra)
 
 
+def replace_named(path: str | Path, rows: list[dict]) -> None:
+    """Rewrite the tidy table at ``path`` without its rows of the same study and name as
+    ``rows``, then ``rows`` (a benchmark's rows in ``throughput.csv``)."""
+    names = {(r["study"], r["name"]) for r in rows}
+    replace_rows(path, rows, lambda r: (r["study"], r["name"]) in names)
+
+
 def _add_seeds(results: str | Path, study: str, run: str, tta: list[dict], evals: list[dict],
                labels: set[str], seeds: set[str]) -> tuple[int, int]:
     """Write ``tta`` and ``evals`` into ``results``' tta.csv and evals.csv in place of the tta
     rows of runs ``labels`` and the evals rows of ``study``/``run`` with a seed in ``seeds``
     (compared as text); returns the rows added."""
     results = Path(results)
-    replace_rows(results / "tta.csv", tta, lambda r: r["run"] in labels)
+    if tta or labels:  # nothing to add or replace: tta.csv stays as it is
+        replace_rows(results / "tta.csv", tta, lambda r: r["run"] in labels)
     replace_rows(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) == (study, run)
              and str(r["seed"]) in seeds)
     return len(tta), len(evals)
@@ -308,8 +316,8 @@ def add_baseline(path: str | Path, study: str, run: str, name: str,
                       {str(r["seed"]) for r in evals})
 
 
-def add_run(eval_results: list[str | Path], tta_json: str | Path, study: str, run: str,
-            name: str, seed: int, cells: dict, tta_command: str, tta_hardware: str,
+def add_run(eval_results: list[str | Path], tta_json: str | Path | None, study: str, run: str,
+            name: str, seed: int, cells: dict, tta_command: str, tta_hardware: str | None,
             results: str | Path = RESULTS) -> tuple[int, int]:
     """Append one seed of a trainer run, the twin of :func:`add_baseline`: its final
     checkpoint's protocols (``bgcb_jax.eval --out DIR``, each ``DIR/results.json``,
@@ -317,9 +325,12 @@ def add_run(eval_results: list[str | Path], tta_json: str | Path, study: str, ru
     ``evals.csv``, and its held-out curve (``time_to_accuracy --score-run RUN --out
     TTA_JSON``, :func:`tta_rows`) to ``tta.csv`` as run ``RUN-sSEED`` with ``cells["date"]``.
     Earlier rows of the same study, run and seed (and of ``RUN-sSEED``) are replaced; the
-    run's other seeds stay. Returns the rows added."""
+    run's other seeds stay; ``tta_json`` None adds the evals rows alone. Returns the rows
+    added."""
     evals = [r for p in eval_results
              for r in eval_rows(p, study, run, name, seed=seed, **cells)]
+    if tta_json is None:
+        return _add_seeds(results, study, run, [], evals, set(), {str(seed)})
     label = f"{run}-s{seed}"
     tta = tta_rows(tta_json, label, name, tta_command, cells["date"], tta_hardware)
     return _add_seeds(results, study, run, tta, evals, {label}, {str(seed)})
@@ -405,14 +416,8 @@ def add_trainer(a: AddSweepArgs) -> tuple[int, int, int]:
              "date": a.date, "command": a.command, "eval_device": a.eval_device or device,
              "note": a.note}
     results = Path(a.results)
-    if tta is not None:
-        n_t, n_e = add_run([a.prefix], a.tta, a.study, a.run, a.name, a.seed, cells,
-                           a.tta_command, a.tta_hardware or device, results)
-    else:
-        evals = eval_rows(a.prefix, a.study, a.run, a.name, seed=a.seed, **cells)
-        replace_rows(results / "evals.csv", evals, lambda r: (r["study"], r["run"]) ==
-                     (a.study, a.run) and str(r["seed"]) == str(a.seed))
-        n_t, n_e = 0, len(evals)
+    n_t, n_e = add_run([a.prefix], a.tta, a.study, a.run, a.name, a.seed, cells,
+                       a.tta_command, a.tta_hardware or device, results)
     n_c = 0
     if a.curves:
         rows = [{**r, "seed": a.seed}

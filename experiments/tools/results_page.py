@@ -230,6 +230,14 @@ def sweep_throughput() -> list[str]:
 
 # -- sections 2 and 3: how accurate, what each component does --------------------------------
 
+def _meets_target(last: dict, low: float, burst: dict | None) -> bool:
+    """Whether a seed meets :data:`TARGET`: its last checkpoint's evals row on the 1000 pairs,
+    the lowest share within 3 mm of its last five, its σ = 1 burst row."""
+    return (last["success_rate"] >= TARGET["last_success"]
+            and last["mean_mm"] <= TARGET["last_mean_mm"] and low >= TARGET["five_success"]
+            and burst is not None and burst["mean_mm"] <= TARGET["burst_mean_mm"])
+
+
 def _agents(rows: list[dict]) -> list[dict]:
     """Per sweep agent (variant × seed): the last checkpoint, the last five, the σ = 1 burst,
     the selected checkpoint and whether the target holds."""
@@ -242,9 +250,7 @@ def _agents(rows: list[dict]) -> list[dict]:
                         None)
         last = five[-1]
         low = min(r["success_rate"] for r in five)
-        met = (last["success_rate"] >= TARGET["last_success"]
-               and last["mean_mm"] <= TARGET["last_mean_mm"] and low >= TARGET["five_success"]
-               and burst is not None and burst["mean_mm"] <= TARGET["burst_mean_mm"])
+        met = _meets_target(last, low, burst)
         out.append({"variant": variant, "seed": seed, "last": last, "five": five,
                     "low": low, "burst": burst, "selected": selected, "met": met})
     return out
@@ -286,10 +292,7 @@ def wide_preset() -> list[str]:
         five = [p["success_rate"] for p in curve[-5:]]
         first = next((p for p in curve if p["success_rate"] >= 0.99), None)
         firsts.append(first["elapsed_s"] if first else float("inf"))
-        met = (last["success_rate"] >= TARGET["last_success"]
-               and last["mean_mm"] <= TARGET["last_mean_mm"]
-               and min(five) >= TARGET["five_success"]
-               and burst["mean_mm"] <= TARGET["burst_mean_mm"])
+        met = _meets_target(last, min(five), burst)
         body.append([f"{seed}", _f(last["env_steps"] / 1e6, ".1f", " M"),
                      _f(last["wall_s"], ".0f", " s"),
                      (f"{first['elapsed_s']:.0f} s ({first['env_steps'] / 1e6:.1f} M)"
