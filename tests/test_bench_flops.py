@@ -45,6 +45,29 @@ def test_cost_reads_a_dict_and_a_list_of_dicts():
         cost(types.SimpleNamespace(cost_analysis=lambda: [{}]))
 
 
+def test_the_lowered_count_is_the_host_cpus_on_any_placement():
+    """lowered_cost counts on the host's CPU backend from shapes alone: 2·m·n·k FLOPs for an
+    (m, k)·(k, n) product, whether the arguments are arrays or shapes, and the learner's
+    update counts as jit's own lowering counts it on the CPU."""
+    import jax
+    import jax.numpy as jnp
+
+    from experiments.bench.bench_flops import (
+        cost,
+        count_updates,
+        learner_state,
+        lower_updates,
+        lowered_cost,
+    )
+
+    a, b = jnp.ones((8, 16)), jnp.ones((16, 4))
+    shapes = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in (a, b)]
+    assert lowered_cost(jnp.dot, a, b)["flops"] == lowered_cost(jnp.dot, *shapes)["flops"] \
+        == 2 * 8 * 16 * 4
+    state = learner_state(BASE, abstract=True)
+    assert count_updates(BASE, state, 1) == cost(lower_updates(BASE, state, 1))
+
+
 def test_flops_grow_with_batch_and_width(measured):
     _, _, flops = measured
     assert flops["base"] > 0

@@ -9,7 +9,10 @@ transitions (``bench_train.prefill``):
    transcendentals) of the program as lowered, before XLA optimises it
    (``Lowered.cost_analysis()``), before the backend's passes, whereas the compiled
    program's count depends on them (on a GPU it leaves out some matrix products: a lone
-   4096² float32 product counts −1 FLOP there). The compiled count is reported beside it
+   4096² float32 product counts −1 FLOP there). The lowered count is always taken on the
+   host's CPU backend (:func:`lowered_cost`: the same function on the same shapes), since a
+   GPU reached through a PJRT plugin has no cost analysis of a lowered program (JAX returns
+   None there). The compiled count, the machine's own, is reported beside it
    (``compiled_flops_per_update``). XLA counts a while loop's body once, whatever
    its trip count, so one update is read from a program of one; the timed program's own count
    is reported beside it (``timed_program_flops``), which shows how XLA counts loops;
@@ -19,10 +22,10 @@ transitions (``bench_train.prefill``):
 
 In the same run, before the cases and after them, the matrix-product peak: a float32
 ``--matmul-size``² product repeated ``--matmul-products`` times in one jitted loop (each product
-on the previous result, so none can be hoisted), its FLOPs from the same lowered count, the
-median of ``--matmul-reps`` calls; the peak is the higher of the two medians, and every case
-reads as its achieved FLOP/s over that peak. Both run at JAX's default matmul precision (on a
-GPU that may be TF32 for the update and the peak alike).
+on the previous result, so none can be hoisted), its FLOPs from the same lowered count (on the
+host's CPU backend), the median of ``--matmul-reps`` calls; the peak is the higher of the two
+medians, and every case reads as its achieved FLOP/s over that peak. Both run at JAX's default
+matmul precision (on a GPU that may be TF32 for the update and the peak alike).
 
 Cases: ``small``, the ``cpu`` preset's learner (64 units, batch 256, DAER, cerebellum,
 3-step returns); ``wide``, the ``wide`` preset's (the ``gpu`` preset with 1024 environments,
@@ -125,6 +128,15 @@ def cost(stage) -> dict:
             "transcendentals": get("transcendentals")}
 
 
+def lowered_cost(fn: Callable, *args) -> dict:
+    """:func:`cost` of ``jax.jit(fn)`` lowered for the host's CPU backend on the shapes and
+    dtypes of ``args`` (arrays anywhere, or ``jax.ShapeDtypeStruct``): the program's own count
+    before any backend's passes, the same whichever device runs it."""
+    shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), args)
+    with jax.default_device(jax.devices("cpu")[0]):
+        return cost(jax.jit(fn).lower(*shapes))
+
+
 def learner_state(cfg: config_lib.TrainConfig, seed: int = 0, abstract: bool = False):
     """The learner's state for ``cfg`` with ``4·batch`` random transitions in its buffer; with
     ``abstract``, only its shapes and dtypes (``jax.eval_shape``: enough to compile for, and
@@ -143,12 +155,21 @@ KEY = 2
 """Seed of the key the measured updates draw from."""
 
 
-def lower_updates(cfg: config_lib.TrainConfig, state, n: int):
+def updates_fn(cfg: config_lib.TrainConfig, n: int) -> Callable:
     """n of the learner's updates under one scan, ``f(state, buffer, key) -> (agent, mean
-    metrics)``, lowered for ``state`` (its values or only its shapes)."""
+    metrics)``."""
     c = dataclasses.replace(cfg, updates_per_iter=n)
-    return jax.jit(lambda state, buf, key: learner._updates(c, state, buf, key)).lower(
-        state, state.buffer, jax.random.PRNGKey(KEY))
+    return lambda state, buf, key: learner._updates(c, state, buf, key)
+
+
+def lower_updates(cfg: config_lib.TrainConfig, state, n: int):
+    """:func:`updates_fn` lowered for ``state`` (its values or only its shapes) on its device."""
+    return jax.jit(updates_fn(cfg, n)).lower(state, state.buffer, jax.random.PRNGKey(KEY))
+
+
+def count_updates(cfg: config_lib.TrainConfig, state, n: int) -> dict:
+    """:func:`lowered_cost` of :func:`updates_fn` for ``state`` (its values or its shapes)."""
+    return lowered_cost(updates_fn(cfg, n), state, state.buffer, jax.random.PRNGKey(KEY))
 
 
 def compile_updates(cfg: config_lib.TrainConfig, state, n: int):
@@ -164,7 +185,7 @@ def update_cost(cfg: config_lib.TrainConfig, state=None) -> dict:
     compiled; ``state``: the learner's state or its shapes (default: those of
     :func:`learner_state`)."""
     state = learner_state(cfg, abstract=True) if state is None else state
-    return cost(lower_updates(cfg, state, 1))
+    return count_updates(cfg, state, 1)
 
 
 def _timed(fn: Callable[[], object], reps: int) -> list[float]:
@@ -178,14 +199,15 @@ def _timed(fn: Callable[[], object], reps: int) -> list[float]:
     return times
 
 
-def time_updates(lowered, compiled, state, reps: int) -> dict:
-    """Seconds per call of a program of :func:`compile_updates`, the FLOPs XLA counts for it
-    as lowered, and the updates its non-finite guard skipped."""
+def time_updates(cfg: config_lib.TrainConfig, compiled, state, n: int, reps: int) -> dict:
+    """Seconds per call of a program of :func:`compile_updates` (n updates), the FLOPs XLA
+    counts for it as lowered (:func:`count_updates`), and the updates its non-finite guard
+    skipped."""
     key = jax.random.PRNGKey(KEY)
     times = _timed(lambda: compiled(state, state.buffer, key), reps)
     agent, _ = compiled(state, state.buffer, key)
     skipped = int(agent.skipped_updates) - int(state.agent.skipped_updates)
-    return {"times": times, "timed_program_flops": cost(lowered)["flops"],
+    return {"times": times, "timed_program_flops": count_updates(cfg, state, n)["flops"],
             "skipped_updates": skipped}
 
 
@@ -201,7 +223,7 @@ def matmul_peak(size: int, products: int, reps: int, seed: int = 0) -> dict:
     def step(a, c):
         return jnp.dot(a, c) * scale
 
-    flops = cost(jax.jit(step).lower(a, c))["flops"]
+    flops = lowered_cost(step, a, c)["flops"]
     run = jax.jit(lambda a, c: jax.lax.fori_loop(0, products, lambda i, c: step(a, c), c))
     times = _timed(lambda: run(a, c), reps)
     med = statistics.median(times)
@@ -222,13 +244,13 @@ def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_
     ``state``: the learner's state for ``cfg`` (default :func:`learner_state`)."""
     cfg = config_lib.validate(cfg)
     state = learner_state(cfg) if state is None else state
-    lowered, compiled, one_s = compile_updates(cfg, state, 1)
-    one, compiled_flops = cost(lowered), cost(compiled)["flops"]
+    _, compiled, one_s = compile_updates(cfg, state, 1)
+    one, compiled_flops = count_updates(cfg, state, 1), cost(compiled)["flops"]
     if updates != 1:
-        lowered, compiled, timed_s = compile_updates(cfg, state, updates)
+        _, compiled, timed_s = compile_updates(cfg, state, updates)
     else:
         timed_s = 0.0
-    t = time_updates(lowered, compiled, state, reps)
+    t = time_updates(cfg, compiled, state, updates, reps)
     med, best = statistics.median(t["times"]), min(t["times"])
     achieved = one["flops"] * updates / med
     a = cfg.agent
