@@ -165,33 +165,34 @@ def evaluate_policy(
     if noise_key is None:
         noise_key = jax.random.PRNGKey(0)
 
-    def one(start, target, key):
+    def start(start, target, key):
         state = reset_to(env, start, target, jax.random.PRNGKey(0))
         on, noise = command_noise(key, steps, env.action_dim, noise_sigma, noise_reading,
                                   noise_window)
-        x0 = wrist(env, state.data)
+        return state, on, noise, wrist(env, state.data)
 
-        def body(carry, e):
-            s, ret = carry
-            a_pi = policy(observe(env, s.data, s.target))
-            a = noisy_command(a_pi, e)
-            s2, tr = step(env, s, a)
-            states = (s.data.qpos, s.data.act, a_pi, a) if record_states else ()
-            return (s2, ret + tr.reward), (tr.final_distance, tr.wrist, states)
+    def one_step(s, e):
+        a_pi = policy(observe(env, s.data, s.target))
+        a = noisy_command(a_pi, e)
+        s2, tr = step(env, s, a)
+        states = (s.data.qpos, s.data.act, a_pi, a) if record_states else ()
+        return s2, tr.reward, (tr.final_distance, tr.wrist, states)
 
-        (_, ret), (dist, path, states) = jax.lax.scan(body, (state, jnp.zeros(())), noise)
-        if record_states:  # a zero-σ burst is no burst
-            states = (*states, on & (jnp.asarray(noise_sigma) > 0))
-        return dist[-1], ret, jnp.concatenate([x0[None], path]), states
+    def body(carry, e):  # every pair's step at once: the step traced batched, once
+        s, ret = carry
+        s2, reward, out = jax.vmap(one_step)(s, e)
+        return (s2, ret + reward), out
 
-    keys = jax.random.split(noise_key, n)
-    err, ret, path, states = jax.vmap(one)(starts, targets, keys)
-    path = jnp.swapaxes(path, 0, 1) if record_path else None
+    state, on, noise, x0 = jax.vmap(start)(starts, targets, jax.random.split(noise_key, n))
+    (_, ret), (dist, path, states) = jax.lax.scan(body, (state, jnp.zeros(n)),
+                                                  jnp.swapaxes(noise, 0, 1))
+    err = dist[-1]  # time-major from here: (T, P, ...)
+    path = jnp.concatenate([x0[None], path]) if record_path else None
     if not record_states:
         return EvalResult(err, ret, path)
+    states = (*states, (on & (jnp.asarray(noise_sigma) > 0)).T)  # a zero-σ burst is no burst
     qpos, act, a_pi, a, on = states
-    sw = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731  (P, T, ...) → (T, P, ...)
-    return EvalResult(err, ret, path, sw(qpos), sw(act), on.T, sw(a_pi), sw(a))
+    return EvalResult(err, ret, path, qpos, act, on, a_pi, a)
 
 
 def summary(final_error, threshold: float) -> dict:
