@@ -128,3 +128,18 @@ def test_tidy_rows_have_the_tables_columns_and_replace_their_own(tmp_path):
     ours = [r for r in rows if r["study"] == "bench_flops"]
     assert len(ours) == len(TIDY) + 2 * 4
     assert all(r["cpu"] == "X, 2 cores" and r["note"].endswith("(busy)") for r in ours)
+
+
+def test_the_big_batch_case_takes_the_wide_iterations_samples_in_half_the_updates():
+    from bgcb_jax.config import preset, validate
+    from experiments.bench.bench_flops import CASES, case_config
+
+    wide, big = case_config("wide"), validate(case_config("wide-2x16384"))
+    assert wide == preset("wide") and case_config("small") == preset("cpu")
+    assert (big.updates_per_iter, big.agent.batch_size) == (2, 16384)
+    assert big.updates_per_iter * big.agent.batch_size == \
+        wide.updates_per_iter * wide.agent.batch_size
+    # nothing else differs from the wide preset
+    assert dataclasses.replace(big, updates_per_iter=4, agent=dataclasses.replace(
+        big.agent, batch_size=8192)) == wide
+    assert set(CASES) == {"small", "wide", "wide-2x16384"}

@@ -29,7 +29,9 @@ matmul precision (on a GPU that may be TF32 for the update and the peak alike).
 
 Cases: ``small``, the ``cpu`` preset's learner (64 units, batch 256, DAER, cerebellum,
 3-step returns); ``wide``, the ``wide`` preset's (the ``gpu`` preset with 1024 environments,
-n_g = 4, batch 8192 and 256 units).
+n_g = 4, batch 8192 and 256 units); ``wide-2x16384`` (on request), the same learner with half
+the updates on twice the batch (n_g = 2, batch 16384: the same samples an iteration), whose
+seconds an update against twice ``wide``'s say what fewer, larger updates save an iteration.
 
 **Where the time goes.** With ``--parts`` (the default) each case is measured again with one
 part of the update turned off, as ``CASE -DAER`` (``use_daer`` off: uniform minibatches, no
@@ -70,9 +72,12 @@ STUDY = "bench_flops"
 PROG = "python -m experiments.bench.bench_flops"
 
 
-CASES = {"small": "cpu", "wide": "wide"}
-"""The preset of each case's learner."""
-UPDATES = {"small": {"cpu": 20, "gpu": 200}, "wide": {"cpu": 2, "gpu": 50}}
+CASES = {"small": ("cpu", {}), "wide": ("wide", {}),
+         "wide-2x16384": ("wide", {"updates_per_iter": 2, "batch_size": 16384})}
+"""The preset of each case's learner and what the case changes in it (``updates_per_iter``, the
+config's; anything else, the agent's)."""
+UPDATES = {"small": {"cpu": 20, "gpu": 200}, "wide": {"cpu": 2, "gpu": 50},
+           "wide-2x16384": {"cpu": 1, "gpu": 25}}
 """Updates per timed call by case and platform (a call of a few tenths of a second or more)."""
 MATMUL = {"cpu": (2048, 4), "gpu": (4096, 50)}
 """(size, products per timed call) of the peak's product by platform."""
@@ -84,8 +89,8 @@ PARTS = {"DAER": {"use_daer": False}, "CB": {"use_cerebellum": False}}
 class BenchFlopsArgs:
     """Options of ``python -m experiments.bench.bench_flops``."""
 
-    cases: tuple[Literal["small", "wide"], ...] = ("small", "wide")
-    """Learners to measure."""
+    cases: tuple[Literal["small", "wide", "wide-2x16384"], ...] = ("small", "wide")
+    """Learners to measure (:data:`CASES`)."""
     updates: int | None = None
     """Updates per timed call (default: small 20 on a CPU, 200 on a GPU; wide 2 and 50)."""
     reps: int = 3
@@ -232,6 +237,16 @@ def matmul_peak(size: int, products: int, reps: int, seed: int = 0) -> dict:
             "flops_per_s_best": flops * products / min(times)}
 
 
+def case_config(case: str) -> config_lib.TrainConfig:
+    """The config of a case of :data:`CASES`: its preset with the case's changes."""
+    name, changes = CASES[case]
+    cfg = config_lib.preset(name)
+    agent = {k: v for k, v in changes.items() if k != "updates_per_iter"}
+    return dataclasses.replace(
+        cfg, updates_per_iter=changes.get("updates_per_iter", cfg.updates_per_iter),
+        agent=dataclasses.replace(cfg.agent, **agent))
+
+
 def without(cfg: config_lib.TrainConfig, part: str) -> config_lib.TrainConfig:
     """``cfg`` with the update's ``part`` (a key of :data:`PARTS`) turned off."""
     return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **PARTS[part]))
@@ -257,7 +272,8 @@ def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_
     return {
         "preset": cfg.preset, "num_envs": cfg.num_envs, "batch": a.batch_size,
         "hidden": a.hidden, "use_daer": a.use_daer, "use_cerebellum": a.use_cerebellum,
-        "n_step": a.n_step, "updates": updates, "reps": reps,
+        "n_step": a.n_step, "updates_per_iter": cfg.updates_per_iter, "updates": updates,
+        "reps": reps,
         "flops_per_update": one["flops"], "compiled_flops_per_update": compiled_flops,
         "bytes_per_update": one["bytes_accessed"],
         "transcendentals_per_update": one["transcendentals"],
@@ -265,6 +281,7 @@ def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_
                            if one["bytes_accessed"] else None),
         "timed_program_flops": t["timed_program_flops"],
         "s_per_update": med / updates, "s_per_update_best": best / updates,
+        "s_per_iteration": med / updates * cfg.updates_per_iter,
         "flops_per_s": achieved, "flops_per_s_best": one["flops"] * updates / best,
         "peak_flops_per_s": peak_flops_per_s, "fraction_of_peak": achieved / peak_flops_per_s,
         "compile_s": one_s + timed_s, "times": t["times"],
@@ -274,9 +291,9 @@ def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_
 
 TIDY = ("flops_per_update", "compiled_flops_per_update", "bytes_per_update",
         "transcendentals_per_update", "flops_per_byte",
-        "timed_program_flops", "batch", "hidden", "num_envs", "updates", "reps", "s_per_update",
-        "s_per_update_best", "flops_per_s", "flops_per_s_best", "peak_flops_per_s",
-        "fraction_of_peak", "compile_s", "skipped_updates")
+        "timed_program_flops", "batch", "hidden", "num_envs", "updates_per_iter", "updates", "reps",
+        "s_per_update", "s_per_update_best", "s_per_iteration", "flops_per_s", "flops_per_s_best",
+        "peak_flops_per_s", "fraction_of_peak", "compile_s", "skipped_updates")
 """A case's quantities in the tidy table."""
 SHARES = ("flops_share", "time_share")
 """A ``CASE -PART`` row's quantities beside :data:`TIDY`: the part's share of the full case's
@@ -360,7 +377,7 @@ def main(argv: list[str] | None = None) -> dict:
     rows = {}
     for case in args.cases:
         updates = args.updates or UPDATES[case][platform]
-        cfg = config_lib.preset(CASES[case])
+        cfg = case_config(case)
         cases = {case: cfg} | ({f"{case} -{p}": without(cfg, p) for p in PARTS}
                                if args.parts else {})
         for label, c in cases.items():
