@@ -45,27 +45,34 @@ def test_cost_reads_a_dict_and_a_list_of_dicts():
         cost(types.SimpleNamespace(cost_analysis=lambda: [{}]))
 
 
-def test_the_lowered_count_is_the_host_cpus_on_any_placement():
-    """lowered_cost counts on the host's CPU backend from shapes alone: 2·m·n·k FLOPs for an
-    (m, k)·(k, n) product, whether the arguments are arrays or shapes, and the learner's
-    update counts as jit's own lowering counts it on the CPU."""
+def test_the_lowered_count_is_taken_on_the_host_cpu(monkeypatch):
+    """lowered_cost counts from shapes alone, lowered with the host's CPU device as the
+    default (so a GPU process counts on the CPU too): 2·m·n·k FLOPs for an (m, k)·(k, n)
+    product, whether the arguments are arrays or shapes, the learner's update as jit's own
+    lowering counts it, and a clear error where the CPU backend is not loaded."""
     import jax
     import jax.numpy as jnp
 
-    from experiments.bench.bench_flops import (
-        cost,
-        count_updates,
-        learner_state,
-        lower_updates,
-        lowered_cost,
-    )
+    from experiments.bench import bench_flops
+    from experiments.bench.bench_flops import cost, count_updates, learner_state, lower_updates
 
+    seen = []
+    monkeypatch.setattr(bench_flops, "cost",
+                        lambda stage: seen.append(jax.config.jax_default_device) or cost(stage))
     a, b = jnp.ones((8, 16)), jnp.ones((16, 4))
     shapes = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in (a, b)]
-    assert lowered_cost(jnp.dot, a, b)["flops"] == lowered_cost(jnp.dot, *shapes)["flops"] \
-        == 2 * 8 * 16 * 4
+    counts = [bench_flops.lowered_cost(jnp.dot, *xs)["flops"] for xs in ((a, b), shapes)]
+    assert counts == [2 * 8 * 16 * 4] * 2
+    assert seen == [jax.devices("cpu")[0]] * 2
     state = learner_state(BASE, abstract=True)
     assert count_updates(BASE, state, 1) == cost(lower_updates(BASE, state, 1))
+
+    def no_cpu(*backend):
+        raise RuntimeError("Unknown backend cpu")
+
+    monkeypatch.setattr(jax, "devices", no_cpu)
+    with pytest.raises(RuntimeError, match="JAX_PLATFORMS"):
+        bench_flops.lowered_cost(jnp.dot, a, b)
 
 
 def test_flops_grow_with_batch_and_width(measured):

@@ -165,7 +165,7 @@ def evaluate_policy(
     if noise_key is None:
         noise_key = jax.random.PRNGKey(0)
 
-    def start(start, target, key):
+    def begin(start, target, key):
         state = reset_to(env, start, target, jax.random.PRNGKey(0))
         on, noise = command_noise(key, steps, env.action_dim, noise_sigma, noise_reading,
                                   noise_window)
@@ -183,7 +183,7 @@ def evaluate_policy(
         s2, reward, out = jax.vmap(one_step)(s, e)
         return (s2, ret + reward), out
 
-    state, on, noise, x0 = jax.vmap(start)(starts, targets, jax.random.split(noise_key, n))
+    state, on, noise, x0 = jax.vmap(begin)(starts, targets, jax.random.split(noise_key, n))
     (_, ret), (dist, path, states) = jax.lax.scan(body, (state, jnp.zeros(n)),
                                                   jnp.swapaxes(noise, 0, 1))
     err = dist[-1]  # time-major from here: (T, P, ...)

@@ -92,7 +92,8 @@ class BenchFlopsArgs:
     cases: tuple[Literal["small", "wide", "wide-2x16384"], ...] = ("small", "wide")
     """Learners to measure (:data:`CASES`)."""
     updates: int | None = None
-    """Updates per timed call (default: small 20 on a CPU, 200 on a GPU; wide 2 and 50)."""
+    """Updates per timed call (default: small 20 on a CPU, 200 on a GPU; wide 2 and 50;
+    wide-2x16384 1 and 25)."""
     reps: int = 3
     """Timed calls per case (the median is reported, with the best)."""
     matmul_size: int | None = None
@@ -136,9 +137,16 @@ def cost(stage) -> dict:
 def lowered_cost(fn: Callable, *args) -> dict:
     """:func:`cost` of ``jax.jit(fn)`` lowered for the host's CPU backend on the shapes and
     dtypes of ``args`` (arrays anywhere, or ``jax.ShapeDtypeStruct``): the program's own count
-    before any backend's passes, the same whichever device runs it."""
+    before any backend's passes, the same whichever device runs it. The CPU backend must be
+    loaded (JAX loads it unless ``JAX_PLATFORMS`` leaves it out)."""
     shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), args)
-    with jax.default_device(jax.devices("cpu")[0]):
+    try:
+        cpu = jax.devices("cpu")[0]
+    except RuntimeError as e:
+        raise RuntimeError("bench_flops counts FLOPs on the host's CPU backend, which this "
+                           f"process has not loaded (JAX_PLATFORMS="
+                           f"{os.environ.get('JAX_PLATFORMS')!r}: add cpu): {e}") from None
+    with jax.default_device(cpu):
         return cost(jax.jit(fn).lower(*shapes))
 
 
@@ -178,11 +186,10 @@ def count_updates(cfg: config_lib.TrainConfig, state, n: int) -> dict:
 
 
 def compile_updates(cfg: config_lib.TrainConfig, state, n: int):
-    """:func:`lower_updates`, and the program compiled; with the seconds of both."""
+    """:func:`lower_updates` compiled, with the seconds of both."""
     t0 = time.perf_counter()
-    lowered = lower_updates(cfg, state, n)
-    compiled = lowered.compile()
-    return lowered, compiled, time.perf_counter() - t0
+    compiled = lower_updates(cfg, state, n).compile()
+    return compiled, time.perf_counter() - t0
 
 
 def update_cost(cfg: config_lib.TrainConfig, state=None) -> dict:
@@ -259,10 +266,10 @@ def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_
     ``state``: the learner's state for ``cfg`` (default :func:`learner_state`)."""
     cfg = config_lib.validate(cfg)
     state = learner_state(cfg) if state is None else state
-    _, compiled, one_s = compile_updates(cfg, state, 1)
+    compiled, one_s = compile_updates(cfg, state, 1)
     one, compiled_flops = count_updates(cfg, state, 1), cost(compiled)["flops"]
     if updates != 1:
-        _, compiled, timed_s = compile_updates(cfg, state, updates)
+        compiled, timed_s = compile_updates(cfg, state, updates)
     else:
         timed_s = 0.0
     t = time_updates(cfg, compiled, state, updates, reps)
