@@ -321,15 +321,15 @@ def add_shares(rows: dict[str, dict]) -> dict[str, dict]:
 def tidy_rows(res: dict, name: str, note: str | None = None) -> list[dict]:
     """``throughput.csv`` rows of a result: one per case × quantity, and the peak's; ``note``
     is added to each row's note."""
+    from experiments.tools.results_data import throughput_cells
+
     hw = res["hardware"]
-    cells = {"study": STUDY, "name": name, "device": hw["jax_device"],
-             "cpu": f"{hw['cpu']}, {hw['cores']} cores", "date": hw["date"],
-             "command": res["command"],
-             "note": (f"JAX {hw['jax']} ({hw['jax_platform']}), matmul precision "
-                      f"{res['matmul_precision']}; FLOPs and bytes per update from XLA's cost "
-                      f"analysis of the lowered program; 1-min load average "
-                      f"{hw['loadavg_start']} at start, {res['loadavg_end']} at end"
-                      + (f" ({note})" if note else ""))}
+    cells = throughput_cells(
+        STUDY, name, hw, hw["date"], res["command"],
+        f"JAX {hw['jax']} ({hw['jax_platform']}), matmul precision {res['matmul_precision']}; "
+        f"FLOPs and bytes per update from XLA's cost analysis of the lowered program; 1-min "
+        f"load average {hw['loadavg_start']} at start, {res['loadavg_end']} at end"
+        + (f" ({note})" if note else ""))
     rows = []
     for case, r in res["rows"].items():
         rows += [{**cells, "case": case, "quantity": q, "value": r[q]}

@@ -64,12 +64,12 @@ CASES = ("frame", "frame_shadows", "text_only")
 def tidy_rows(res: dict, name: str) -> list[dict]:
     """``throughput.csv`` rows of a result: one per measurement × quantity, with the result's
     hardware (the first JAX device, the host's CPU and cores)."""
-    hw = res["hardware"]
+    from experiments.tools.results_data import throughput_cells
+
     note = (f"{res['what']}; {res['size']}, {res['gl']}; policy {res['run']}; load average "
             f"{res['load_average_1min_at_end']:.2f} at end")
-    return [{"study": STUDY, "name": name, "case": case, "quantity": q, "value": v,
-             "device": hw["jax_device"], "cpu": f"{hw['cpu']}, {hw['cores']} cores",
-             "date": res["date"], "command": res["command"], "note": note}
+    cells = throughput_cells(STUDY, name, res["hardware"], res["date"], res["command"], note)
+    return [{**cells, "case": case, "quantity": q, "value": v}
             for case in CASES for q, v in res[case].items()]
 
 

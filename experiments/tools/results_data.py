@@ -286,6 +286,15 @@ def replace_rows(path: str | Path, new: list[dict], old_of) -> None:
     write_csv(path, kept + new, fields + extra)
 
 
+def throughput_cells(study: str, name: str, hw: dict, date: str, command: str,
+                     note: str) -> dict:
+    """The cells a benchmark's rows share in ``throughput.csv``: its study and name, the first
+    JAX device and the host (``experiments.common.hardware``), the date, command and note."""
+    return {"study": study, "name": name, "device": hw["jax_device"],
+            "cpu": f"{hw['cpu']}, {hw['cores']} cores", "date": date, "command": command,
+            "note": note}
+
+
 def replace_named(path: str | Path, rows: list[dict]) -> None:
     """Rewrite the tidy table at ``path`` without its rows of the same study and name as
     ``rows``, then ``rows`` (a benchmark's rows in ``throughput.csv``)."""
