@@ -137,6 +137,10 @@ LogStdBound = Literal["clip", "soft"]
 """The readings of :attr:`AgentConfig.log_std_bound`."""
 LOG_STD_BOUNDS = get_args(LogStdBound)
 """Allowed values of :attr:`AgentConfig.log_std_bound`."""
+DaerScoring = Literal["update", "iteration"]
+"""The readings of :attr:`AgentConfig.daer_scoring`."""
+DAER_SCORINGS = get_args(DaerScoring)
+"""Allowed values of :attr:`AgentConfig.daer_scoring`."""
 
 
 @dataclass(frozen=True)
@@ -193,6 +197,12 @@ class AgentConfig:
     """Cap n_r of the recent set B_r."""
     sampling_ratio: float = 3.0
     """Γ: the share of the minibatch from the optimal set is ρ/Γ."""
+    daer_scoring: DaerScoring = "update"
+    """When DAER scores its optimal set B_o (the newest 2m rows ranked by |δ|, eqs 29–30):
+    "update", before every update, as the paper (n_g = 1) has it; "iteration", a departure,
+    once an iteration under the agent before its first update, the one B_o serving all n_g
+    minibatches (no transition enters D between them, so only the ranking's critics are up to
+    n_g − 1 updates old). The same minibatches at n_g = 1."""
     batch_size: int = 256
     """Minibatch size m."""
     use_daer: bool = hparam(True)
@@ -481,6 +491,8 @@ def _check(cfg: TrainConfig) -> TrainConfig:
              " | ".join(ENTROPY_MAXES))
     _require(a.log_std_bound in LOG_STD_BOUNDS, "agent.log_std_bound", a.log_std_bound,
              " | ".join(LOG_STD_BOUNDS))
+    _require(a.daer_scoring in DAER_SCORINGS, "agent.daer_scoring", a.daer_scoring,
+             " | ".join(DAER_SCORINGS))
     _require(0 < a.gamma < 1, "agent.gamma", a.gamma, "0 < gamma < 1")
     _require(0 < a.tau <= 1, "agent.tau", a.tau, "0 < tau ≤ 1")
     _require(a.hidden >= 1, "agent.hidden", a.hidden, "an integer ≥ 1")

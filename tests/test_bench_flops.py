@@ -137,7 +137,7 @@ def test_tidy_rows_have_the_tables_columns_and_replace_their_own(tmp_path):
     assert all(r["cpu"] == "X, 2 cores" and r["note"].endswith("(busy)") for r in ours)
 
 
-def test_the_big_batch_case_takes_the_wide_iterations_samples_in_half_the_updates():
+def test_the_extra_cases_change_only_what_they_name():
     from bgcb_jax.config import preset, validate
     from experiments.bench.bench_flops import CASES, case_config
 
@@ -149,4 +149,30 @@ def test_the_big_batch_case_takes_the_wide_iterations_samples_in_half_the_update
     # nothing else differs from the wide preset
     assert dataclasses.replace(big, updates_per_iter=4, agent=dataclasses.replace(
         big.agent, batch_size=8192)) == wide
-    assert set(CASES) == {"small", "wide", "wide-2x16384"}
+    # the -score1 cases: their learner with B_o scored once an iteration, nothing else changed
+    for case in ("small", "wide"):
+        c = validate(case_config(f"{case}-score1"))
+        assert c.agent.daer_scoring == "iteration"
+        assert dataclasses.replace(c, agent=dataclasses.replace(
+            c.agent, daer_scoring="update")) == case_config(case)
+    assert set(CASES) == {"small", "wide", "wide-2x16384", "small-score1", "wide-score1"}
+
+
+def test_scoring_once_an_iteration_counts_fewer_flops_and_the_updates_fill_iterations():
+    """Per update, the count of an iteration of n_g = 2 updates whose B_o is scored once leaves
+    out one scoring of the two: fewer FLOPs than scoring before each update, by less than all
+    of DAER's. A timed program's updates must fill whole iterations."""
+    from bgcb_jax.config import ConfigError
+    from experiments.bench.bench_flops import update_cost, updates_fn, without
+
+    two = dataclasses.replace(BASE, updates_per_iter=2)
+    once = dataclasses.replace(two, agent=dataclasses.replace(two.agent,
+                                                              daer_scoring="iteration"))
+    each, one, off = (update_cost(c)["flops"] for c in (two, once, without(two, "DAER")))
+    assert off < one < each
+    assert 0.3 < (each - one) / (each - off) < 0.5  # one scoring of two, the top-k's kept
+    assert update_cost(BASE)["flops"] == pytest.approx(
+        update_cost(dataclasses.replace(BASE, agent=dataclasses.replace(
+            BASE.agent, daer_scoring="iteration")))["flops"], rel=1e-4)  # its key splits
+    with pytest.raises(ConfigError, match="updates: got 3; allowed: a multiple of"):
+        updates_fn(two, 3)

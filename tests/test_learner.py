@@ -87,14 +87,64 @@ def test_vmap_over_seeds_and_hparams(env, trained):
     assert metrics["critic_loss"].shape == (2, 2)
 
 
-def test_traced_use_daer_off_is_uniform_replay(env):
+def _scoring(cfg: TrainConfig, how: str, **changes) -> TrainConfig:
+    return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, daer_scoring=how),
+                               **changes)
+
+
+@pytest.mark.parametrize("how", ["update", "iteration"])
+def test_traced_use_daer_off_is_uniform_replay(env, how):
     """An agent whose HParams turn DAER off (a sweep's ``use_daer=0``) trains as a run whose
-    config has it off: the same state from the same seed."""
-    off = dataclasses.replace(TINY, agent=dataclasses.replace(TINY.agent, use_daer=False))
+    config has it off: the same state from the same seed, B_o scored either way."""
+    cfg = _scoring(TINY, how)
+    off = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, use_daer=False))
     state_off, _ = jax.jit(make_train(off, env))(jax.random.PRNGKey(0))
-    hp = HParams.from_config(TINY.agent).replace(use_daer=jnp.float32(0.0))
-    state_traced, _ = jax.jit(make_train(TINY, env))(jax.random.PRNGKey(0), hp)
+    hp = HParams.from_config(cfg.agent).replace(use_daer=jnp.float32(0.0))
+    state_traced, _ = jax.jit(make_train(cfg, env))(jax.random.PRNGKey(0), hp)
     _leaves_equal(state_traced.agent, state_off.agent, exact=False)
+
+
+def test_daer_scored_once_an_iteration_is_the_same_at_one_update(env):
+    """At n_g = 1, B_o scored once an iteration is B_o scored before the update: the same
+    training, bit for bit."""
+    one = dataclasses.replace(TINY, updates_per_iter=1)
+    per_update, _ = jax.jit(make_train(one, env))(jax.random.PRNGKey(0))
+    per_iter, _ = jax.jit(make_train(_scoring(one, "iteration"), env))(jax.random.PRNGKey(0))
+    assert int(per_iter.agent.num_updates) == 40 - 14
+    _leaves_equal(per_iter, per_update, exact=True)
+
+
+def _top_k_sites(jaxpr, in_scan: bool = False) -> list[bool]:
+    """For each ``top_k`` (B_o's ranking) in ``jaxpr`` and the programs inside it: whether it
+    lies inside a ``scan``, the loop over an iteration's n_g updates."""
+    sites = []
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "top_k":
+            sites.append(in_scan)
+        inner = in_scan or eqn.primitive.name == "scan"
+        for v in eqn.params.values():
+            for sub in v if isinstance(v, (tuple, list)) else (v,):
+                sub = getattr(sub, "jaxpr", sub)
+                if hasattr(sub, "eqns"):
+                    sites += _top_k_sites(sub, inner)
+    return sites
+
+
+@pytest.mark.parametrize("how,sites", [("update", [True]), ("iteration", [False])])
+def test_daer_scoring_once_an_iteration_lifts_the_ranking_out_of_the_updates(env, trained,
+                                                                              how, sites):
+    """"update" ranks B_o inside the loop over the n_g updates, once per update; "iteration"
+    ranks it once, before that loop; and the n_g updates of that program train."""
+    from bgcb_jax.training import learner
+
+    cfg = _scoring(TINY, how)
+    state, _ = trained
+    jaxpr = jax.make_jaxpr(
+        lambda s: learner._updates(cfg, s, s.buffer, jax.random.PRNGKey(1)))(state)
+    assert _top_k_sites(jaxpr.jaxpr) == sites
+    agent, m = jax.jit(lambda s: learner._updates(cfg, s, s.buffer, jax.random.PRNGKey(1)))(state)
+    assert int(agent.num_updates) == int(state.agent.num_updates) + cfg.updates_per_iter
+    assert all(np.isfinite(np.asarray(v)).all() for v in m.values())
 
 
 def test_hparams_rho_init_reaches_the_state(env):

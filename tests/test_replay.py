@@ -144,8 +144,12 @@ def test_daer_sets(cap, n):
         seen_rec |= set(r[~np.asarray(from_opt)])
     assert seen_opt <= top and seen_rec <= recent
     assert len(seen_opt) > 1 and len(seen_rec) > 1
-    batch = replay.sample_daer(buf, jax.random.PRNGKey(0), m, rho, recent_cap, gamma_ratio,
-                               _td_fn)
+    # B_o scored once and given: the same draws as scoring it inside, key for key
+    given, _ = replay.draw_daer(buf, jax.random.PRNGKey(3), m, rho, recent_cap, gamma_ratio,
+                                (bo_rows, n_bo))
+    inside, _ = _daer(buf, jax.random.PRNGKey(3), m, rho, recent_cap, gamma_ratio, _td_fn)
+    np.testing.assert_array_equal(np.asarray(given), np.asarray(inside))
+    batch = replay.gather(buf, given)
     assert batch.obs.shape == (m, OBS) and batch.reward.shape == (m,)
 
 

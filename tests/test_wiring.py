@@ -283,6 +283,12 @@ def test_soft_log_std_bound_lets_the_entropy_pull_sigma_back():
         validate(TrainConfig(agent=dataclasses.replace(CFG, log_std_bound="tanh")))
 
 
+def test_config_rejects_an_unknown_daer_scoring():
+    assert AgentConfig().daer_scoring == "update"
+    with pytest.raises(ConfigError, match=r"agent.daer_scoring: got 'chunk'; allowed: update"):
+        validate(TrainConfig(agent=dataclasses.replace(CFG, daer_scoring="chunk")))
+
+
 def test_a_config_is_checked_once():
     """The command line's check and the start-up's are one: a config that passed is
     remembered; one that failed is checked again; a mutable field is checked, not kept."""

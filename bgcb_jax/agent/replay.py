@@ -174,25 +174,26 @@ def daer_indices(
     td_fn: Callable[[Transition], jnp.ndarray],
 ) -> tuple[jnp.ndarray, jnp.ndarray]:
     """(rows [m], from_optimal [m] bool) of a DAER minibatch (eq 31)."""
-    k_r, k_o = jax.random.split(key)
-    n_br = recent_count(buf, rho, recent_cap)
-    recent = newest_rows(buf, jax.random.randint(k_r, (m,), 0, n_br))
-    bo_rows, n_bo = optimal_rows(buf, m, td_fn)
-    opt = bo_rows[jax.random.randint(k_o, (m,), 0, n_bo)]
-    _, n_o = daer_counts(m, rho, sampling_ratio)
-    from_opt = jnp.arange(m) < n_o
-    return jnp.where(from_opt, opt, recent), from_opt
+    return draw_daer(buf, key, m, rho, recent_cap, sampling_ratio, optimal_rows(buf, m, td_fn))
 
 
-def sample_daer(
+def draw_daer(
     buf: ReplayBuffer,
     key,
     m: int,
     rho,
     recent_cap: int,
     sampling_ratio: float,
-    td_fn: Callable[[Transition], jnp.ndarray],
-) -> Transition:
-    """A DAER minibatch of m transitions (eqs 28–31): the first ⌈mρ/Γ⌉ rows come from B_o."""
-    idx, _ = daer_indices(buf, key, m, rho, recent_cap, sampling_ratio, td_fn)
-    return gather(buf, idx)
+    optimal: tuple[jnp.ndarray, jnp.ndarray],
+) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """:func:`daer_indices` given B_o already scored, ``optimal`` = :func:`optimal_rows`'s
+    (rows, size): the draws from B_r and B_o (eq 31) and nothing else, so one scoring can serve
+    several minibatches (``AgentConfig.daer_scoring = "iteration"``)."""
+    k_r, k_o = jax.random.split(key)
+    n_br = recent_count(buf, rho, recent_cap)
+    recent = newest_rows(buf, jax.random.randint(k_r, (m,), 0, n_br))
+    bo_rows, n_bo = optimal
+    opt = bo_rows[jax.random.randint(k_o, (m,), 0, n_bo)]
+    _, n_o = daer_counts(m, rho, sampling_ratio)
+    from_opt = jnp.arange(m) < n_o
+    return jnp.where(from_opt, opt, recent), from_opt

@@ -61,10 +61,25 @@ def init_state(cfg: TrainConfig, env: Env, key: jnp.ndarray,
     )
 
 
+def _score_optimal(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
+                   mesh: Mesh | None = None) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """DAER's B_o (eqs 29–30) under ``agent``: the newest 2m rows scored by |δ| (data-parallel
+    over the devices of ``mesh``, if any), as :func:`replay.optimal_rows` returns it."""
+    a = cfg.agent
+
+    def td_fn(batch):
+        return agent_lib.td_abs(agent, sharding_lib.constrain_batch(batch, mesh), key, hp,
+                                a.log_std_bound)
+
+    return replay.optimal_rows(buf, a.batch_size, td_fn)
+
+
 def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
-                  mesh: Mesh | None = None) -> replay.Transition:
+                  mesh: Mesh | None = None, optimal=None) -> replay.Transition:
     """A minibatch (split over the devices of ``mesh``, if any): by DAER where both the config
-    and the agent's ``hp.use_daer`` have it on, else uniform over D."""
+    and the agent's ``hp.use_daer`` have it on, else uniform over D. B_o is scored here under
+    ``agent`` unless ``optimal`` gives it (:func:`_score_optimal`'s, scored once for several
+    minibatches)."""
     a = cfg.agent
 
     def uniform(key):
@@ -72,13 +87,10 @@ def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
 
     def daer(key):
         k_sample, k_td = jax.random.split(key)
-
-        def td_fn(batch):  # the 2m DAER candidates are scored data-parallel too
-            return agent_lib.td_abs(agent, sharding_lib.constrain_batch(batch, mesh), k_td, hp,
-                                    a.log_std_bound)
-
-        return replay.sample_daer(buf, k_sample, a.batch_size, agent.rho, a.recent_size,
-                                  a.sampling_ratio, td_fn)
+        bo = _score_optimal(cfg, buf, agent, hp, k_td, mesh) if optimal is None else optimal
+        idx, _ = replay.draw_daer(buf, k_sample, a.batch_size, agent.rho, a.recent_size,
+                                  a.sampling_ratio, bo)
+        return replay.gather(buf, idx)
 
     if not a.use_daer:
         batch = uniform(key)
@@ -87,15 +99,39 @@ def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
     return sharding_lib.constrain_batch(batch, mesh)
 
 
-def _updates(cfg: TrainConfig, state: TrainState, buf, key, mesh: Mesh | None = None):
-    """n_g updates on minibatches from ``buf``: (agent state, mean metrics)."""
+def _optimal_once(cfg: TrainConfig, state: TrainState, buf, first_key, mesh: Mesh | None):
+    """B_o for all n_g updates of an iteration (``daer_scoring = "iteration"``), scored under the
+    agent before the first update with the TD key that update's own scoring would draw, so at
+    n_g = 1 the minibatch is the per-update scoring's, bit for bit. None where each update
+    scores its own."""
+    a = cfg.agent
+    if not (a.use_daer and a.daer_scoring == "iteration"):
+        return None
+    k_batch, _ = jax.random.split(first_key)
+    _, k_td = jax.random.split(k_batch)
+    hp = state.hparams
+
+    def skip():  # an agent of a sweep with DAER off draws uniformly and needs no B_o
+        return (jnp.zeros((a.batch_size,), jnp.int32), jnp.ones((), jnp.int32))
+
+    return jax.lax.cond(hp.use_daer > 0.5,
+                        lambda: _score_optimal(cfg, buf, state.agent, hp, k_td, mesh), skip)
+
+
+def _updates(cfg: TrainConfig, state: TrainState, buf, key, mesh: Mesh | None = None,
+             unroll: bool = False):
+    """n_g updates on minibatches from ``buf``: (agent state, mean metrics). ``unroll``: the
+    scan over them unrolled (for a cost count that sees every update: XLA counts a loop's
+    body once)."""
+    keys = jax.random.split(key, cfg.updates_per_iter)
+    optimal = _optimal_once(cfg, state, buf, keys[0], mesh)
 
     def one(agent, k):
         k_batch, k_update = jax.random.split(k)
-        batch = _sample_batch(cfg, buf, agent, state.hparams, k_batch, mesh)
+        batch = _sample_batch(cfg, buf, agent, state.hparams, k_batch, mesh, optimal)
         return agent_lib.update(agent, batch, k_update, state.hparams, cfg.agent)
 
-    agent, metrics = jax.lax.scan(one, state.agent, jax.random.split(key, cfg.updates_per_iter))
+    agent, metrics = jax.lax.scan(one, state.agent, keys, unroll=unroll)
     return agent, jax.tree.map(jnp.mean, metrics)
 
 

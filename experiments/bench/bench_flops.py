@@ -1,12 +1,14 @@
 """Where one learner update's time goes, as a fraction of the machine's matrix-product peak.
 
-For each case the learner's own update step (``learner._updates``: sample a minibatch, by DAER
-where the config has it, then ``agent.update``; the function an iteration runs n_g times) is
+For each case the learner's own updates (``learner._updates``: the n_g updates of an iteration,
+each on a minibatch sampled by DAER where the config has it, then ``agent.update``) are
 compiled twice on a state from ``init_state`` whose replay buffer holds ``4·batch`` random
 transitions (``bench_train.prefill``):
 
-1. with n_g = 1, for XLA's cost analysis of one update (FLOPs, bytes accessed,
-   transcendentals) of the program as lowered, before XLA optimises it
+1. one iteration's n_g updates with their loop unrolled, for XLA's cost analysis (FLOPs, bytes
+   accessed, transcendentals; per update: the iteration's over n_g, so that DAER's scoring,
+   once an update or once an iteration by ``agent.daer_scoring``, counts as often as it runs)
+   of the program as lowered, before XLA optimises it
    (``Lowered.cost_analysis()``), before the backend's passes, whereas the compiled
    program's count depends on them (on a GPU it leaves out some matrix products: a lone
    4096² float32 product counts −1 FLOP there). The lowered count is always taken on the
@@ -14,10 +16,11 @@ transitions (``bench_train.prefill``):
    GPU reached through a PJRT plugin has no cost analysis of a lowered program (JAX returns
    None there). The compiled count, the machine's own, is reported beside it
    (``compiled_flops_per_update``). XLA counts a while loop's body once, whatever
-   its trip count, so one update is read from a program of one; the timed program's own count
+   its trip count, so the counted program is unrolled; the timed program's own count
    is reported beside it (``timed_program_flops``), which shows how XLA counts loops;
-2. with n_g = ``--updates`` (the updates under one ``jax.lax.scan``, as the learner runs them),
-   timed: one warm-up call, then ``--reps`` calls, each ended by ``block_until_ready``.
+2. ``--updates`` updates (a multiple of n_g: the iterations' updates under ``jax.lax.scan``,
+   as the learner runs them), timed: one warm-up call, then ``--reps`` calls, each ended by
+   ``block_until_ready``.
    Achieved FLOP/s = FLOPs per update × updates ÷ the median call's seconds (best call beside it).
 
 In the same run, before the cases and after them, the matrix-product peak: a float32
@@ -31,7 +34,10 @@ Cases: ``small``, the ``cpu`` preset's learner (64 units, batch 256, DAER, cereb
 3-step returns); ``wide``, the ``wide`` preset's (the ``gpu`` preset with 1024 environments,
 n_g = 4, batch 8192 and 256 units); ``wide-2x16384`` (on request), the same learner with half
 the updates on twice the batch (n_g = 2, batch 16384: the same samples an iteration), whose
-seconds an update against twice ``wide``'s say what fewer, larger updates save an iteration.
+seconds an update against twice ``wide``'s say what fewer, larger updates save an iteration;
+``small-score1`` and ``wide-score1`` (on request), those learners with DAER's B_o scored once an
+iteration (``agent.daer_scoring = "iteration"``), whose seconds an iteration against the case's
+own say what the scorings it leaves out cost.
 
 **Where the time goes.** With ``--parts`` (the default) each case is measured again with one
 part of the update turned off, as ``CASE -DAER`` (``use_daer`` off: uniform minibatches, no
@@ -73,12 +79,16 @@ PROG = "python -m experiments.bench.bench_flops"
 
 
 CASES = {"small": ("cpu", {}), "wide": ("wide", {}),
-         "wide-2x16384": ("wide", {"updates_per_iter": 2, "batch_size": 16384})}
+         "wide-2x16384": ("wide", {"updates_per_iter": 2, "batch_size": 16384}),
+         "small-score1": ("cpu", {"daer_scoring": "iteration"}),
+         "wide-score1": ("wide", {"daer_scoring": "iteration"})}
 """The preset of each case's learner and what the case changes in it (``updates_per_iter``, the
 config's; anything else, the agent's)."""
-UPDATES = {"small": {"cpu": 20, "gpu": 200}, "wide": {"cpu": 2, "gpu": 50},
-           "wide-2x16384": {"cpu": 1, "gpu": 25}}
-"""Updates per timed call by case and platform (a call of a few tenths of a second or more)."""
+UPDATES = {"small": {"cpu": 20, "gpu": 200}, "wide": {"cpu": 4, "gpu": 48},
+           "wide-2x16384": {"cpu": 2, "gpu": 24}}
+UPDATES |= {"small-score1": UPDATES["small"], "wide-score1": UPDATES["wide"]}
+"""Updates per timed call by case and platform (a call of a few tenths of a second or more; a
+multiple of the case's n_g)."""
 MATMUL = {"cpu": (2048, 4), "gpu": (4096, 50)}
 """(size, products per timed call) of the peak's product by platform."""
 PARTS = {"DAER": {"use_daer": False}, "CB": {"use_cerebellum": False}}
@@ -89,11 +99,12 @@ PARTS = {"DAER": {"use_daer": False}, "CB": {"use_cerebellum": False}}
 class BenchFlopsArgs:
     """Options of ``python -m experiments.bench.bench_flops``."""
 
-    cases: tuple[Literal["small", "wide", "wide-2x16384"], ...] = ("small", "wide")
+    cases: tuple[Literal["small", "wide", "wide-2x16384", "small-score1", "wide-score1"],
+                 ...] = ("small", "wide")
     """Learners to measure (:data:`CASES`)."""
     updates: int | None = None
-    """Updates per timed call (default: small 20 on a CPU, 200 on a GPU; wide 2 and 50;
-    wide-2x16384 1 and 25)."""
+    """Updates per timed call, a multiple of every case's n_g (default: small 20 on a CPU, 200
+    on a GPU; wide 4 and 48; wide-2x16384 2 and 24; a ``-score1`` case as its learner's)."""
     reps: int = 3
     """Timed calls per case (the median is reported, with the best)."""
     matmul_size: int | None = None
@@ -168,36 +179,56 @@ KEY = 2
 """Seed of the key the measured updates draw from."""
 
 
-def updates_fn(cfg: config_lib.TrainConfig, n: int) -> Callable:
-    """n of the learner's updates under one scan, ``f(state, buffer, key) -> (agent, mean
-    metrics)``."""
-    c = dataclasses.replace(cfg, updates_per_iter=n)
-    return lambda state, buf, key: learner._updates(c, state, buf, key)
+def updates_fn(cfg: config_lib.TrainConfig, n: int, unroll: bool = False) -> Callable:
+    """n of the learner's updates, as n / n_g of its iterations run them (a scan over the
+    iterations, each :func:`learner._updates`; ``unroll``: both loops unrolled),
+    ``f(state, buffer, key) -> (agent, mean metrics)``."""
+    g = cfg.updates_per_iter
+    if n < 1 or n % g:
+        raise config_lib.ConfigError(f"updates: got {n}; allowed: a multiple of the case's "
+                                     f"updates_per_iter = {g}")
+
+    def run(state, buf, key):
+        def it(agent, k):
+            return learner._updates(cfg, state.replace(agent=agent), buf, k, unroll=unroll)
+
+        agent, metrics = jax.lax.scan(it, state.agent, jax.random.split(key, n // g),
+                                      unroll=unroll)
+        return agent, jax.tree.map(jnp.mean, metrics)
+
+    return run
 
 
-def lower_updates(cfg: config_lib.TrainConfig, state, n: int):
+def lower_updates(cfg: config_lib.TrainConfig, state, n: int, unroll: bool = False):
     """:func:`updates_fn` lowered for ``state`` (its values or only its shapes) on its device."""
-    return jax.jit(updates_fn(cfg, n)).lower(state, state.buffer, jax.random.PRNGKey(KEY))
+    return jax.jit(updates_fn(cfg, n, unroll)).lower(state, state.buffer,
+                                                     jax.random.PRNGKey(KEY))
 
 
-def count_updates(cfg: config_lib.TrainConfig, state, n: int) -> dict:
+def count_updates(cfg: config_lib.TrainConfig, state, n: int, unroll: bool = False) -> dict:
     """:func:`lowered_cost` of :func:`updates_fn` for ``state`` (its values or its shapes)."""
-    return lowered_cost(updates_fn(cfg, n), state, state.buffer, jax.random.PRNGKey(KEY))
+    return lowered_cost(updates_fn(cfg, n, unroll), state, state.buffer,
+                        jax.random.PRNGKey(KEY))
 
 
-def compile_updates(cfg: config_lib.TrainConfig, state, n: int):
+def compile_updates(cfg: config_lib.TrainConfig, state, n: int, unroll: bool = False):
     """:func:`lower_updates` compiled, with the seconds of both."""
     t0 = time.perf_counter()
-    compiled = lower_updates(cfg, state, n).compile()
+    compiled = lower_updates(cfg, state, n, unroll).compile()
     return compiled, time.perf_counter() - t0
 
 
+def per_update(c: dict, cfg: config_lib.TrainConfig) -> dict:
+    """A count of one iteration's n_g updates, :func:`cost`'s, as a count per update."""
+    return {k: None if v is None else v / cfg.updates_per_iter for k, v in c.items()}
+
+
 def update_cost(cfg: config_lib.TrainConfig, state=None) -> dict:
-    """XLA's cost analysis of one update (a program of n_g = 1) as lowered, nothing
-    compiled; ``state``: the learner's state or its shapes (default: those of
-    :func:`learner_state`)."""
+    """XLA's cost analysis of one update as lowered, nothing compiled: one iteration's n_g
+    updates, unrolled, over n_g; ``state``: the learner's state or its shapes (default: those
+    of :func:`learner_state`)."""
     state = learner_state(cfg, abstract=True) if state is None else state
-    return count_updates(cfg, state, 1)
+    return per_update(count_updates(cfg, state, cfg.updates_per_iter, unroll=True), cfg)
 
 
 def _timed(fn: Callable[[], object], reps: int) -> list[float]:
@@ -265,20 +296,21 @@ def bench_case(cfg: config_lib.TrainConfig, updates: int, reps: int, peak_flops_
     program of them, timed ``reps`` times) and the fraction of ``peak_flops_per_s`` it reaches.
     ``state``: the learner's state for ``cfg`` (default :func:`learner_state`)."""
     cfg = config_lib.validate(cfg)
+    updates_fn(cfg, updates)  # a multiple of n_g, before anything compiles
     state = learner_state(cfg) if state is None else state
-    compiled, one_s = compile_updates(cfg, state, 1)
-    one, compiled_flops = count_updates(cfg, state, 1), cost(compiled)["flops"]
-    if updates != 1:
-        compiled, timed_s = compile_updates(cfg, state, updates)
-    else:
-        timed_s = 0.0
+    g = cfg.updates_per_iter
+    counted, one_s = compile_updates(cfg, state, g, unroll=True)
+    one = update_cost(cfg, state)
+    compiled_flops = per_update(cost(counted), cfg)["flops"]
+    compiled, timed_s = compile_updates(cfg, state, updates)
     t = time_updates(cfg, compiled, state, updates, reps)
     med, best = statistics.median(t["times"]), min(t["times"])
     achieved = one["flops"] * updates / med
     a = cfg.agent
     return {
         "preset": cfg.preset, "num_envs": cfg.num_envs, "batch": a.batch_size,
-        "hidden": a.hidden, "use_daer": a.use_daer, "use_cerebellum": a.use_cerebellum,
+        "hidden": a.hidden, "use_daer": a.use_daer, "daer_scoring": a.daer_scoring,
+        "use_cerebellum": a.use_cerebellum,
         "n_step": a.n_step, "updates_per_iter": cfg.updates_per_iter, "updates": updates,
         "reps": reps,
         "flops_per_update": one["flops"], "compiled_flops_per_update": compiled_flops,
@@ -378,6 +410,8 @@ def main(argv: list[str] | None = None) -> dict:
     platform = _platform()
     size, products = MATMUL[platform]
     size, products = args.matmul_size or size, args.matmul_products or products
+    for case in args.cases:  # the updates a multiple of each n_g, before anything compiles
+        updates_fn(case_config(case), args.updates or UPDATES[case][platform])
     hw = hardware()
     before = matmul_peak(size, products, args.matmul_reps)
     print(f"matmul {size}² before: {_g(before['flops_per_s'])} GFLOP/s", flush=True)

@@ -185,9 +185,12 @@ def bench_flops() -> list[str]:
     rows = _throughput(BENCH_FLOPS)
     # The runs that counted FLOPs on the lowered program (their rows record the compiled count
     # beside it); earlier runs read the compiled count, which a GPU gets wrong.
+    # Of those, the runs that measured the parts: a run of other cases alone (daer_scoring's)
+    # is its own table.
     quantities = results_data.groups(rows, ("name",))
     lowered = {name for (name,), rs in quantities.items()
-               if {"flops_per_update", "compiled_flops_per_update"} <= {r["quantity"] for r in rs}}
+               if {"flops_per_update", "compiled_flops_per_update"} <= {r["quantity"] for r in rs}
+               and any(" -" in r["case"] for r in rs)}
     rows = _newest_per_machine([r for r in rows if r["name"] in lowered])
     machine = {(r["name"], r["case"]): f"{r['date']}, {_machine(r)}" for r in rows}
     body = []
@@ -205,6 +208,27 @@ def bench_flops() -> list[str]:
                      "part's share: FLOPs, time"], body),
             "", _caption(rows, "throughput.csv", {**BENCH_FLOPS, "FLOPs": "of the lowered program",
                                                   "date": "each machine's newest"})]
+
+
+def bench_daer_scoring() -> list[str]:
+    """One line per run of the ``-score1`` cases: each learner's FLOPs and seconds an update
+    with B_o scored before each update and once an iteration, the same run's rows."""
+    rows = [r for r in _throughput(BENCH_FLOPS)
+            if any(r2["name"] == r["name"] and r2["case"].endswith("-score1")
+                   for r2 in _throughput(BENCH_FLOPS))]
+    piv = _pivot(rows, ("name", "case"))
+    machine = {r["name"]: f"{r['date']}, {_machine(r)}" for r in rows}
+    runs = []
+    for name in dict.fromkeys(n for n, _ in piv):
+        cases = [c[: -len("-score1")] for n, c in piv if n == name and c.endswith("-score1")]
+        parts = [f"{c} {_f(piv[name, c]['flops_per_update'] / 1e9, '.3g')} → "
+                 f"{_f(piv[name, c + '-score1']['flops_per_update'] / 1e9, '.3g')} GFLOP and "
+                 f"{_f(1e3 * piv[name, c]['s_per_update'], ',.1f')} → "
+                 f"{_f(1e3 * piv[name, c + '-score1']['s_per_update'], ',.1f')} ms an update"
+                 for c in cases if (name, c) in piv]
+        runs.append(f"{machine[name]}: " + "; ".join(parts))
+    return ["; ".join(runs) + ".",
+            _caption(rows, "throughput.csv", {**BENCH_FLOPS, "case": "CASE and CASE-score1"})]
 
 
 def sweep_throughput() -> list[str]:
@@ -486,6 +510,7 @@ def paper_noise() -> list[str]:
 
 
 TABLES = {"bench_train": bench_train, "bench_flops": bench_flops,
+          "bench_daer_scoring": bench_daer_scoring,
           "sweep_throughput": sweep_throughput,
           "presets": presets, "wide_preset": wide_preset,
           "components": lambda: components("components_full"),
