@@ -142,6 +142,7 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     out = tmp_path / "sw"
     rows, info = sweep.main([
         "cpu", "--seeds", "3", "--variant", "base", "--variant", "fast:lr_actor=0.01",
+        "--variant", "raw:actor_ema=0", "--actor-too",
         "--num-envs", "2", "--agent.hidden", "16", "--agent.batch-size", "8",
         "--agent.buffer-size", "256", "--agent.recent-size", "256", "--total-env-steps", "80",
         "--iters-per-chunk", "20", "--learning-starts", "16", "--eval-pairs", "2",
@@ -150,7 +151,7 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     assert info["chunks_done"] == 2
     # --pair-detail: per-pair results of both held-out chunks, and the flips read from them
     pairs = np.load(str(out) + ".pairs.npz")
-    assert pairs["seeds"].tolist() == [3, 3] and pairs["error_chunk2"].shape == (2, 6)
+    assert pairs["seeds"].tolist() == [3, 3, 3] and pairs["error_chunk2"].shape == (3, 6)
     assert ((pairs["arrival_ms_chunk2"] >= -1) & (pairs["arrival_ms_chunk2"] <= 500)).all()
     from experiments.studies import failure_modes
     flips = failure_modes.flip_analysis(str(out))
@@ -164,8 +165,21 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     with open(str(out) + ".tidy.csv") as f:
         tidy = list(csv.DictReader(f))
     pairs_rows = [r for r in tidy if r["protocol"] == "pairs"]
-    assert [(int(r["agent"]), int(r["chunk"])) for r in pairs_rows] == [(0, 1), (0, 2), (1, 1),
-                                                                        (1, 2)]
+    assert [(int(r["agent"]), int(r["chunk"])) for r in pairs_rows] == [
+        (a, c) for a in range(3) for c in (1, 2)]
+    # --actor-too: the actor itself beside the average at every held-out chunk. The average
+    # changes only what is evaluated: base's actor is raw's (actor_ema 0) policy, the same seed
+    # trained alike, and raw's actor is its own policy.
+    base, raw = rows[0], rows[2]
+    for c in (1, 2):
+        assert base[f"held_out_actor_chunk{c}"]["mean_mm"] == pytest.approx(
+            raw[f"held_out_chunk{c}"]["mean_mm"], rel=1e-5)
+        assert raw[f"held_out_actor_chunk{c}"] == raw[f"held_out_chunk{c}"]
+    actor_rows = [r for r in tidy if r["protocol"] == "pairs, the actor itself"]
+    assert [(int(r["agent"]), int(r["chunk"])) for r in actor_rows] == [
+        (a, c) for a in range(3) for c in (1, 2)]
+    with pytest.raises(ConfigError, match="actor_too: set with final_pairs 0"):
+        sweep.main(["--actor-too"])
     # --select-pairs: each agent's best of its two kept steps on the validation pairs, scored on
     # the held-out pairs beside the last; it is the held-out result of the chunk it names
     from bgcb_jax.training import selection
@@ -182,7 +196,7 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
     assert info["selection"] == {"pairs": 4, "seed": selection.VALIDATION_SEED,
                                  "every_chunks": 1}
     sel_rows = [r for r in tidy if r["protocol"] == "pairs, selected checkpoint"]
-    assert [int(r["agent"]) for r in sel_rows] == [0, 1]
+    assert [int(r["agent"]) for r in sel_rows] == [0, 1, 2]
     cmd = "python -m experiments.studies.sweep cpu"
     assert all(r["command"].startswith(cmd) for r in tidy)
     assert json.loads(pairs_rows[2]["config_diff"])["lr_actor"] == 0.01
@@ -197,13 +211,14 @@ def test_saved_policies_reproduce_the_sweep_table(tmp_path):
         shutil.copy(rd.RESULTS / t, tables / t)
     before = len(rd.read_csv(tables / "evals.csv"))
     for _ in range(2):  # a second add replaces the first
-        assert rd.add_sweep(out, "probe", "two agents", "sw", tables) == (6, 4)
+        assert rd.add_sweep(out, "probe", "three agents", "sw", tables) == (15, 6)
     ev = rd.read_csv(tables / "evals.csv")
-    assert len(ev) == before + 6
+    assert len(ev) == before + 15
     mine = rd.matching(ev, {"study": "probe"})
     assert [r["mean_mm"] for r in mine] == pytest.approx([float(r["mean_mm"]) for r in tidy])
     curves = rd.matching(rd.read_csv(tables / "curves.csv.gz"), {"study": "probe"})
-    assert [(r["agent"], r["chunk"]) for r in curves] == [(0, 1), (0, 2), (1, 1), (1, 2)]
+    assert [(r["agent"], r["chunk"]) for r in curves] == [(a, c) for a in range(3)
+                                                          for c in (1, 2)]
     assert curves[1]["eval_error_mm"] == pytest.approx(rows[0]["eval_error_mm"])
     for row in rows:
         run_dir = tmp_path / "pol" / f"agent{row['agent']:03d}"

@@ -18,7 +18,8 @@ chunk the per-agent metrics are appended and OUT.json rewritten, so a run stoppe
 ``--max-seconds`` (checked between chunks) or by a crash keeps what it measured. With
 ``--select-pairs K`` (the train command's checkpoint selection) and ``--final-pairs``, each
 agent's best kept checkpoint on the K validation pairs is evaluated at the end too, as row
-``selected`` beside the last.
+``selected`` beside the last. With ``--actor-too`` the held-out chunks score each agent's actor
+itself beside its average (``held_out_actor_chunkN``).
 
 The table gives, per agent, the last chunk's deterministic evaluation on the fixed pairs
 (``eval_error_mm`` mean and median, ``eval_success_rate``), ρ, α and H(π), and for the whole
@@ -105,6 +106,11 @@ class SweepArgs:
     """How --final-noise reads σ, as the eval command's --noise-reading (design.md §11)."""
     noise_window: BurstWindow = "random"
     """Where the --final-noise burst lies, as the eval command's --noise-window."""
+    actor_too: bool = False
+    """With --final-pairs, also score each agent's actor itself (φ, not its average) at every
+    held-out chunk, as protocol "pairs, the actor itself". The average (``actor_ema``) changes
+    only what is evaluated, so a variant with it on answers the average on and off from one
+    training."""
     pair_detail: bool = False
     """With --final-pairs, also write OUT.pairs.npz: for every held-out chunk and agent, each
     pair's final error, time of arrival within the threshold and wrist speed at the end
@@ -371,6 +377,9 @@ def tidy_rows(rows: list[dict], info: dict) -> list[dict]:
         for key, res in r.items():
             if key.startswith("held_out_chunk"):
                 chunk, protocol = int(key.removeprefix("held_out_chunk")), "pairs"
+            elif key.startswith("held_out_actor_chunk"):
+                chunk = int(key.removeprefix("held_out_actor_chunk"))
+                protocol = "pairs, the actor itself"
             elif key == "selected":
                 chunk, protocol = res["chunk"], "pairs, selected checkpoint"
             elif key.startswith("noise_"):
@@ -415,6 +424,9 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
         raise ConfigError(f"select_pairs: got {cfg.select_pairs} with final_pairs "
                           f"{args.final_pairs}; allowed: 0, or --final-pairs ≥ 1 (the selected "
                           "checkpoint is reported on the --final-pairs protocol)")
+    if args.actor_too and args.final_pairs < 1:
+        raise ConfigError(f"actor_too: set with final_pairs {args.final_pairs}; allowed: with "
+                          "--final-pairs ≥ 1 (the actor is scored on the held-out pairs)")
     if cfg.seed != config_lib.preset(cfg.preset).seed:
         raise ConfigError(f"seed: got {cfg.seed}; allowed: the preset's, a sweep's agents take "
                           "their seeds from --seeds")
@@ -456,6 +468,7 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     total = num_chunks(cfg)
     per_chunk: list[dict] = []
     held: dict[int, np.ndarray] = {}
+    held_actor: dict[int, np.ndarray] = {}  # --actor-too: the actor itself, by chunk
     result: dict = {}
     track = best_tracker(cfg, env, cfg.select_pairs) if cfg.select_pairs else None
     validation: list[tuple[int, dict]] = []  # (chunk, every agent's validation scores)
@@ -481,6 +494,9 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
                 np.savez_compressed(args.out + ".pairs.npz", seeds=np.asarray(seeds),
                                     **pair_detail)
             held[c + 1] = np.asarray(errors)
+            if args.actor_too:
+                raw = held_out(state.agent.actor_params)
+                held_actor[c + 1] = np.asarray(raw[0] if detail else raw)
         if track is not None and ((c + 1) % cfg.checkpoint_every == 0 or result["stop"]):
             result["best"], m_sel = track(result.get("best"), state.agent.policy, c + 1)
             validation.append((c + 1, jax.device_get(m_sel)))
@@ -490,6 +506,8 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
         info["command"] = command
         for chunk_no, errors in held.items():
             add_held_out(rows, f"held_out_chunk{chunk_no}", errors, cfg.env.threshold)
+        for chunk_no, errors in held_actor.items():
+            add_held_out(rows, f"held_out_actor_chunk{chunk_no}", errors, cfg.env.threshold)
         result["rows"], result["info"] = rows, info
         write(args.out, rows, info)
         print(f"chunk {c + 1}: {run_s:7.1f} s  eval mm per agent "
