@@ -201,3 +201,23 @@ def test_process_age_counts_from_the_process_start():
     a = rundir.process_age_s()
     time.sleep(0.05)
     assert 0.04 < rundir.process_age_s() - a < 1
+
+
+def test_the_evaluation_compiles_at_its_first_call(capsys):
+    """The logged evaluation is traced and compiled at its first call (the loop's, right after
+    the first chunk is dispatched), once, with its own line on the terminal; later calls run
+    the compiled program."""
+    traces = []
+    evaluate = jax.jit(lambda p: traces.append(1) or {"eval_error_mm": 2.0 * p})
+    run = runner._compiled_at_first_call(evaluate, primary=True)
+    assert traces == [] and capsys.readouterr().out == ""
+    assert float(run(jnp.float32(3.0))["eval_error_mm"]) == 6.0
+    assert float(run(jnp.float32(4.0))["eval_error_mm"]) == 8.0
+    out = capsys.readouterr().out.splitlines()
+    assert traces == [1] and len(out) == 1
+    assert re.match(r"compiled the evaluation in [\d.]+ s \(tracing [\d.]+ s, XLA [\d.]+ s\) "
+                    r"after the first chunk's dispatch; compile cache ", out[0]), out
+    silent = runner._compiled_at_first_call(jax.jit(lambda p: {"e": p}), primary=False)
+    silent(jnp.float32(1.0))
+    assert capsys.readouterr().out == ""
+

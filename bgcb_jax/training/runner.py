@@ -17,13 +17,15 @@ time to accuracy, benchmarks). Each concern around the loop has its module:
   ``timing.jsonl``, TensorBoard) and :func:`read_jsonl`;
 - ``saving``: the stop signals, the checkpoint writer and the resume.
 
-Before the loop :func:`execute` compiles the learner chunk and the logged evaluation, with a
-line on the terminal when it starts and one when it ends (the seconds and what the persistent
-compilation cache did). Between chunks it writes metrics (``timing.jsonl``'s seconds count from
-before the compile, and from the process's start), shows progress (a bar whose rate and ETA
-leave out the compile and the warm-up chunks) and saves checkpoints. SIGTERM and Ctrl-C finish
-the current chunk, save a checkpoint at the current step, wait until it is on disk, and return
-normally; the stop message is the last line printed, after the bar is closed.
+Before the loop :func:`execute` compiles the learner chunk, with a line on the terminal when it
+starts and one when it ends (the seconds and what the persistent compilation cache did); the
+logged evaluation compiles once the first chunk is dispatched, on an accelerator while that
+chunk runs, with a line of its own. Between chunks it writes metrics (``timing.jsonl``'s
+seconds count from before the compile, and from the process's start), shows progress (a bar
+whose rate and ETA leave out the compile and the warm-up chunks) and saves checkpoints.
+SIGTERM and Ctrl-C finish the current chunk, save a checkpoint at the current step, wait until
+it is on disk, and return normally; the stop message is the last line printed, after the bar
+is closed.
 
 Faults (docs/reliability.md): a config whose start-up memory exceeds what the device has free
 is refused before anything is allocated; a save that fails raises ``faults.SaveError``
@@ -221,12 +223,13 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
 
 
 def _compile(cfg: TrainConfig, env, mesh, shardings, rep, state, primary: bool):
-    """The learner chunk and the logged evaluation (None without ``eval_pairs``), compiled
-    ahead of the loop for ``state``'s shapes and layout (``jit(...).lower(...).compile()``),
-    between two lines on the terminal: "compiling the training program…" and how long it took
-    (tracing, which the persistent cache does not save, and XLA's part) with what the cache
-    did (``compile_cache.Watch``). Compiling here rather than in the first chunk is what lets
-    the bar's rate leave it out."""
+    """The learner chunk, compiled ahead of the loop for ``state``'s shapes and layout
+    (``jit(...).lower(...).compile()``), between two lines on the terminal: "compiling the
+    training program…" and how long it took (tracing, which the persistent cache does not
+    save, and XLA's part) with what the cache did (``compile_cache.Watch``); compiling here
+    rather than in the first chunk is what lets the bar's rate leave it out. And the logged
+    evaluation (None without ``eval_pairs``), compiled at its first call
+    (:func:`_compiled_at_first_call`)."""
     chunk = jax.jit(make_chunk(cfg, env, with_eval=False, mesh=mesh),
                     in_shardings=(shardings,), out_shardings=(shardings, rep),
                     donate_argnums=0)
@@ -236,12 +239,33 @@ def _compile(cfg: TrainConfig, env, mesh, shardings, rep, state, primary: bool):
         print("compiling the training program with XLA (minutes, unless the compile cache "
               "has it)…", flush=True)
     with compile_cache.Watch() as watch:
-        lowered = [chunk.lower(state)]
-        if evaluate is not None:
-            lowered.append(evaluate.lower(state.agent.policy))
+        lowered = chunk.lower(state)
         traced = time.perf_counter() - watch.t0
-        chunk, *rest = [program.compile() for program in lowered]
+        chunk = lowered.compile()
     if primary:
         print(f"compiled the training program in {watch.seconds:.1f} s (tracing {traced:.1f} "
               f"s, XLA {watch.seconds - traced:.1f} s); {watch.summary()}", flush=True)
-    return chunk, (rest[0] if rest else None)
+    return chunk, (None if evaluate is None else _compiled_at_first_call(evaluate, primary))
+
+
+def _compiled_at_first_call(evaluate, primary: bool) -> Callable:
+    """``evaluate`` (a jitted function of the policy) traced and compiled at its first call,
+    which the loop makes right after dispatching the first chunk. On an accelerator the
+    dispatch returns at once, so this compile runs on the host while the device runs the
+    chunk, instead of before it; ``timing.jsonl``'s clock counts it either way. Its line on the
+    terminal says how long it took and what the compile cache did."""
+    compiled = []
+
+    def run(policy):
+        if not compiled:
+            with compile_cache.Watch() as watch:
+                lowered = evaluate.lower(policy)
+                traced = time.perf_counter() - watch.t0
+                compiled.append(lowered.compile())
+            if primary:
+                tqdm.write(f"compiled the evaluation in {watch.seconds:.1f} s (tracing "
+                           f"{traced:.1f} s, XLA {watch.seconds - traced:.1f} s) after the "
+                           f"first chunk's dispatch; {watch.summary()}")
+        return compiled[0](policy)
+
+    return run
