@@ -201,8 +201,8 @@ class AgentConfig:
     """When DAER scores its optimal set B_o (the newest 2m rows ranked by |δ|, eqs 29–30):
     "update", before every update, as the paper (n_g = 1) has it; "iteration", a departure,
     once an iteration under the agent before its first update, the one B_o serving all n_g
-    minibatches (no transition enters D between them, so only the ranking's critics are up to
-    n_g − 1 updates old). The same minibatches at n_g = 1."""
+    minibatches (no transition enters D between them, so only the agent that ranked them is
+    up to n_g − 1 updates old). The same minibatches at n_g = 1."""
     batch_size: int = 256
     """Minibatch size m."""
     use_daer: bool = hparam(True)

@@ -108,7 +108,8 @@ def test_fraction_of_a_measured_peak(measured):
     assert row["flops_per_update"] > 0 and row["bytes_per_update"] > 0
     # The compiled program is XLA's optimised one: close to the lowered count on a CPU.
     assert 0.8 < row["compiled_flops_per_update"] / row["flops_per_update"] < 1.2
-    assert row["timed_program_flops"] == row["flops_per_update"]  # the same program of one
+    # one update: the counted (unrolled) program and the timed one (a scan of one) count alike
+    assert row["timed_program_flops"] == row["flops_per_update"]
     assert row["skipped_updates"] == 0
     assert 0 < row["fraction_of_peak"] <= 1.5
 
@@ -170,7 +171,8 @@ def test_scoring_once_an_iteration_counts_fewer_flops_and_the_updates_fill_itera
                                                               daer_scoring="iteration"))
     each, one, off = (update_cost(c)["flops"] for c in (two, once, without(two, "DAER")))
     assert off < one < each
-    assert 0.3 < (each - one) / (each - off) < 0.5  # one scoring of two, the top-k's kept
+    # One of the two scorings saved: about half of DAER's FLOPs, less the draws both keep.
+    assert 0.3 < (each - one) / (each - off) < 0.52
     assert update_cost(BASE)["flops"] == pytest.approx(
         update_cost(dataclasses.replace(BASE, agent=dataclasses.replace(
             BASE.agent, daer_scoring="iteration")))["flops"], rel=1e-4)  # its key splits

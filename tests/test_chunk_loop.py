@@ -220,4 +220,3 @@ def test_the_evaluation_compiles_at_its_first_call(capsys):
     silent = runner._compiled_at_first_call(jax.jit(lambda p: {"e": p}), primary=False)
     silent(jnp.float32(1.0))
     assert capsys.readouterr().out == ""
-

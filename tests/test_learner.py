@@ -95,7 +95,7 @@ def _scoring(cfg: TrainConfig, how: str, **changes) -> TrainConfig:
 @pytest.mark.parametrize("how", ["update", "iteration"])
 def test_traced_use_daer_off_is_uniform_replay(env, how):
     """An agent whose HParams turn DAER off (a sweep's ``use_daer=0``) trains as a run whose
-    config has it off: the same state from the same seed, B_o scored either way."""
+    config has it off: the same state from the same seed, under either daer_scoring."""
     cfg = _scoring(TINY, how)
     off = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, use_daer=False))
     state_off, _ = jax.jit(make_train(off, env))(jax.random.PRNGKey(0))

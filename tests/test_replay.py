@@ -144,11 +144,17 @@ def test_daer_sets(cap, n):
         seen_rec |= set(r[~np.asarray(from_opt)])
     assert seen_opt <= top and seen_rec <= recent
     assert len(seen_opt) > 1 and len(seen_rec) > 1
-    # B_o scored once and given: the same draws as scoring it inside, key for key
-    given, _ = replay.draw_daer(buf, jax.random.PRNGKey(3), m, rho, recent_cap, gamma_ratio,
-                                (bo_rows, n_bo))
-    inside, _ = _daer(buf, jax.random.PRNGKey(3), m, rho, recent_cap, gamma_ratio, _td_fn)
-    np.testing.assert_array_equal(np.asarray(given), np.asarray(inside))
+    # B_o given (draw_daer): the optimal draws come from the given set alone, the recent ones
+    # are those daer_indices draws with the same key
+    inside, from_opt = _daer(buf, jax.random.PRNGKey(3), m, rho, recent_cap, gamma_ratio,
+                             _td_fn)
+    one_row = (jnp.full((m,), bo_rows[-1]), jnp.int32(1))
+    given, given_opt = replay.draw_daer(buf, jax.random.PRNGKey(3), m, rho, recent_cap,
+                                        gamma_ratio, one_row)
+    given, inside, from_opt = map(np.asarray, (given, inside, from_opt))
+    assert np.array_equal(np.asarray(given_opt), from_opt)
+    assert (given[from_opt] == int(bo_rows[-1])).all()
+    assert np.array_equal(given[~from_opt], inside[~from_opt])
     batch = replay.gather(buf, given)
     assert batch.obs.shape == (m, OBS) and batch.reward.shape == (m,)
 

@@ -144,8 +144,9 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
 
     def new_bar(chunks_done: int) -> tqdm:
         # Its clock starts when it is made: after the compile, and again after each chunk
-        # with warm-up iterations (no updates: several times faster than training), so its
-        # rate and ETA are those of the chunks that train.
+        # with warm-up iterations (no updates: several times faster than training) and after
+        # the process's first chunk, which compiles the evaluation, so its rate and ETA are
+        # those of the chunks that train.
         return tqdm(total=total * steps_per_chunk, initial=chunks_done * steps_per_chunk,
                     unit="step", unit_scale=True, disable=not progress or not primary,
                     dynamic_ncols=True)
@@ -177,7 +178,7 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
         if kept and selector is not None:
             row.update(selector(c + 1, state))
         logger.log(row, elapsed, None if age is None else age + elapsed)
-        if row["learning_fraction"] < 1:
+        if row["learning_fraction"] < 1 or (c == done_chunks and eval_fn is not None):
             bar.leave = False  # cleared, not left on a line of its own
             bar.close()
             bar = new_bar(c + 1)

@@ -20,7 +20,7 @@ transitions (``bench_train.prefill``):
    is reported beside it (``timed_program_flops``), which shows how XLA counts loops;
 2. ``--updates`` updates (a multiple of n_g: the iterations' updates under ``jax.lax.scan``,
    as the learner runs them), timed: one warm-up call, then ``--reps`` calls, each ended by
-   ``block_until_ready``.
+   ``block_until_ready``. A row's ``compile_s`` is both programs' compile.
    Achieved FLOP/s = FLOPs per update × updates ÷ the median call's seconds (best call beside it).
 
 In the same run, before the cases and after them, the matrix-product peak: a float32
@@ -85,8 +85,8 @@ CASES = {"small": ("cpu", {}), "wide": ("wide", {}),
 """The preset of each case's learner and what the case changes in it (``updates_per_iter``, the
 config's; anything else, the agent's)."""
 UPDATES = {"small": {"cpu": 20, "gpu": 200}, "wide": {"cpu": 4, "gpu": 48},
-           "wide-2x16384": {"cpu": 2, "gpu": 24}}
-UPDATES |= {"small-score1": UPDATES["small"], "wide-score1": UPDATES["wide"]}
+           "wide-2x16384": {"cpu": 2, "gpu": 24}, "small-score1": {"cpu": 20, "gpu": 200},
+           "wide-score1": {"cpu": 4, "gpu": 48}}
 """Updates per timed call by case and platform (a call of a few tenths of a second or more; a
 multiple of the case's n_g)."""
 MATMUL = {"cpu": (2048, 4), "gpu": (4096, 50)}

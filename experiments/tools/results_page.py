@@ -212,23 +212,24 @@ def bench_flops() -> list[str]:
 
 def bench_daer_scoring() -> list[str]:
     """One line per run of the ``-score1`` cases: each learner's FLOPs and seconds an update
-    with B_o scored before each update and once an iteration, the same run's rows."""
-    rows = [r for r in _throughput(BENCH_FLOPS)
-            if any(r2["name"] == r["name"] and r2["case"].endswith("-score1")
-                   for r2 in _throughput(BENCH_FLOPS))]
+    with B_o scored before each update and once an iteration, the same run's rows; then the
+    caption."""
+    every = _throughput(BENCH_FLOPS)
+    runs = {r["name"] for r in every if r["case"].endswith("-score1")}
+    rows = [r for r in every if r["name"] in runs]
     piv = _pivot(rows, ("name", "case"))
     machine = {r["name"]: f"{r['date']}, {_machine(r)}" for r in rows}
-    runs = []
+    lines = []
     for name in dict.fromkeys(n for n, _ in piv):
-        cases = [c[: -len("-score1")] for n, c in piv if n == name and c.endswith("-score1")]
+        cases = [c.removesuffix("-score1") for n, c in piv if n == name and c.endswith("-score1")]
         parts = [f"{c} {_f(piv[name, c]['flops_per_update'] / 1e9, '.3g')} → "
                  f"{_f(piv[name, c + '-score1']['flops_per_update'] / 1e9, '.3g')} GFLOP and "
                  f"{_f(1e3 * piv[name, c]['s_per_update'], ',.1f')} → "
                  f"{_f(1e3 * piv[name, c + '-score1']['s_per_update'], ',.1f')} ms an update"
                  for c in cases if (name, c) in piv]
-        runs.append(f"{machine[name]}: " + "; ".join(parts))
-    return ["; ".join(runs) + ".",
-            _caption(rows, "throughput.csv", {**BENCH_FLOPS, "case": "CASE and CASE-score1"})]
+        lines.append(f"{machine[name]}: " + "; ".join(parts) + ".")
+    return [*lines, _caption(rows, "throughput.csv", {**BENCH_FLOPS,
+                                                      "case": "CASE and CASE-score1"})]
 
 
 def sweep_throughput() -> list[str]:
