@@ -155,6 +155,31 @@ def test_hparams_rho_init_reaches_the_state(env):
     assert float(base.agent.rho) == pytest.approx(TINY.agent.rho_init)
 
 
+def test_daer_scored_once_an_iteration_under_a_sweeps_vmap(env, trained):
+    """Under a sweep's vmap the scoring's cond on ``use_daer`` runs both ways: an agent with DAER
+    and one without, batched, update as each does alone."""
+    from bgcb_jax.training import learner
+
+    cfg = _scoring(TINY, "iteration")
+    state, _ = trained
+
+    def updates(s):
+        return learner._updates(cfg, s, s.buffer, jax.random.PRNGKey(1))[0]
+
+    flags = (1.0, 0.0)
+    alone = [jax.jit(updates)(state.replace(hparams=state.hparams.replace(
+        use_daer=jnp.float32(f)))) for f in flags]
+    batch = jax.tree.map(lambda x: jnp.stack([x, x]), state)
+    batch = batch.replace(hparams=batch.hparams.replace(use_daer=jnp.array(flags, jnp.float32)))
+    together = jax.jit(jax.vmap(updates))(batch)
+    for i, one in enumerate(alone):
+        _leaves_equal(jax.tree.map(lambda x, i=i: x[i], together), one, exact=False)
+    diffs = [float(np.max(np.abs(np.asarray(a) - np.asarray(b)))) for a, b in
+             zip(jax.tree.leaves(alone[0].critic_params),
+                 jax.tree.leaves(alone[1].critic_params), strict=True)]
+    assert max(diffs) > 0  # DAER's minibatches are not the uniform ones
+
+
 def test_checkpoint_roundtrip_bit_for_bit(env, trained, tmp_path):
     state, _ = trained
     mngr = checkpoint.manager(tmp_path)
