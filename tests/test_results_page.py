@@ -43,3 +43,22 @@ def test_the_page_and_the_readme_stay_short():
     """The current state in at most 300 lines (the log is docs/history.md), the README in 150."""
     assert len((ROOT / results_page.PAGE).read_text().splitlines()) <= 300
     assert len((ROOT / "README.md").read_text().splitlines()) <= 150
+
+
+def test_the_flops_table_takes_a_run_without_parts_and_lines_up_the_scorings(monkeypatch):
+    """A newer machine's run of the wide learner alone (no parts) with its -score1 case: the
+    table shows its learners, not the -score1 case, beside the committed machines' rows; the
+    scoring line gets a line for it, with both scorings' counts."""
+    committed = results_page._throughput(results_page.BENCH_FLOPS)
+    cpu_rows = [r for r in committed if r["name"] == "bench_flops_cpu_daer_scoring_2026-12-24"]
+    gpu = [{**r, "name": "probe_gpu", "device": "NVIDIA Probe", "date": "2027-01-01"}
+           for r in cpu_rows if r["case"].startswith("wide")]
+    monkeypatch.setattr(results_page, "_throughput", lambda where: committed + gpu)
+    table = "\n".join(x for x in results_page.bench_flops() if x.startswith("|"))
+    assert "| 2027-01-01, NVIDIA Probe: wide |" in table
+    assert "score1" not in table
+    assert "AMD EPYC, 2 cores: wide -DAER" in table  # the CPU's run with the parts stays
+    lines = results_page.bench_daer_scoring()
+    assert lines[1].startswith("2027-01-01, NVIDIA Probe: wide 82 → 71 GFLOP")
+    assert lines[0].startswith("2026-12-24, AMD EPYC, 2 cores: small")
+    assert lines[-1].startswith("*Rows: ")

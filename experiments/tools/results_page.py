@@ -185,13 +185,21 @@ def bench_flops() -> list[str]:
     rows = _throughput(BENCH_FLOPS)
     # The runs that counted FLOPs on the lowered program (their rows record the compiled count
     # beside it); earlier runs read the compiled count, which a GPU gets wrong.
-    # Of those, the runs that measured the parts: a run of other cases alone (daer_scoring's)
-    # is its own table.
     quantities = results_data.groups(rows, ("name",))
     lowered = {name for (name,), rs in quantities.items()
-               if {"flops_per_update", "compiled_flops_per_update"} <= {r["quantity"] for r in rs}
-               and any(" -" in r["case"] for r in rs)}
-    rows = _newest_per_machine([r for r in rows if r["name"] in lowered])
+               if {"flops_per_update", "compiled_flops_per_update"} <= {r["quantity"] for r in rs}}
+    # The -score1 cases have their own line (bench_daer_scoring).
+    rows = _newest_per_machine([r for r in rows if r["name"] in lowered
+                                and not r["case"].endswith("-score1")])
+    # Where a machine's newest date has several runs, each learner is read from one of them: the
+    # last that measured its parts (their shares are of that run's full case), else the last.
+    parts = {r["name"] for r in rows if " -" in r["case"]}
+    chosen: dict[tuple, str] = {}
+    for r in rows:
+        k = (_machine(r), r["case"].split(" -")[0])
+        if k not in chosen or r["name"] in parts or chosen[k] not in parts:
+            chosen[k] = r["name"]
+    rows = [r for r in rows if chosen[_machine(r), r["case"].split(" -")[0]] == r["name"]]
     machine = {(r["name"], r["case"]): f"{r['date']}, {_machine(r)}" for r in rows}
     body = []
     for key, q in _pivot(rows, ("name", "case")).items():
