@@ -375,8 +375,9 @@ def _wide() -> TrainConfig:
     # The gpu preset's task and departures at the scale of one GPU: N = 1024 environments, four
     # updates of 8192 samples a step (the replay ratio of gpu: 32 samples a stored transition),
     # 256-unit nuclei. Chunks of 1 M environment steps, so that evaluations come every few
-    # seconds of a GPU. Whether each departure pays at this scale is not yet measured
-    # (results.md §4, "The wide agent on one GPU").
+    # seconds of a GPU. Whether each departure pays at this scale is not yet measured one at a
+    # time; the fixed H* with the actor average was no faster to 99 % (results.md §4, "The wide
+    # agent on one GPU").
     gpu = _gpu()
     return dataclasses.replace(gpu, num_envs=1024, updates_per_iter=4,
                                total_env_steps=40_960_000, iters_per_chunk=1_000,

@@ -59,6 +59,6 @@ def test_the_flops_table_takes_a_run_without_parts_and_lines_up_the_scorings(mon
     assert "score1" not in table
     assert "AMD EPYC, 2 cores: wide -DAER" in table  # the CPU's run with the parts stays
     lines = results_page.bench_daer_scoring()
-    assert lines[1].startswith("2027-01-01, NVIDIA Probe: wide 82 → 71 GFLOP")
     assert lines[0].startswith("2026-12-24, AMD EPYC, 2 cores: small")
+    assert lines[-2].startswith("2027-01-01, NVIDIA Probe: wide 82 → 71 GFLOP")
     assert lines[-1].startswith("*Rows: ")
