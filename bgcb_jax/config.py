@@ -406,6 +406,22 @@ def to_dict(cfg: TrainConfig) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
 
+def diff_from_preset(cfg: dict[str, Any]) -> dict[str, Any]:
+    """The fields of a saved config (:func:`to_dict`, a run's ``config.json``) that differ from
+    its preset's, as dotted names (``agent.rho_init``); a tuple field saved as a list equals
+    its tuple."""
+    def walk(a: dict, b: dict, prefix: str = "") -> dict:
+        out = {}
+        for k, v in a.items():
+            if isinstance(v, dict):
+                out |= walk(v, b.get(k, {}), f"{prefix}{k}.")
+            elif b.get(k) != v and not (isinstance(v, list) and tuple(v) == b.get(k)):
+                out[prefix + k] = v
+        return out
+
+    return walk(cfg, to_dict(preset(cfg["preset"])))
+
+
 _ANY = object()
 """In :data:`REMOVED`: a field that only configured a removed option, dropped whatever it holds."""
 

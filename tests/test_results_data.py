@@ -55,3 +55,21 @@ def test_trainer_runs_replace_their_own_rows_in_the_curves_table(tmp_path):
         ("X", None, None, 1), ("M", "adam", 0, 1), ("M", "adam", 0, 2), ("M", "sgd", 1, 1),
         ("M", "sgd", 1, 2)]
     assert rows[4]["eval_error_mm"] == 97.0 and rows[4]["device"] == "cpu"
+
+
+def test_a_trainer_runs_config_diff_names_what_it_sets_apart_from_its_preset(tmp_path):
+    """``trainer_diff``: the fields of a run's config.json that differ from its preset, dotted
+    and sorted, the seed left to its own column; None for the preset itself."""
+    import dataclasses
+    import json
+
+    from bgcb_jax import config as config_lib
+
+    wide = config_lib.preset("wide")
+    config_lib.save(dataclasses.replace(wide, seed=3), tmp_path / "config.json")
+    assert results_data.trainer_diff(tmp_path) is None
+    changed = dataclasses.replace(wide, seed=3, total_env_steps=32_768_000,
+                                  agent=dataclasses.replace(wide.agent, rho_init=1.0))
+    config_lib.save(changed, tmp_path / "config.json")
+    assert json.loads(results_data.trainer_diff(tmp_path)) == {
+        "agent.rho_init": 1.0, "total_env_steps": 32_768_000}

@@ -59,9 +59,9 @@ def test_config_diff_names_what_differs_from_the_preset():
     cfg = preset("cpu")
     changed = dataclasses.replace(cfg, num_envs=4, env=dataclasses.replace(cfg.env,
                                                                           solver_iterations=2))
-    assert sweep.config_diff(config_lib.to_dict(cfg)) == {}
-    assert sweep.config_diff(config_lib.to_dict(changed)) == {"num_envs": 4,
-                                                              "env.solver_iterations": 2}
+    assert config_lib.diff_from_preset(config_lib.to_dict(cfg)) == {}
+    assert config_lib.diff_from_preset(config_lib.to_dict(changed)) == {
+        "num_envs": 4, "env.solver_iterations": 2}
 
 
 def test_batched_hparams_variant_major_with_config_defaults():

@@ -342,23 +342,6 @@ def add_held_out(rows: list[dict], name: str, errors, threshold: float) -> None:
         rows[i][name] = {**summary(e, threshold), "p99_mm": float(np.percentile(e * 1e3, 99))}
 
 
-def config_diff(cfg: dict) -> dict:
-    """The fields of a saved config (``config.to_dict``) that differ from its preset's, as
-    dotted names."""
-    base = config_lib.to_dict(config_lib.preset(cfg["preset"]))
-
-    def walk(a, b, prefix=""):
-        out = {}
-        for k, v in a.items():
-            if isinstance(v, dict):
-                out |= walk(v, b.get(k, {}), f"{prefix}{k}.")
-            elif b.get(k) != v and not (isinstance(v, list) and tuple(v) == b.get(k)):
-                out[prefix + k] = v
-        return out
-
-    return walk(cfg, base)
-
-
 TIDY_FIELDS = ("agent", "variant", "seed", "config_diff", "chunk", "env_steps", "protocol",
                "pairs", "mean_mm", "std_mm", "median_mm", "p99_mm", "success_rate",
                "wall_s", "device", "cpu", "date", "command")
@@ -367,7 +350,7 @@ TIDY_FIELDS = ("agent", "variant", "seed", "config_diff", "chunk", "env_steps", 
 def tidy_rows(rows: list[dict], info: dict) -> list[dict]:
     """One row per agent × held-out evaluation (each chunk's N-pair protocol, each noise
     level): what a study's table is read from."""
-    hw, shared = info["hardware"], config_diff(info["config"])
+    hw, shared = info["hardware"], config_lib.diff_from_preset(info["config"])
     per_chunk = info["env_steps_per_agent"] // max(info["chunks_done"], 1)
     ends = info.get("chunk_end_s") or [info["run_s"]] * info["chunks_done"]
     out = []

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import tyro
 
-from bgcb_jax.config import ConfigError
+from bgcb_jax.config import ConfigError, diff_from_preset
 from experiments.common import SUCCESS_KEY, THRESHOLDS_MM, cli, parse
 
 RESULTS = Path("experiments") / "results"
@@ -405,16 +405,25 @@ class AddSweepArgs:
     """The folder of the tables."""
 
 
+def trainer_diff(run_dir: str | Path) -> str | None:
+    """evals.csv's ``config_diff`` of a trainer run: what its ``config.json`` sets apart from
+    its preset (``config.diff_from_preset``; the seed has its own column) as sorted JSON, None
+    where nothing differs."""
+    cfg = json.loads((Path(run_dir) / "config.json").read_text())
+    diff = {k: v for k, v in diff_from_preset(cfg).items() if k != "seed"}
+    return json.dumps(diff, sort_keys=True) if diff else None
+
+
 def add_trainer(a: AddSweepArgs) -> tuple[int, int, int]:
     """Rows of one seed of a trainer run (``--trainer``): (evals rows, tta rows, curves rows)."""
     for field, value in (("seed", a.seed), ("date", a.date)):
         if value is None:
             raise ConfigError(f"{field}: missing; --trainer needs --seed and --date")
-    files = {"prefix": (a.prefix, "the eval command's results.json"),
-             "tta": (a.tta, "time_to_accuracy --score-run's JSON"),
-             "curves": (a.curves and str(Path(a.curves) / "metrics.jsonl"),
-                        "a run directory's metrics.jsonl")}
-    for field, (path, what) in files.items():  # all read before any table is written
+    files = [("prefix", a.prefix, "the eval command's results.json"),
+             ("tta", a.tta, "time_to_accuracy --score-run's JSON")]
+    files += [("curves", str(Path(a.curves) / name), f"a run directory's {name}")
+              for name in ("metrics.jsonl", "config.json") if a.curves]
+    for field, path, what in files:  # all read before any table is written
         if path is not None and not Path(path).is_file():
             raise ConfigError(f"{field}: {path!r} is not a file; allowed: {what}")
     res = json.loads(Path(a.prefix).read_text())
@@ -423,7 +432,7 @@ def add_trainer(a: AddSweepArgs) -> tuple[int, int, int]:
     wall_s = a.wall_s if a.wall_s is not None or tta is None else tta["curve"][-1]["elapsed_s"]
     cells = {"variant": "base", "wall_s": wall_s, "device": device, "cpu": a.cpu,
              "date": a.date, "command": a.command, "eval_device": a.eval_device or device,
-             "note": a.note}
+             "note": a.note, "config_diff": a.curves and trainer_diff(a.curves)}
     results = Path(a.results)
     n_t, n_e = add_run([a.prefix], a.tta, a.study, a.run, a.name, a.seed, cells,
                        a.tta_command, a.tta_hardware or device, results)
