@@ -35,7 +35,8 @@ from pathlib import Path
 
 import tyro
 
-from bgcb_jax.config import ConfigError, diff_from_preset
+from bgcb_jax import config as config_lib
+from bgcb_jax.config import ConfigError
 from experiments.common import SUCCESS_KEY, THRESHOLDS_MM, cli, parse
 
 RESULTS = Path("experiments") / "results"
@@ -408,9 +409,10 @@ class AddSweepArgs:
 def trainer_diff(run_dir: str | Path) -> str | None:
     """evals.csv's ``config_diff`` of a trainer run: what its ``config.json`` sets apart from
     its preset (``config.diff_from_preset``; the seed has its own column) as sorted JSON, None
-    where nothing differs."""
-    cfg = json.loads((Path(run_dir) / "config.json").read_text())
-    diff = {k: v for k, v in diff_from_preset(cfg).items() if k != "seed"}
+    where nothing differs. The config is read as the trainer reads it (``config.load``: an
+    older run's removed fields dropped, as a resume drops them)."""
+    cfg = config_lib.to_dict(config_lib.load(Path(run_dir) / "config.json"))
+    diff = {k: v for k, v in config_lib.diff_from_preset(cfg).items() if k != "seed"}
     return json.dumps(diff, sort_keys=True) if diff else None
 
 
