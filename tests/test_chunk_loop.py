@@ -203,20 +203,35 @@ def test_process_age_counts_from_the_process_start():
     assert 0.04 < rundir.process_age_s() - a < 1
 
 
-def test_the_evaluation_compiles_at_its_first_call(capsys):
-    """The logged evaluation is traced and compiled at its first call (the loop's, right after
-    the first chunk is dispatched), once, with its own line on the terminal; later calls run
-    the compiled program."""
+def test_the_evaluation_compiles_on_a_thread_beside_the_first_chunk(capsys):
+    """The logged evaluation is traced and compiled once, on a thread started before the loop
+    dispatches the first chunk (not in the caller's thread), for the policy's shapes; its line
+    on the terminal comes at the first call, and later calls run the compiled program."""
+    import threading
+
     traces = []
-    evaluate = jax.jit(lambda p: traces.append(1) or {"eval_error_mm": 2.0 * p})
-    run = runner._compiled_at_first_call(evaluate, primary=True)
-    assert traces == [] and capsys.readouterr().out == ""
+    evaluate = jax.jit(lambda p: traces.append(threading.current_thread().name)
+                       or {"eval_error_mm": 2.0 * p})
+    run = runner._compiled_beside_the_first_chunk(evaluate, jnp.float32(0.0), primary=True)
+    assert capsys.readouterr().out == ""
     assert float(run(jnp.float32(3.0))["eval_error_mm"]) == 6.0
     assert float(run(jnp.float32(4.0))["eval_error_mm"]) == 8.0
     out = capsys.readouterr().out.splitlines()
-    assert traces == [1] and len(out) == 1
+    assert traces == ["compile the evaluation"] and len(out) == 1
     assert re.match(r"compiled the evaluation in [\d.]+ s \(tracing [\d.]+ s, XLA [\d.]+ s\) "
-                    r"after the first chunk's dispatch; compile cache ", out[0]), out
-    silent = runner._compiled_at_first_call(jax.jit(lambda p: {"e": p}), primary=False)
+                    r"beside the first chunk; compile cache ", out[0]), out
+    silent = runner._compiled_beside_the_first_chunk(jax.jit(lambda p: {"e": p}),
+                                                     jnp.float32(0.0), primary=False)
     silent(jnp.float32(1.0))
     assert capsys.readouterr().out == ""
+
+
+def test_a_failed_evaluation_compile_is_raised_at_its_first_call():
+    """What the thread's compile raised (an out-of-memory error, a bad shape) reaches the
+    loop's thread at the evaluation's first call, as the same exception."""
+    def bad(p):
+        raise ValueError("no evaluation for this policy")
+
+    run = runner._compiled_beside_the_first_chunk(jax.jit(bad), jnp.float32(0.0), primary=True)
+    with pytest.raises(ValueError, match="no evaluation for this policy"):
+        run(jnp.float32(1.0))

@@ -19,8 +19,8 @@ time to accuracy, benchmarks). Each concern around the loop has its module:
 
 Before the loop :func:`execute` compiles the learner chunk, with a line on the terminal when it
 starts and one when it ends (the seconds and what the persistent compilation cache did); the
-logged evaluation compiles once the first chunk is dispatched, on an accelerator while that
-chunk runs, with a line of its own. Between chunks it writes metrics (``timing.jsonl``'s
+logged evaluation compiles on a thread of its own while the first chunk runs, with a line of
+its own. Between chunks it writes metrics (``timing.jsonl``'s
 seconds count from before the compile, and from the process's start), shows progress (a bar
 whose rate and ETA leave out the compile and the warm-up chunks) and saves checkpoints.
 SIGTERM and Ctrl-C finish the current chunk, save a checkpoint at the current step, wait until
@@ -36,6 +36,7 @@ next line of ``metrics.jsonl``.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from itertools import count
@@ -229,8 +230,8 @@ def _compile(cfg: TrainConfig, env, mesh, shardings, rep, state, primary: bool):
     training program…" and how long it took (tracing, which the persistent cache does not
     save, and XLA's part) with what the cache did (``compile_cache.Watch``); compiling here
     rather than in the first chunk is what lets the bar's rate leave it out. And the logged
-    evaluation (None without ``eval_pairs``), compiled at its first call
-    (:func:`_compiled_at_first_call`)."""
+    evaluation (None without ``eval_pairs``), compiled on a thread beside the first chunk
+    (:func:`_compiled_beside_the_first_chunk`)."""
     chunk = jax.jit(make_chunk(cfg, env, with_eval=False, mesh=mesh),
                     in_shardings=(shardings,), out_shardings=(shardings, rep),
                     donate_argnums=0)
@@ -246,27 +247,46 @@ def _compile(cfg: TrainConfig, env, mesh, shardings, rep, state, primary: bool):
     if primary:
         print(f"compiled the training program in {watch.seconds:.1f} s (tracing {traced:.1f} "
               f"s, XLA {watch.seconds - traced:.1f} s); {watch.summary()}", flush=True)
-    return chunk, (None if evaluate is None else _compiled_at_first_call(evaluate, primary))
+    return chunk, (None if evaluate is None
+                   else _compiled_beside_the_first_chunk(evaluate, state.agent.policy, primary))
 
 
-def _compiled_at_first_call(evaluate, primary: bool) -> Callable:
-    """``evaluate`` (a jitted function of the policy) traced and compiled at its first call,
-    which the loop makes right after dispatching the first chunk. On an accelerator the
-    dispatch returns at once, so this compile runs on the host while the device runs the
-    chunk, instead of before it; ``timing.jsonl``'s clock counts it either way. Its line on the
-    terminal says how long it took and what the compile cache did."""
-    compiled = []
+def _compiled_beside_the_first_chunk(evaluate, policy, primary: bool) -> Callable:
+    """``evaluate`` (a jitted function of the policy) traced and compiled on a thread of its own
+    for ``policy``'s shapes, started now, before the loop dispatches the first chunk; its first
+    call waits for that compile (and raises what it raised). On a GPU the call that runs a
+    chunk was seen to hold the host until the chunk ends (docs/startup.md), so compiling at the
+    first call, after that dispatch, would come after the chunk;
+    on the thread the compile runs while the device runs the chunk. ``timing.jsonl``'s clock
+    counts it either way. Its line on the terminal, written at the first call, says how long
+    the compile took and what the compile cache did."""
+    spec = jax.eval_shape(lambda p: p, policy)
+    done: dict = {}
+
+    def compile_():
+        try:
+            with compile_cache.Watch() as watch:
+                lowered = evaluate.lower(spec)
+                done["traced"] = time.perf_counter() - watch.t0
+                done["program"] = lowered.compile()
+            done["watch"] = watch
+        except BaseException as e:  # re-raised in the caller's thread, at the first call
+            done["error"] = e
+
+    thread = threading.Thread(target=compile_, name="compile the evaluation", daemon=True)
+    thread.start()
 
     def run(policy):
-        if not compiled:
-            with compile_cache.Watch() as watch:
-                lowered = evaluate.lower(policy)
-                traced = time.perf_counter() - watch.t0
-                compiled.append(lowered.compile())
+        if "shown" not in done:  # the first call
+            thread.join()
+            if "error" in done:
+                raise done["error"]
+            watch, traced = done["watch"], done["traced"]
             if primary:
                 tqdm.write(f"compiled the evaluation in {watch.seconds:.1f} s (tracing "
-                           f"{traced:.1f} s, XLA {watch.seconds - traced:.1f} s) after the "
-                           f"first chunk's dispatch; {watch.summary()}")
-        return compiled[0](policy)
+                           f"{traced:.1f} s, XLA {watch.seconds - traced:.1f} s) beside the "
+                           f"first chunk; {watch.summary()}")
+            done["shown"] = True
+        return done["program"](policy)
 
     return run
