@@ -226,6 +226,26 @@ def test_the_evaluation_compiles_on_a_thread_beside_the_first_chunk(capsys):
     assert capsys.readouterr().out == ""
 
 
+def test_a_process_that_exits_while_the_evaluation_compiles_keeps_its_exit_code():
+    """A run that ends before the evaluation's first call (an error in the first chunk, say)
+    exits with its own code: the process waits for the compile's thread rather than tearing
+    it down inside XLA (a daemon thread there aborted the process with 134)."""
+    code = ("import jax, jax.numpy as jnp\n"
+            "from bgcb_jax.training import runner\n"
+            "def slow(p):\n"
+            "    for i in range(400):\n"
+            "        p = jnp.sin(p) * 1.0001 + jnp.cos(p * i)\n"
+            "    return {'eval_error_mm': p.sum()}\n"
+            "run = runner._compiled_beside_the_first_chunk(jax.jit(slow), jnp.zeros(64), True)\n"
+            "import time; time.sleep(0.5)\n"  # the tracing done, XLA compiling
+            "raise SystemExit(4)\n")
+    for _ in range(2):
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              timeout=300)
+        assert done.returncode == 4, done.stderr[-2000:]
+        assert "compiled the evaluation" not in done.stdout  # it was never called
+
+
 def test_a_failed_evaluation_compile_is_raised_at_its_first_call():
     """What the thread's compile raised (an out-of-memory error, a bad shape) reaches the
     loop's thread at the evaluation's first call, as the same exception."""

@@ -137,7 +137,9 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
     # The clock of timing.jsonl and max_seconds counts the compile, as time to accuracy and
     # the equal-wall-clock comparisons with the baselines count theirs; the bar's does not.
     t0, age = time.perf_counter(), process_age_s()
-    chunk_fn, eval_fn = _compile(cfg, env, mesh, shardings, rep, state, primary)
+    end = total if max_chunks is None else min(total, done_chunks + max_chunks)
+    chunk_fn, eval_fn = _compile(cfg, env, mesh, shardings, rep, state, primary,
+                                 evaluate=end > done_chunks)
     selector = (selection.Selector(cfg, env, run_dir, write=primary)
                 if cfg.select_pairs else None)
     logger = Logger(run_dir, tensorboard, enabled=primary)
@@ -206,7 +208,6 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
             return True
         return seen["asked"]
 
-    end = total if max_chunks is None else min(total, done_chunks + max_chunks)
     try:
         with saving.StopFlag() as flag:
             state, last, row = chunk_loop(step, state, end, start=done_chunks, to_row=to_row,
@@ -224,19 +225,20 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
     return row or {}
 
 
-def _compile(cfg: TrainConfig, env, mesh, shardings, rep, state, primary: bool):
+def _compile(cfg: TrainConfig, env, mesh, shardings, rep, state, primary: bool,
+             evaluate: bool = True):
     """The learner chunk, compiled ahead of the loop for ``state``'s shapes and layout
     (``jit(...).lower(...).compile()``), between two lines on the terminal: "compiling the
     training program…" and how long it took (tracing, which the persistent cache does not
     save, and XLA's part) with what the cache did (``compile_cache.Watch``); compiling here
     rather than in the first chunk is what lets the bar's rate leave it out. And the logged
-    evaluation (None without ``eval_pairs``), compiled on a thread beside the first chunk
-    (:func:`_compiled_beside_the_first_chunk`)."""
+    evaluation (None without ``eval_pairs``, or with ``evaluate`` False: no chunk will run),
+    compiled on a thread beside the first chunk (:func:`_compiled_beside_the_first_chunk`)."""
     chunk = jax.jit(make_chunk(cfg, env, with_eval=False, mesh=mesh),
                     in_shardings=(shardings,), out_shardings=(shardings, rep),
                     donate_argnums=0)
     evaluate = (jax.jit(make_eval(cfg, env), in_shardings=(rep,), out_shardings=rep)
-                if cfg.eval_pairs else None)
+                if cfg.eval_pairs and evaluate else None)
     if primary:
         print("compiling the training program with XLA (minutes, unless the compile cache "
               "has it)…", flush=True)
@@ -259,7 +261,10 @@ def _compiled_beside_the_first_chunk(evaluate, policy, primary: bool) -> Callabl
     first call, after that dispatch, would come after the chunk;
     on the thread the compile runs while the device runs the chunk. ``timing.jsonl``'s clock
     counts it either way. Its line on the terminal, written at the first call, says how long
-    the compile took and what the compile cache did."""
+    the compile took and what the compile cache did. The thread is not a daemon: a process
+    that ends before the first call (an error, a signal) waits for the compile to finish, so
+    that its exit is its own (a daemon thread inside XLA's compile at interpreter shutdown
+    can abort the process) and no cache entry is left half written."""
     spec = jax.eval_shape(lambda p: p, policy)
     done: dict = {}
 
@@ -273,7 +278,7 @@ def _compiled_beside_the_first_chunk(evaluate, policy, primary: bool) -> Callabl
         except BaseException as e:  # re-raised in the caller's thread, at the first call
             done["error"] = e
 
-    thread = threading.Thread(target=compile_, name="compile the evaluation", daemon=True)
+    thread = threading.Thread(target=compile_, name="compile the evaluation")
     thread.start()
 
     def run(policy):
