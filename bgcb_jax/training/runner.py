@@ -20,12 +20,11 @@ time to accuracy, benchmarks). Each concern around the loop has its module:
 Before the loop :func:`execute` compiles the learner chunk, with a line on the terminal when it
 starts and one when it ends (the seconds and what the persistent compilation cache did); the
 logged evaluation compiles on a thread of its own while the first chunk runs, with a line of
-its own. Between chunks it writes metrics (``timing.jsonl``'s
-seconds count from before the compile, and from the process's start), shows progress (a bar
-whose rate and ETA leave out the compile and the warm-up chunks) and saves checkpoints.
-SIGTERM and Ctrl-C finish the current chunk, save a checkpoint at the current step, wait until
-it is on disk, and return normally; the stop message is the last line printed, after the bar
-is closed.
+its own. Between chunks it writes metrics (``timing.jsonl``'s seconds count from before the
+compile, and from the process's start), shows progress (a bar whose rate and ETA leave out the
+compile and the warm-up chunks) and saves checkpoints. SIGTERM and Ctrl-C finish the current
+chunk, save a checkpoint at the current step, wait until it is on disk, and return normally;
+the stop message is the last line printed, after the bar is closed.
 
 Faults (docs/reliability.md): a config whose start-up memory exceeds what the device has free
 is refused before anything is allocated; a save that fails raises ``faults.SaveError``
@@ -139,7 +138,7 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
     t0, age = time.perf_counter(), process_age_s()
     end = total if max_chunks is None else min(total, done_chunks + max_chunks)
     chunk_fn, eval_fn = _compile(cfg, env, mesh, shardings, rep, state, primary,
-                                 evaluate=end > done_chunks)
+                                 chunks_to_run=end > done_chunks)
     selector = (selection.Selector(cfg, env, run_dir, write=primary)
                 if cfg.select_pairs else None)
     logger = Logger(run_dir, tensorboard, enabled=primary)
@@ -226,19 +225,19 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
 
 
 def _compile(cfg: TrainConfig, env, mesh, shardings, rep, state, primary: bool,
-             evaluate: bool = True):
+             chunks_to_run: bool = True):
     """The learner chunk, compiled ahead of the loop for ``state``'s shapes and layout
     (``jit(...).lower(...).compile()``), between two lines on the terminal: "compiling the
     training program…" and how long it took (tracing, which the persistent cache does not
     save, and XLA's part) with what the cache did (``compile_cache.Watch``); compiling here
     rather than in the first chunk is what lets the bar's rate leave it out. And the logged
-    evaluation (None without ``eval_pairs``, or with ``evaluate`` False: no chunk will run),
+    evaluation (None without ``eval_pairs``, or with ``chunks_to_run`` False: none will run),
     compiled on a thread beside the first chunk (:func:`_compiled_beside_the_first_chunk`)."""
     chunk = jax.jit(make_chunk(cfg, env, with_eval=False, mesh=mesh),
                     in_shardings=(shardings,), out_shardings=(shardings, rep),
                     donate_argnums=0)
     evaluate = (jax.jit(make_eval(cfg, env), in_shardings=(rep,), out_shardings=rep)
-                if cfg.eval_pairs and evaluate else None)
+                if cfg.eval_pairs and chunks_to_run else None)
     if primary:
         print("compiling the training program with XLA (minutes, unless the compile cache "
               "has it)…", flush=True)
@@ -258,13 +257,13 @@ def _compiled_beside_the_first_chunk(evaluate, policy, primary: bool) -> Callabl
     for ``policy``'s shapes, started now, before the loop dispatches the first chunk; its first
     call waits for that compile (and raises what it raised). On a GPU the call that runs a
     chunk was seen to hold the host until the chunk ends (docs/startup.md), so compiling at the
-    first call, after that dispatch, would come after the chunk;
-    on the thread the compile runs while the device runs the chunk. ``timing.jsonl``'s clock
-    counts it either way. Its line on the terminal, written at the first call, says how long
-    the compile took and what the compile cache did. The thread is not a daemon: a process
-    that ends before the first call (an error, a signal) waits for the compile to finish, so
-    that its exit is its own (a daemon thread inside XLA's compile at interpreter shutdown
-    can abort the process) and no cache entry is left half written."""
+    first call, after that dispatch, would come after the chunk; on the thread the compile runs
+    while the device runs the chunk. ``timing.jsonl``'s clock counts it either way. Its line on
+    the terminal, written at the first call, says how long the compile took and what the
+    compile cache did. The thread is not a daemon: a process that ends before the first call
+    (an error, a signal) waits for the compile to finish, so that its exit is its own (a daemon
+    thread inside XLA's compile at interpreter shutdown can abort the process) and no cache
+    entry is left half written."""
     spec = jax.eval_shape(lambda p: p, policy)
     done: dict = {}
 
