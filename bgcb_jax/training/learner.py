@@ -74,6 +74,19 @@ def _score_optimal(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
     return replay.optimal_rows(buf, a.batch_size, td_fn)
 
 
+def _update_keys(key) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """(minibatch key, update key) of one of an iteration's updates."""
+    k_batch, k_update = jax.random.split(key)
+    return k_batch, k_update
+
+
+def _daer_keys(k_batch) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """(draw key, TD key) of a DAER minibatch from its minibatch key: the draws from B_r and
+    B_o, and the scoring of B_o's candidates."""
+    k_sample, k_td = jax.random.split(k_batch)
+    return k_sample, k_td
+
+
 def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
                   mesh: Mesh | None = None, optimal=None) -> replay.Transition:
     """A minibatch (split over the devices of ``mesh``, if any): by DAER where both the config
@@ -86,7 +99,7 @@ def _sample_batch(cfg: TrainConfig, buf: replay.ReplayBuffer, agent, hp, key,
         return replay.sample_uniform(buf, key, a.batch_size)
 
     def daer(key):
-        k_sample, k_td = jax.random.split(key)
+        k_sample, k_td = _daer_keys(key)
         bo = _score_optimal(cfg, buf, agent, hp, k_td, mesh) if optimal is None else optimal
         idx, _ = replay.draw_daer(buf, k_sample, a.batch_size, agent.rho, a.recent_size,
                                   a.sampling_ratio, bo)
@@ -107,8 +120,7 @@ def _optimal_once(cfg: TrainConfig, state: TrainState, buf, first_key, mesh: Mes
     a = cfg.agent
     if not (a.use_daer and a.daer_scoring == "iteration"):
         return None
-    k_batch, _ = jax.random.split(first_key)
-    _, k_td = jax.random.split(k_batch)
+    _, k_td = _daer_keys(_update_keys(first_key)[0])
     hp = state.hparams
 
     def skip():  # an agent of a sweep with DAER off draws uniformly and needs no B_o
@@ -127,7 +139,7 @@ def _updates(cfg: TrainConfig, state: TrainState, buf, key, mesh: Mesh | None = 
     optimal = _optimal_once(cfg, state, buf, keys[0], mesh)
 
     def one(agent, k):
-        k_batch, k_update = jax.random.split(k)
+        k_batch, k_update = _update_keys(k)
         batch = _sample_batch(cfg, buf, agent, state.hparams, k_batch, mesh, optimal)
         return agent_lib.update(agent, batch, k_update, state.hparams, cfg.agent)
 
