@@ -85,10 +85,10 @@ CASES = {"small": ("cpu", {}), "wide": ("wide", {}),
 """The preset of each case's learner and what the case changes in it (``updates_per_iter``, the
 config's; anything else, the agent's)."""
 UPDATES = {"small": {"cpu": 20, "gpu": 200}, "wide": {"cpu": 4, "gpu": 48},
-           "wide-2x16384": {"cpu": 2, "gpu": 24}, "small-score1": {"cpu": 20, "gpu": 200},
-           "wide-score1": {"cpu": 4, "gpu": 48}}
-"""Updates per timed call by case and platform (a call of a few tenths of a second or more; a
-multiple of the case's n_g)."""
+           "wide-2x16384": {"cpu": 2, "gpu": 24}}
+"""Updates per timed call by learner and platform (a call of a few tenths of a second or more; a
+multiple of the case's n_g); a ``-score1`` case times as many as its learner
+(:func:`default_updates`)."""
 MATMUL = {"cpu": (2048, 4), "gpu": (4096, 50)}
 """(size, products per timed call) of the peak's product by platform."""
 PARTS = {"DAER": {"use_daer": False}, "CB": {"use_cerebellum": False}}
@@ -275,6 +275,12 @@ def matmul_peak(size: int, products: int, reps: int, seed: int = 0) -> dict:
             "flops_per_s_best": flops * products / min(times)}
 
 
+def default_updates(case: str, platform: str) -> int:
+    """Updates per timed call of ``case`` on ``platform`` when ``--updates`` is not given:
+    :data:`UPDATES` of its learner (a ``-score1`` case's, its base case's)."""
+    return UPDATES[case.removesuffix("-score1")][platform]
+
+
 def case_config(case: str) -> config_lib.TrainConfig:
     """The config of a case of :data:`CASES`: its preset with the case's changes."""
     name, changes = CASES[case]
@@ -411,13 +417,13 @@ def main(argv: list[str] | None = None) -> dict:
     size, products = MATMUL[platform]
     size, products = args.matmul_size or size, args.matmul_products or products
     for case in args.cases:  # the updates a multiple of each n_g, before anything compiles
-        updates_fn(case_config(case), args.updates or UPDATES[case][platform])
+        updates_fn(case_config(case), args.updates or default_updates(case, platform))
     hw = hardware()
     before = matmul_peak(size, products, args.matmul_reps)
     print(f"matmul {size}² before: {_g(before['flops_per_s'])} GFLOP/s", flush=True)
     rows = {}
     for case in args.cases:
-        updates = args.updates or UPDATES[case][platform]
+        updates = args.updates or default_updates(case, platform)
         cfg = case_config(case)
         cases = {case: cfg} | ({f"{case} -{p}": without(cfg, p) for p in PARTS}
                                if args.parts else {})
