@@ -47,8 +47,8 @@ DESCRIPTIONS = {
     "cpu": "N = 16, a 64-unit agent, 3-step returns, muscle activations in s_t, a graded "
            "bonus, the actor average evaluated, 2.4 M steps: about 30 min on 2 idle CPU cores",
     "gpu": "the cpu preset's agent and task with one-step targets and 4 M steps",
-    "wide": "the gpu preset at one GPU's scale: N = 1024, 4 updates of 8192 a step, 256 units, "
-            "41 M steps",
+    "wide": "the gpu preset at one GPU's scale: N = 1024, 8 updates of 2048 a step, 256 units, "
+            "3-step returns, 16 M steps",
 }
 """One line per preset (``config.PRESETS``) for ``--help``; design.md §10 has the details."""
 

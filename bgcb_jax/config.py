@@ -372,18 +372,19 @@ def _gpu() -> TrainConfig:
 
 
 def _wide() -> TrainConfig:
-    # The gpu preset's task and departures at the scale of one GPU: N = 1024 environments, four
-    # updates of 8192 samples a step (the replay ratio of gpu: 32 samples a stored transition),
-    # 256-unit nuclei. Chunks of 1 M environment steps, so that evaluations come every few
-    # seconds of a GPU. Whether each departure pays at this scale is not yet measured one at a
-    # time; the fixed H* with the actor average was no faster to 99 % (results.md §4, "The wide
-    # agent on one GPU").
+    # The gpu preset's task and departures at the scale of one GPU: N = 1024 environments,
+    # 256-unit nuclei, eight updates of 2048 samples a step (16 samples a stored transition) and
+    # the cpu preset's 3-step returns; 16 chunks of 1 M environment steps, so that evaluations
+    # come every few seconds of a GPU. Where four updates of 8192 with one-step targets first
+    # held 99 % of the held-out pairs at chunk 22–26, this did at chunk 4–8 on three seeds of
+    # four; the fourth diverged at chunk 5 and is not yet mended (results.md §4, "The wide
+    # agent on one GPU"; each change's own share: history.md §4).
     gpu = _gpu()
-    return dataclasses.replace(gpu, num_envs=1024, updates_per_iter=4,
-                               total_env_steps=40_960_000, iters_per_chunk=1_000,
+    return dataclasses.replace(gpu, num_envs=1024, updates_per_iter=8,
+                               total_env_steps=16_384_000, iters_per_chunk=1_000,
                                checkpoint_every=2, preset="wide",
                                agent=dataclasses.replace(gpu.agent, hidden=256,
-                                                         batch_size=8192))
+                                                         batch_size=2048, n_step=3))
 
 
 PRESETS = {"paper": _paper, "cpu": _cpu, "gpu": _gpu, "wide": _wide}

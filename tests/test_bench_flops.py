@@ -142,21 +142,21 @@ def test_the_extra_cases_change_only_what_they_name():
     from bgcb_jax.config import preset, validate
     from experiments.bench.bench_flops import CASES, case_config
 
-    wide, big = case_config("wide"), validate(case_config("wide-2x16384"))
+    wide, big = case_config("wide"), validate(case_config("wide-2x8192"))
     assert wide == preset("wide") and case_config("small") == preset("cpu")
-    assert (big.updates_per_iter, big.agent.batch_size) == (2, 16384)
+    assert (big.updates_per_iter, big.agent.batch_size) == (2, 8192)
     assert big.updates_per_iter * big.agent.batch_size == \
         wide.updates_per_iter * wide.agent.batch_size
     # nothing else differs from the wide preset
-    assert dataclasses.replace(big, updates_per_iter=4, agent=dataclasses.replace(
-        big.agent, batch_size=8192)) == wide
+    assert dataclasses.replace(big, updates_per_iter=8, agent=dataclasses.replace(
+        big.agent, batch_size=2048)) == wide
     # the -score1 cases: their learner with B_o scored once an iteration, nothing else changed
     for case in ("small", "wide"):
         c = validate(case_config(f"{case}-score1"))
         assert c.agent.daer_scoring == "iteration"
         assert dataclasses.replace(c, agent=dataclasses.replace(
             c.agent, daer_scoring="update")) == case_config(case)
-    assert set(CASES) == {"small", "wide", "wide-2x16384", "small-score1", "wide-score1"}
+    assert set(CASES) == {"small", "wide", "wide-2x8192", "small-score1", "wide-score1"}
 
 
 def test_scoring_once_an_iteration_counts_fewer_flops_and_the_updates_fill_iterations():

@@ -10,9 +10,9 @@ from bgcb_jax import config as config_lib
 from bgcb_jax.training import startup
 from bgcb_jax.training.learner import make_chunk
 
-SCALE = {"num_envs": 1024, "updates_per_iter": 4, "total_env_steps": 40_960_000,
+SCALE = {"num_envs": 1024, "updates_per_iter": 8, "total_env_steps": 16_384_000,
          "iters_per_chunk": 1_000, "checkpoint_every": 2, "preset": "wide",
-         "agent.hidden": 256, "agent.batch_size": 8192}
+         "agent.hidden": 256, "agent.batch_size": 2048, "agent.n_step": 3}
 
 
 def _flat(d, prefix=""):
@@ -27,15 +27,15 @@ def test_wide_is_gpu_at_scale_with_its_replay_ratio():
     assert {k: v for k, v in wide.items() if gpu[k] != v} == SCALE
     ratio = {n: (c.updates_per_iter * c.agent.batch_size / c.num_envs)
              for n, c in ((n, config_lib.preset(n)) for n in ("wide", "gpu"))}
-    assert ratio["wide"] == ratio["gpu"] == 32  # samples drawn per stored transition
+    assert (ratio["wide"], ratio["gpu"]) == (16, 32)  # samples drawn per stored transition
     assert config_lib.validate(config_lib.preset("wide")).env.threshold == 0.003
 
 
 def test_wide_trains_a_chunk_on_the_arm():
-    """Past learning_starts within the chunk: the 8192-sample updates of 256-unit nuclei run,
+    """Past learning_starts within the chunk: the 2048-sample updates of 256-unit nuclei run,
     the losses are finite and every environment steps."""
     cfg = config_lib.preset("wide")
-    first = max(cfg.learning_starts, cfg.agent.batch_size) // cfg.num_envs + 1  # 9 iterations
+    first = max(cfg.learning_starts, cfg.agent.batch_size) // cfg.num_envs + 1  # 5 iterations
     cfg = dataclasses.replace(cfg, iters_per_chunk=first + 2, eval_pairs=2)
     started = startup.start(cfg, jax.devices()[:1])
     state = started.init_state()

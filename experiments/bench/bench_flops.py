@@ -32,9 +32,10 @@ matmul precision (on a GPU that may be TF32 for the update and the peak alike).
 
 Cases: ``small``, the ``cpu`` preset's learner (64 units, batch 256, DAER, cerebellum,
 3-step returns); ``wide``, the ``wide`` preset's (the ``gpu`` preset with 1024 environments,
-n_g = 4, batch 8192 and 256 units); ``wide-2x16384`` (on request), the same learner with half
-the updates on twice the batch (n_g = 2, batch 16384: the same samples an iteration), whose
-seconds an update against twice ``wide``'s say what fewer, larger updates save an iteration;
+n_g = 8, batch 2048, 256 units and 3-step returns); ``wide-2x8192`` (on request), the same
+learner with a quarter of the updates on four times the batch (n_g = 2, batch 8192: the same
+samples an iteration), whose seconds an update against four times ``wide``'s say what fewer,
+larger updates save an iteration;
 ``small-score1`` and ``wide-score1`` (on request), those learners with DAER's B_o scored once an
 iteration (``agent.daer_scoring = "iteration"``), whose seconds an iteration against the case's
 own say what the scorings it leaves out cost.
@@ -79,13 +80,13 @@ PROG = "python -m experiments.bench.bench_flops"
 
 
 CASES = {"small": ("cpu", {}), "wide": ("wide", {}),
-         "wide-2x16384": ("wide", {"updates_per_iter": 2, "batch_size": 16384}),
+         "wide-2x8192": ("wide", {"updates_per_iter": 2, "batch_size": 8192}),
          "small-score1": ("cpu", {"daer_scoring": "iteration"}),
          "wide-score1": ("wide", {"daer_scoring": "iteration"})}
 """The preset of each case's learner and what the case changes in it (``updates_per_iter``, the
 config's; anything else, the agent's)."""
-UPDATES = {"small": {"cpu": 20, "gpu": 200}, "wide": {"cpu": 4, "gpu": 48},
-           "wide-2x16384": {"cpu": 2, "gpu": 24}}
+UPDATES = {"small": {"cpu": 20, "gpu": 200}, "wide": {"cpu": 8, "gpu": 384},
+           "wide-2x8192": {"cpu": 2, "gpu": 96}}
 """Updates per timed call by learner and platform (a call of a few tenths of a second or more; a
 multiple of the case's n_g); a ``-score1`` case times as many as its learner
 (:func:`default_updates`)."""
@@ -99,12 +100,12 @@ PARTS = {"DAER": {"use_daer": False}, "CB": {"use_cerebellum": False}}
 class BenchFlopsArgs:
     """Options of ``python -m experiments.bench.bench_flops``."""
 
-    cases: tuple[Literal["small", "wide", "wide-2x16384", "small-score1", "wide-score1"],
+    cases: tuple[Literal["small", "wide", "wide-2x8192", "small-score1", "wide-score1"],
                  ...] = ("small", "wide")
     """Learners to measure (:data:`CASES`)."""
     updates: int | None = None
     """Updates per timed call, a multiple of every case's n_g (default: small 20 on a CPU, 200
-    on a GPU; wide 4 and 48; wide-2x16384 2 and 24; a ``-score1`` case as its learner's)."""
+    on a GPU; wide 8 and 384; wide-2x8192 2 and 96; a ``-score1`` case as its learner's)."""
     reps: int = 3
     """Timed calls per case (the median is reported, with the best)."""
     matmul_size: int | None = None
