@@ -20,7 +20,9 @@ resume uses it again.
 Exit codes (docs/reliability.md): 0 done or stopped by a signal (with a checkpoint); 2 bad
 input, found before anything compiles (a config that does not fit memory, a checkpoint that
 does not restore); 3 a write failed (a checkpoint save, disk full): the newest complete
-checkpoint and the resume command are printed; 4 out of device memory at compile or run time.
+checkpoint and the resume command are printed; 4 out of device memory at compile or run time;
+5 the learner diverged (every update of a chunk dropped as non-finite): the newest checkpoint,
+from before, is printed.
 
 Training is data-parallel over every visible device. A multi-process launch (Slurm ``srun``,
 ``mpirun``, or ``JAX_COORDINATOR_ADDRESS`` + ``JAX_NUM_PROCESSES`` + ``JAX_PROCESS_ID``) calls
@@ -48,6 +50,7 @@ import tyro
 from bgcb_jax import cli
 from bgcb_jax.compile_cache import CacheOptions
 from bgcb_jax.config import ConfigError, TrainConfig
+from bgcb_jax.training.faults import Diverged
 
 PROG = "python -m bgcb_jax.train"
 
@@ -160,6 +163,23 @@ def _report_io_error(e: OSError, run_dir: Path | None) -> None:
               f"(with another --run-dir, or after removing {run_dir})", file=sys.stderr)
 
 
+def _report_divergence(e: Diverged, run_dir: Path) -> None:
+    """Two lines: what happened, then the newest checkpoint (from before the divergence) and
+    what to change."""
+    from bgcb_jax.training import checkpoint
+
+    print(f"error: {e}", file=sys.stderr)
+    if e.newest is None:
+        print(f"{run_dir} holds no checkpoint; metrics.jsonl logs the chunk. Start again with "
+              f"another seed or smaller learning rates (with another --run-dir, or after "
+              f"removing {run_dir})", file=sys.stderr)
+        return
+    step = run_dir / checkpoint.CKPT_DIR / str(e.newest)
+    print(f"the newest checkpoint is step {e.newest} ({step}), from before it; metrics.jsonl "
+          "logs the chunk. A resume repeats the same run: start again with another seed or "
+          "smaller learning rates", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     launch = None
@@ -192,6 +212,9 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:  # a checkpoint save (faults.SaveError) or another write failed
         _report_io_error(e, None if launch is None else launch.run_dir)
         return 3
+    except Diverged as e:
+        _report_divergence(e, launch.run_dir)
+        return 5
     except Exception as e:
         from bgcb_jax.training import memory
 

@@ -342,6 +342,34 @@ def test_xla_out_of_memory_is_reported_in_a_few_lines(tmp_path, monkeypatch, cap
         assert field in err
 
 
+def test_a_chunk_whose_every_update_is_dropped_ends_the_run_with_exit_5(tmp_path, capfd):
+    """A critic learning rate of 10^30 makes every update non-finite, so the learner's guard
+    drops each one. Chunk 1 is warm-up only; chunk 2 starts updating part-way (its dropped
+    updates get a line, and it is saved); chunk 3 updates at every iteration and drops them
+    all: it is logged, not saved, and the command exits 5 naming step 2 as the newest
+    checkpoint."""
+    run = tmp_path / "run"
+    code = train.main(["--num-envs", "2", "--iters-per-chunk", "10", "--learning-starts", "20",
+                       "--agent.n-step", "3", "--updates-per-iter", "2",
+                       "--total-env-steps", "80", "--eval-pairs", "0", "--checkpoint-every",
+                       "1", "--agent.hidden", "16", "--agent.batch-size", "8",
+                       "--agent.buffer-size", "256", "--agent.recent-size", "128",
+                       "--agent.lr-critic", "1e30", "--run-dir", str(run)])
+    out, err = capfd.readouterr()
+    assert code == 5, err[-3000:]
+    rows = rundir.read_jsonl(run / rundir.METRICS)
+    assert [r["chunk"] for r in rows] == [1, 2, 3] and rows[0]["updates"] == 0
+    part = rows[1]["updates"]
+    assert 0 < part < 20 and rows[1]["skipped_updates"] == part
+    assert rows[2]["updates"] - part == 20 and rows[2]["skipped_updates"] - part == 20
+    assert f"chunk 2: {part} of {part} updates dropped as non-finite" in out + err
+    assert "chunk 3: 20 of 20 updates dropped as non-finite" in out + err
+    lines = _errors(err)
+    assert len(lines) == 1 and "all 20 updates of chunk 3 were dropped" in lines[0], err[-3000:]
+    assert "Traceback" not in err and "the newest checkpoint is step 2" in err
+    assert checkpoint.all_steps(run) == [1, 2]
+
+
 # --------------------------------------------------------------------------- determinism
 
 

@@ -1,9 +1,11 @@
-"""What a failed checkpoint write or read reports, and orbax's own report kept off the terminal.
+"""What a failed checkpoint write or read reports, orbax's own report kept off the terminal,
+and a learner that has diverged.
 
 A save that fails (disk full, any OSError or orbax error) raises :class:`SaveError` (an
 ``OSError``) naming the step, the path and the OS error (:func:`os_error_text`); orbax's own
 report of it (many tracebacks from its writer threads) goes to a log file instead of the
-terminal (:class:`StderrToFile`, :func:`guarded`).
+terminal (:class:`StderrToFile`, :func:`guarded`). A chunk whose every update the learner's
+non-finite guard dropped raises :class:`Diverged`.
 """
 
 from __future__ import annotations
@@ -30,6 +32,23 @@ class SaveError(OSError):
     def __str__(self) -> str:
         more = f" (orbax's report: {self.details})" if self.details else ""
         return f"saving checkpoint step {self.step} to {self.path} failed: {self.reason}{more}"
+
+
+class Diverged(RuntimeError):
+    """Every update of chunk ``chunk`` (``updates`` of them, one at every iteration's each
+    n_g) was dropped by the learner's non-finite guard (``agent.update``): a loss, gradient or
+    parameter was not finite each time. The agent is then the one the chunk started with, the
+    one that made them so; no run seen so recovered (docs/history.md §4). ``newest`` is the
+    newest checkpoint step on disk (None: none yet)."""
+
+    def __init__(self, chunk: int, updates: int, newest: int | None):
+        super().__init__(chunk, updates, newest)
+        self.chunk, self.updates, self.newest = int(chunk), int(updates), newest
+
+    def __str__(self) -> str:
+        return (f"the learner diverged: all {self.updates} updates of chunk {self.chunk} were "
+                "dropped as non-finite (a loss, gradient or parameter), so the run stops "
+                "without saving that chunk")
 
 
 def os_error_text(e: BaseException) -> str:

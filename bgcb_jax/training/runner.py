@@ -27,10 +27,12 @@ chunk, save a checkpoint at the current step, wait until it is on disk, and retu
 the stop message is the last line printed, after the bar is closed.
 
 Faults (docs/reliability.md): a config whose start-up memory exceeds what the device has free
-is refused before anything is allocated; a save that fails raises ``faults.SaveError``
-after a warning, ahead of it, when the disk has less room than the last checkpoint took; a
-resume passes over checkpoint steps that do not restore, sets them aside and notes it in the
-next line of ``metrics.jsonl``.
+is refused before anything is allocated; a save that fails raises ``faults.SaveError`` after a
+warning, ahead of it, when the disk has less room than the last checkpoint took; a resume
+passes over checkpoint steps that do not restore, sets them aside and notes it in the next line
+of ``metrics.jsonl``. A chunk in which the learner's non-finite guard dropped updates gets a
+line on the terminal; one that updated at every iteration and dropped every update ends the run
+with ``faults.Diverged``, that chunk logged but not saved (its agent is the chunk before's).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ from tqdm import tqdm
 
 from bgcb_jax import compile_cache
 from bgcb_jax.config import TrainConfig
-from bgcb_jax.training import saving, selection, sharding
+from bgcb_jax.training import faults, saving, selection, sharding
 from bgcb_jax.training.learner import make_chunk, make_eval, num_chunks
 from bgcb_jax.training.rundir import Logger, prepare, process_age_s
 from bgcb_jax.training.startup import Startup
@@ -112,8 +114,9 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
     ``on_chunk(c, state, row, elapsed)`` and ``should_stop(c, state, row, elapsed)`` are
     called after this loop's own logging, saving and stop checks, with the row metrics.jsonl
     gets; a True from ``should_stop`` ends the run with a checkpoint, as ``max_seconds``
-    does. A resume starts from ``resume_step``, else from the newest step that restores
-    (``saving.resume``)."""
+    does. A chunk whose every update was dropped as non-finite raises ``faults.Diverged``
+    after it is logged, unsaved, and neither hook is called for it. A resume starts from
+    ``resume_step``, else from the newest step that restores (``saving.resume``)."""
     cfg, env, mesh = started.cfg, started.env, started.mesh
     shardings, rep = started.shardings, started.replicated
     n_dev, nbytes = started.n_devices, started.replay_bytes
@@ -155,6 +158,8 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
 
     bar = new_bar(done_chunks)
     stopped: list[str] = []  # the stop message, printed once the bar is closed
+    counts = {k: int(v) for k, v in jax.device_get(
+        {"updates": state.agent.num_updates, "dropped": state.agent.skipped_updates}).items()}
 
     def step(state):
         state, m = chunk_fn(state)
@@ -175,8 +180,18 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
     # decision is or-ed over the processes (sharding.any_process) before it is acted on.
     def log(c, state, row, elapsed) -> None:
         nonlocal bar
-        signalled = sharding.any_process(signal=flag.stop)["signal"]
-        kept = (c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or signalled
+        ran, dropped = _dropped(counts, row)
+        if dropped and primary:
+            tqdm.write(f"chunk {c + 1}: {dropped} of {ran} updates dropped as non-finite (a "
+                       "loss, gradient or parameter; the learner's guard)")
+        # Diverged: a chunk that updated at every iteration and dropped every update (a chunk
+        # that is partly warm-up, with a few updates, does not count).
+        seen = sharding.any_process(
+            signal=flag.stop,
+            diverged=ran == cfg.iters_per_chunk * cfg.updates_per_iter and dropped == ran)
+        signalled, diverged = seen["signal"], seen["diverged"]
+        kept = ((c + 1) % cfg.checkpoint_every == 0 or c + 1 == total or signalled
+                ) and not diverged
         if kept and selector is not None:
             row.update(selector(c + 1, state))
         logger.log(row, elapsed, None if age is None else age + elapsed)
@@ -188,6 +203,8 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
             bar.update(steps_per_chunk)
         bar.set_postfix(err=f"{row.get('eval_error_mm', float('nan')):.1f}mm",
                         rho=f"{row['rho_state']:.3f}", alpha=f"{row['alpha_state']:.3g}")
+        if diverged:
+            raise faults.Diverged(c + 1, ran, mngr.latest_step())
         if kept:
             mngr.save(c + 1, state)
         if on_chunk is not None:
@@ -222,6 +239,15 @@ def execute(started: Startup, run_dir: Path, resume: bool = False, progress: boo
     if stopped:  # the last line, under the closed bar (every process says why it stopped)
         print(stopped[0], flush=True)
     return row or {}
+
+
+def _dropped(counts: dict, row: dict) -> tuple[int, int]:
+    """(updates run, updates dropped by the non-finite guard) in the chunk of ``row``, from its
+    running totals against those of the chunk before, in ``counts`` (updated to ``row``'s)."""
+    now = {"updates": int(row["updates"]), "dropped": int(row["skipped_updates"])}
+    ran, dropped = now["updates"] - counts["updates"], now["dropped"] - counts["dropped"]
+    counts.update(now)
+    return ran, dropped
 
 
 def _compile(cfg: TrainConfig, env, mesh, shardings, rep, state, primary: bool,
