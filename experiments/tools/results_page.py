@@ -39,7 +39,8 @@ TARGET = {"last_success": 0.99, "last_mean_mm": 1.5, "five_success": 0.97, "burs
 """The presets' precision target, per seed: the last checkpoint ≥ 99 % within 3 mm and a mean
 ≤ 1.5 mm on the eval command's 1000 pairs, each of the last five ≥ 97 %, σ = 1 mean ≤ 3 mm."""
 
-WIDE = {"study": "wide_preset", "run": "wide preset, 8 x 2048 and 3-step returns, on one H100"}
+WIDE = {"study": "wide_preset",
+        "run": "wide preset (8 x 2048 updates and 3-step returns) on one H100"}
 """The `wide` preset's seeds: the eval command on each one's last checkpoint (evals.csv) and
 its kept checkpoints scored on the same 1000 pairs (tta.csv, run RUN-sSEED)."""
 
