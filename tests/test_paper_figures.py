@@ -63,7 +63,8 @@ def test_figures_and_table_from_committed_results(tmp_path, capsys, monkeypatch)
 def test_a_figure_without_inputs_is_skipped(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(ROOT)
     pf.main(["--out-dir", str(tmp_path), "--table", str(tmp_path / "t.md"),
-             "--baselines", R + "baselines_absent.json", "--noise", R + "absent.json",
+             "--baselines", R + "baselines_absent.json", "--baselines-gpu", R + "absent.json",
+             "--noise", R + "absent.json",
              "--curves", "x=" + R + "curves.csv.gz#run=S1,variant=bonus10",
              "--trajectories", R + "absent_run"])
     out = capsys.readouterr().out
@@ -73,6 +74,23 @@ def test_a_figure_without_inputs_is_skipped(tmp_path, capsys, monkeypatch):
     assert not (tmp_path / "paper_fig9.png").exists()
     assert (tmp_path / "paper_fig6.png").exists() and (tmp_path / "paper_fig10.png").exists()
     assert "No robustness input." in (tmp_path / "t.md").read_text()
+
+
+def test_fig9_draws_the_gpu_panel_beside_the_cpu_one(tmp_path, monkeypatch):
+    """The committed GPU sources (the `wide` preset's four seeds on one H100) go in a panel
+    of their own beside the CPU's; with none left, the CPU's panel alone."""
+    import matplotlib.pyplot as plt
+
+    monkeypatch.chdir(ROOT)
+    gpu = pf.PaperFiguresArgs().baselines_gpu
+    assert len(gpu) == 4 and all("on one H100-s" in s for s in gpu)
+    cpu = ("SB3=" + R + "tta.csv#run=SB3-long",)
+    shown = []
+    monkeypatch.setattr(plt.Figure, "savefig", lambda fig, *a, **k: shown.append(
+        [ax.get_title() for ax in fig.axes]))
+    assert pf.wallclock_figure(cpu, tmp_path / "f.png", gpu) == [*cpu, *gpu]
+    assert pf.wallclock_figure(cpu, tmp_path / "f.png", (R + "absent.json",)) == list(cpu)
+    assert shown == [["(a) on the 2-core CPU", "(b) on one GPU"], ["(a) on the 2-core CPU"]]
 
 
 def test_fig11_pools_evaluations_of_one_label_over_seeds(tmp_path, monkeypatch):

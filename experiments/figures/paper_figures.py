@@ -112,6 +112,10 @@ class PaperFiguresArgs:
     baselines: tuple[str, ...] = _defaults("baselines")
     """Fig. 9: our model against the baselines (``tta.csv`` runs: each system's error on the
     100 held-out pairs against wall-clock, one curve a seed, a system's seeds in one colour)."""
+    baselines_gpu: tuple[str, ...] = _defaults("baselines_gpu")
+    """Fig. 9's GPU panel, beside the CPU's in ``paper_fig9.png``: the same on one GPU (the
+    `wide` preset and, once measured, Brax's PPO and SAC with ``--settings brax-gpu``); no
+    source left: the CPU's panel alone."""
     baselines_paper: tuple[str, ...] = _defaults("baselines_paper")
     """Fig. 9's panel at the paper's settings, drawn as ``paper_fig9_paper.png``: the `paper`
     preset and SAC (Table 4) from the sweep's per-chunk logs, the baselines at Tables 2–3 from
@@ -607,22 +611,32 @@ def table(acc, noise, used: dict, figures: list[str], path: Path,
     return text
 
 
-def wallclock_figure(specs, out: Path) -> list[str]:
+def wallclock_figure(specs, out: Path, gpu_specs=()) -> list[str]:
     """Fig. 9: each source's mean error on the held-out pairs against wall-clock
-    (:func:`experiments.figures.plot_tta.plot`); a source with no curve is left out. Returns
-    the sources drawn (none: no figure)."""
-    curves, drawn = [], []
-    for spec in specs:
-        try:
-            curves.append(plot_tta.load(spec))
-        except (ConfigError, FileNotFoundError) as e:
-            print(f"note: {spec} left out of {out.name}: {e}")
-            continue
-        drawn.append(spec)
-    if not curves:
+    (:func:`experiments.figures.plot_tta.draw`), the CPU's sources ``specs`` in one panel and,
+    beside it where any is left, the GPU's ``gpu_specs`` in another; a source with no curve is
+    left out. Returns the sources drawn (none: no figure)."""
+    drawn: list[str] = []
+
+    def curves(group) -> list:
+        got = []
+        for spec in group:
+            try:
+                got.append(plot_tta.load(spec))
+            except (ConfigError, FileNotFoundError) as e:
+                print(f"note: {spec} left out of {out.name}: {e}")
+                continue
+            drawn.append(spec)
+        return got
+
+    named = [(title, c) for title, c in (("(a) on the 2-core CPU", curves(specs)),
+                                         ("(b) on one GPU", curves(gpu_specs))) if c]
+    if not named:
         print(f"note: no input for {out.name}; skipped")
         return []
-    plot_tta.plot_curves(curves, str(out), "Fig. 9: against the baselines, equal wall-clock")
+    fig = plot_tta.panels(named, "Fig. 9: against the baselines, equal wall-clock")
+    fig.savefig(out, dpi=120)
+    plot_tta.plt.close(fig)
     print(f"wrote {out}")
     return drawn
 
@@ -661,7 +675,7 @@ def main(argv: list[str] | None = None) -> dict:
     k = args.smooth
     made = []
     curves, baselines, ablation, ablation_paper, baselines_paper = (
-        pooled(args.curves), pooled(args.baselines), pooled(args.ablation),
+        pooled(args.curves), pooled(args.baselines + args.baselines_gpu), pooled(args.ablation),
         pooled(args.ablation_paper), pooled(args.baselines_paper))
     if reward_error_figure(curves, out / "paper_fig6.png",
                            "Fig. 6: learning curves (mean ± std over seeds)", k):
@@ -670,7 +684,7 @@ def main(argv: list[str] | None = None) -> dict:
         made.append(str(out / "paper_fig7.png"))
     if trajectories_figure(args.trajectories, out / "paper_fig8.png"):
         made.append(str(out / "paper_fig8.png"))
-    drawn = wallclock_figure(args.baselines, out / "paper_fig9.png")
+    drawn = wallclock_figure(args.baselines, out / "paper_fig9.png", args.baselines_gpu)
     if drawn:
         made.append(str(out / "paper_fig9.png"))
     if reward_error_figure(baselines_paper, out / "paper_fig9_paper.png",

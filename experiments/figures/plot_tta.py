@@ -69,9 +69,26 @@ def plot_curves(curves: list[tuple[str, list[dict]]], out: str, title: str | Non
 
 
 def figure(curves: list[tuple[str, list[dict]]], title: str | None = None) -> plt.Figure:
-    """The figure of :func:`plot_curves`: curves that share a label (a system's seeds) share
-    its colour and its one legend entry."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    """The figure of :func:`plot_curves`: one panel of :func:`draw`."""
+    return panels([(title or "", curves)])
+
+
+def panels(named: list[tuple[str, list[tuple[str, list[dict]]]]],
+           title: str | None = None) -> plt.Figure:
+    """One panel of :func:`draw` for each ``(panel title, curves)`` of ``named``, side by side
+    with their own axes (each machine's wall-clock its own), under ``title``."""
+    fig, axes = plt.subplots(1, len(named), figsize=(7.5 * len(named), 4.5), squeeze=False)
+    for ax, (name, curves) in zip(axes[0], named, strict=True):
+        draw(ax, curves, name)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def draw(ax, curves: list[tuple[str, list[dict]]], title: str = "") -> None:
+    """``[(label, curve)]`` on ``ax``, log-log with the thresholds: curves that share a label
+    (a system's seeds) share its colour and its one legend entry."""
     colours: dict[str, str] = {}
     for label, curve in curves:
         first = label not in colours
@@ -85,11 +102,9 @@ def figure(curves: list[tuple[str, list[dict]]], title: str | None = None) -> pl
         ax.text(1.0, thr, f"{thr:g} mm ", transform=ax.get_yaxis_transform(), ha="right",
                 va="bottom", fontsize=7, color="grey")
     ax.set(xscale="log", yscale="log", xlabel="wall-clock, s (compile included)",
-           ylabel="mean final error, 100 held-out pairs (mm)", title=title or "")
+           ylabel="mean final error, 100 held-out pairs (mm)", title=title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    return fig
 
 
 def main(argv: list[str] | None = None) -> None:
