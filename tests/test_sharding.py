@@ -33,6 +33,9 @@ from bgcb_jax.training import sharding as sh
 from bgcb_jax.training.learner import init_state, make_chunk
 
 AGENT = AgentConfig(hidden=16, batch_size=16)
+ITERATION = dataclasses.replace(TINY, updates_per_iter=2, agent=dataclasses.replace(
+    TINY.agent, daer_scoring="iteration"))
+"""TINY with two updates an iteration and DAER's B_o scored once an iteration."""
 OBS_DIM, ACT_DIM = 11, 9
 
 
@@ -137,6 +140,9 @@ def _child(out: Path) -> None:
     with contextlib.redirect_stdout(said):
         _run_quiet(TINY, out / "first_device", devices=jax.devices()[:1], max_chunks=2)
     report["first_device_banner"] = said.getvalue()
+
+    # 5. B_o scored once an iteration, on both devices
+    _run_quiet(ITERATION, out / "iteration", max_chunks=2)
     (out / "report.json").write_text(json.dumps(report))
 
 
@@ -162,6 +168,22 @@ def one_device_run(tmp_path_factory):
     msgs = _run_quiet(TINY, d, max_chunks=2)
     (d / "warnings.json").write_text(json.dumps(msgs))
     return d
+
+
+def _assert_same_state(dir_a: Path, dir_b: Path, cfg=TINY):
+    """The newest checkpoints of two runs of ``cfg``, restored on one device: floats within
+    rounding, keys, counters and flags equal. Returns them."""
+    env = make_env(cfg.env)
+    abstract = jax.eval_shape(lambda: init_state(cfg, env, jax.random.PRNGKey(cfg.seed)))
+    one, _ = checkpoint.restore_state(dir_a, abstract)
+    two, _ = checkpoint.restore_state(dir_b, abstract)
+    for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(two), strict=True):
+        a, b = np.asarray(a), np.asarray(b)
+        if np.issubdtype(a.dtype, np.floating):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+        else:  # keys, counters, replay pointer, terminal flags
+            np.testing.assert_array_equal(a, b)
+    return one, two
 
 
 def _assert_same_metrics(dir_a: Path, dir_b: Path) -> None:
@@ -202,23 +224,26 @@ def test_sharded_training_layout_and_equality(two_devices, one_device_run):
     # the same two chunks on one device
     d, msgs = one_device_run, (one_device_run / "warnings.json").read_text()
     assert "donat" not in msgs, msgs
-    env = make_env(TINY.env)
-    abstract = jax.eval_shape(lambda: init_state(TINY, env, jax.random.PRNGKey(TINY.seed)))
-    one, _ = checkpoint.restore_state(d, abstract)
-    two, _ = checkpoint.restore_state(out / "run", abstract)  # 2-device checkpoint, 1 device
+    # the 2-device checkpoint restored on one device
+    one, two = _assert_same_state(d, out / "run")
     policy, _ = policy_file.restore_policy(out / "run")  # what evaluation reads, idem
     for a, b in zip(jax.tree.leaves(policy), jax.tree.leaves(two.agent.actor_params),
                     strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert int(one.agent.num_updates) > 0
-    for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(two), strict=True):
-        a, b = np.asarray(a), np.asarray(b)
-        if np.issubdtype(a.dtype, np.floating):
-            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
-        else:  # keys, counters, replay pointer, terminal flags
-            np.testing.assert_array_equal(a, b)
     # the metrics logs agree too (the 2-device run wrote them once, resumed included)
     _assert_same_metrics(d, out / "run")
+
+
+def test_scoring_once_an_iteration_on_two_devices_equals_one(two_devices, tmp_path):
+    """DAER's B_o scored once an iteration (two updates an iteration) computes the same on a
+    2-device mesh as on one: state and logs."""
+    out, _ = two_devices
+    d = tmp_path / "iteration"
+    _run_quiet(ITERATION, d, max_chunks=2)
+    one, _ = _assert_same_state(d, out / "iteration", ITERATION)
+    assert int(one.agent.num_updates) > 0
+    _assert_same_metrics(d, out / "iteration")
 
 
 def test_runner_on_a_chosen_device_subset(two_devices, one_device_run):
