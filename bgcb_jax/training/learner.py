@@ -147,9 +147,11 @@ def _updates(cfg: TrainConfig, state: TrainState, buf, key, mesh: Mesh | None = 
     return agent, jax.tree.map(jnp.mean, metrics)
 
 
-def _update_metrics_template(cfg: TrainConfig, state: TrainState, buf):
-    shapes = jax.eval_shape(lambda: _updates(cfg, state, buf, jax.random.PRNGKey(0))[1])
-    return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+def _update_metrics_template() -> dict:
+    """The metrics of :func:`_updates` before learning starts: every name of
+    ``agent.update.METRIC_NAMES`` a float32 zero (each is the mean of a scalar over the
+    iteration's updates), built without tracing the updates a second time."""
+    return {k: jnp.zeros((), jnp.float32) for k in agent_lib.METRIC_NAMES}
 
 
 def iteration(cfg: TrainConfig, env: Env, state: TrainState,
@@ -182,7 +184,7 @@ def iteration(cfg: TrainConfig, env: Env, state: TrainState,
     agent, upd = jax.lax.cond(
         ready,
         lambda: _updates(cfg, state, buf, k_upd, mesh),
-        lambda: (state.agent, _update_metrics_template(cfg, state, buf)),
+        lambda: (state.agent, _update_metrics_template()),
     )
     done = tr.done & tr.valid
     n_done = jnp.sum(done)
