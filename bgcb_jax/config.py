@@ -376,7 +376,7 @@ def _wide() -> TrainConfig:
     # 256-unit nuclei, eight updates of 2048 samples a step (16 samples a stored transition) and
     # the cpu preset's 3-step returns; 16 chunks of 1 M environment steps, so that evaluations
     # come every few seconds of a GPU. Where four updates of 8192 with one-step targets first
-    # held 99 % of the held-out pairs at chunk 22–26, this did at chunk 4–8 on three seeds of
+    # held 99 % of the held-out pairs at chunks 24 and 22, this did at chunk 4–8 on three seeds of
     # four; the fourth diverged at chunk 5 and is not yet mended (results.md §4, "The wide
     # agent on one GPU"; each change's own share: history.md §4).
     gpu = _gpu()

@@ -38,7 +38,7 @@ class Diverged(RuntimeError):
     """Every update of chunk ``chunk`` (``updates`` of them, one at every iteration's each
     n_g) was dropped by the learner's non-finite guard (``agent.update``): a loss, gradient or
     parameter was not finite each time. The agent is then the one the chunk started with, the
-    one that made them so; no run seen so recovered (docs/history.md §4). ``newest`` is the
+    one that made them so; no run seen so far recovered (docs/history.md §4). ``newest`` is the
     newest checkpoint step on disk (None: none yet)."""
 
     def __init__(self, chunk: int, updates: int, newest: int | None):
