@@ -634,9 +634,7 @@ def wallclock_figure(specs, out: Path, gpu_specs=()) -> list[str]:
     if not named:
         print(f"note: no input for {out.name}; skipped")
         return []
-    fig = plot_tta.panels(named, "Fig. 9: against the baselines, equal wall-clock")
-    fig.savefig(out, dpi=120)
-    plot_tta.plt.close(fig)
+    plot_tta.plot_panels(named, str(out), "Fig. 9: against the baselines, equal wall-clock")
     print(f"wrote {out}")
     return drawn
 

@@ -63,7 +63,16 @@ def plot(specs: list[str], out: str, title: str | None = None) -> None:
 
 def plot_curves(curves: list[tuple[str, list[dict]]], out: str, title: str | None = None) -> None:
     """Draw ``[(label, curve)]`` (as :func:`load` returns them) to ``out``."""
-    fig = figure(curves, title)
+    _save(figure(curves, title), out)
+
+
+def plot_panels(named: list[tuple[str, list[tuple[str, list[dict]]]]], out: str,
+                title: str | None = None) -> None:
+    """Draw :func:`panels` of ``named`` to ``out``."""
+    _save(panels(named, title), out)
+
+
+def _save(fig: plt.Figure, out: str) -> None:
     fig.savefig(out, dpi=120)
     plt.close(fig)
 
