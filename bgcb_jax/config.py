@@ -15,6 +15,7 @@ import dataclasses
 import functools
 import importlib.resources
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
@@ -161,6 +162,11 @@ class AgentConfig:
     "sgd", d = g (eq 15 as written); "adam", d = m̂/(√v̂ + ε), Adam's normalisation with its own
     moments of g carried across updates (Table 1 lists λ_ν among the Adam learning rates).
     Either step is a differentiable function of ω, as eq 18 needs."""
+    cerebellum_max_step: float = hparam(0.0)
+    """Departure from the paper: the largest global norm ‖λ_ν·d‖ of one cerebellar step on ψ
+    (eq 15); a longer step is scaled down to it (``optax.clip_by_global_norm``). 0: unbounded,
+    as eq 15 is written, and a program whose config has 0 compiles no bound (a sweep may still
+    give an agent its own value only where the config's is above 0)."""
     lr_cerebellum: float = hparam(3e-4)
     """Adam learning rate λ_μ of the cerebellum (eq 18)."""
     lr_alpha: float = hparam(3e-4)
@@ -377,14 +383,18 @@ def _wide() -> TrainConfig:
     # the cpu preset's 3-step returns; 16 chunks of 1 M environment steps, so that evaluations
     # come every few seconds of a GPU. Where four updates of 8192 with one-step targets first
     # held 99 % of the held-out pairs at chunks 24 and 22, this did at chunk 4–8 on three seeds of
-    # four; the fourth diverged at chunk 5 and is not yet mended (results.md §4, "The wide
-    # agent on one GPU"; each change's own share: history.md §4).
+    # four (results.md §4, "The wide agent on one GPU"; each change's own share: history.md §4).
+    # The fourth diverged in chunk 5, its actor's output grown past 10^29, which only the
+    # cerebellar step, unnormalised, can do in a chunk (Adam moves a weight by about λ an
+    # update): the step is bounded at 0.1, above the 5e-4 it takes early in training and below
+    # the ≈ 0.37 of an Adam step on every ψ weight at λ_π = 1e-3.
     gpu = _gpu()
     return dataclasses.replace(gpu, num_envs=1024, updates_per_iter=8,
                                total_env_steps=16_384_000, iters_per_chunk=1_000,
                                checkpoint_every=2, preset="wide",
                                agent=dataclasses.replace(gpu.agent, hidden=256,
-                                                         batch_size=2048, n_step=3))
+                                                         batch_size=2048, n_step=3,
+                                                         cerebellum_max_step=0.1))
 
 
 PRESETS = {"paper": _paper, "cpu": _cpu, "gpu": _gpu, "wide": _wide}
@@ -503,6 +513,9 @@ def _check(cfg: TrainConfig) -> TrainConfig:
         v = getattr(a, name)
         _require(isinstance(v, (int, float)) and v > 0, f"agent.{name}", v, "a number > 0")
     _require(a.lambda_nu >= 0, "agent.lambda_nu", a.lambda_nu, "a number ≥ 0")
+    _require(isinstance(a.cerebellum_max_step, (int, float))
+             and 0 <= a.cerebellum_max_step < math.inf, "agent.cerebellum_max_step",
+             a.cerebellum_max_step, "a finite number ≥ 0 (0: no bound)")
     _require(a.cerebellum_step in CEREBELLUM_STEPS, "agent.cerebellum_step", a.cerebellum_step,
              " | ".join(CEREBELLUM_STEPS))
     _require(a.entropy_max in ENTROPY_MAXES, "agent.entropy_max", a.entropy_max,

@@ -6,6 +6,7 @@ import jax
 import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 from tiny import random_batch
 
@@ -130,7 +131,7 @@ def test_actor_objective(params):
 def test_cerebellar_step_changes_psi_only(params):
     actor, _, cb = params
     obs = _batch().obs
-    phi, step_state = jax.jit(L.cerebellar_step)(actor, cb, obs, 0.1)
+    phi, step_state, norm = jax.jit(L.cerebellar_step)(actor, cb, obs, 0.1)
     assert jax.tree.leaves(step_state) == []  # the plain step keeps no state
     assert jax.tree.structure(phi) == jax.tree.structure(actor)
     np.testing.assert_array_equal(phi["SNr_GPi"]["kernel"], actor["SNr_GPi"]["kernel"])
@@ -139,8 +140,31 @@ def test_cerebellar_step_changes_psi_only(params):
         assert not np.array_equal(phi[name]["kernel"], actor[name]["kernel"]), name
     # It is a descent step on mean μ_ω(ν_ψ(s)).
     mu = lambda p: float(jnp.mean(nw.cerebellum_apply(cb, nw.actor_features(p, obs))))  # noqa: E731
-    phi_small, _ = L.cerebellar_step(actor, cb, obs, 1e-3)
+    phi_small, _, _ = L.cerebellar_step(actor, cb, obs, 1e-3)
     assert mu(phi_small) < mu(actor)
+    psi_diff = jax.tree.map(lambda a, b: a - b, nw.split_psi(actor)[0], nw.split_psi(phi)[0])
+    np.testing.assert_allclose(float(norm), float(optax.tree.norm(psi_diff)), rtol=1e-5)
+
+
+def test_a_bounded_cerebellar_step_keeps_its_direction_at_the_bound(params):
+    actor, _, cb = params
+    obs = _batch().obs
+    step = jax.jit(L.cerebellar_step, static_argnames="kind")
+    free, _, free_norm = step(actor, cb, obs, 0.1)
+    # a traced bound of 0 is no bound; one above the step's norm changes nothing
+    for bound in (0.0, 2 * float(free_norm)):
+        phi, _, norm = step(actor, cb, obs, 0.1, max_step=jnp.float32(bound))
+        np.testing.assert_array_equal(norm, free_norm)
+        for a, b in zip(jax.tree.leaves(phi), jax.tree.leaves(free), strict=True):
+            np.testing.assert_array_equal(a, b)
+    bound = 0.25 * float(free_norm)
+    phi, _, norm = step(actor, cb, obs, 0.1, max_step=jnp.float32(bound))
+    np.testing.assert_allclose(float(norm), bound, rtol=1e-5)
+    psi0 = nw.split_psi(actor)[0]
+    for name in nw.PSI_LAYERS:  # the same direction, a quarter of the length
+        np.testing.assert_allclose(phi[name]["kernel"] - psi0[name]["kernel"],
+                                   0.25 * (free[name]["kernel"] - psi0[name]["kernel"]),
+                                   rtol=1e-3, atol=2e-6)  # float32 differences of ψ
 
 
 @contextlib.contextmanager
@@ -158,8 +182,8 @@ def _x64():
         jax.config.update("jax_enable_x64", old)
 
 
-@pytest.mark.parametrize("kind", ["sgd", "adam"])
-def test_cerebellum_gradient_matches_finite_differences(kind):
+@pytest.mark.parametrize("kind,bounded", [("sgd", False), ("adam", False), ("sgd", True)])
+def test_cerebellum_gradient_matches_finite_differences(kind, bounded):
     with _x64():
         f64 = lambda t: jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), t)  # noqa: E731
         k = jax.random.split(jax.random.PRNGKey(7), 6)
@@ -177,8 +201,14 @@ def test_cerebellum_gradient_matches_finite_differences(kind):
             obs0 = jax.random.normal(k[5], (5, 4), jnp.float64)
             warm = L.cerebellar_step(actor, cb, obs0, lam, kind)[1]
 
+        # bounded: a bound below the step's norm, so ∇_ω goes through the scaling too
+        max_step = None
+        if bounded:
+            max_step = 0.5 * float(L.cerebellar_step(actor, cb, obs, lam, kind, warm)[2])
+
         def dj(w):
-            return L.cerebellum_objective(w, actor, critic, obs, eps, alpha, lam, kind, warm)[0]
+            return L.cerebellum_objective(w, actor, critic, obs, eps, alpha, lam, kind, warm,
+                                          "clip", max_step)[0]
 
         flat, unravel = jax.flatten_util.ravel_pytree(cb)
         # Central differences along 3 random directions and the 3 largest-gradient coordinates.
@@ -206,7 +236,7 @@ def test_adam_cerebellar_step_is_differentiable_at_dead_units(params):
     dead = {**actor, "DS": {**ds, "bias": ds["bias"].at[0].set(-1e3)}}
     obs, eps = _batch().obs, _eps()
 
-    (_, (phi, moments)), g = jax.jit(jax.value_and_grad(
+    (_, (phi, moments, _)), g = jax.jit(jax.value_and_grad(
         lambda w: L.cerebellum_objective(w, dead, critic, obs, eps, 0.2, 1e-3, "adam"),
         has_aux=True))(cb)
     assert float(jnp.abs(moments.nu["DS"]["kernel"][:, 0]).max()) == 0.0  # the dead unit
@@ -218,7 +248,7 @@ def test_adam_cerebellar_step_is_differentiable_at_dead_units(params):
 def test_cerebellum_objective_value(params):
     actor, critic, cb = params
     obs, eps = _batch().obs, _eps()
-    dj, (phi, _) = L.cerebellum_objective(cb, actor, critic, obs, eps, 0.2, 0.05)
+    dj, (phi, _, _) = L.cerebellum_objective(cb, actor, critic, obs, eps, 0.2, 0.05)
     j_phi, _ = L.actor_objective(phi, critic, obs, eps, 0.2)
     j_pi, _ = L.actor_objective(actor, critic, obs, eps, 0.2)
     np.testing.assert_allclose(dj, np.tanh(j_phi - j_pi), rtol=1e-5, atol=1e-7)

@@ -12,7 +12,8 @@ from bgcb_jax.training.learner import make_chunk
 
 SCALE = {"num_envs": 1024, "updates_per_iter": 8, "total_env_steps": 16_384_000,
          "iters_per_chunk": 1_000, "checkpoint_every": 2, "preset": "wide",
-         "agent.hidden": 256, "agent.batch_size": 2048, "agent.n_step": 3}
+         "agent.hidden": 256, "agent.batch_size": 2048, "agent.n_step": 3,
+         "agent.cerebellum_max_step": 0.1}
 
 
 def _flat(d, prefix=""):
@@ -45,4 +46,6 @@ def test_wide_trains_a_chunk_on_the_arm():
     assert int(state.iteration) == cfg.iters_per_chunk
     assert m["learning_fraction"] > 0 and np.isfinite(m["critic_loss"])
     assert np.isfinite(m["policy_entropy"]) and m["skipped_updates"] == 0
+    # the bounded cerebellar step ran (its norm, a mean over the updates, within the bound)
+    assert 0 < m["cerebellar_step"] <= cfg.agent.cerebellum_max_step
     assert state.agent.policy["DS"]["kernel"].shape[-1] == 256

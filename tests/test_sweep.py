@@ -53,6 +53,11 @@ def test_options_are_the_train_commands_over_the_preset():
         sweep.main(["--seed", "2"])
     with pytest.raises(ConfigError, match="preset: unknown value 'nosuch'"):
         sweep.main(["nosuch"])
+    # a bound the program would not compile (the config's is 0) is refused, not ignored
+    with pytest.raises(ConfigError, match="cerebellum_max_step=0.1 with the config's 0"):
+        sweep.main(["--variant", "b:cerebellum_max_step=0.1"])
+    with pytest.raises(ConfigError, match="agent.cerebellum_max_step: got -1"):
+        sweep.main(["wide", "--variant", "b:cerebellum_max_step=-1"])
 
 
 def test_config_diff_names_what_differs_from_the_preset():

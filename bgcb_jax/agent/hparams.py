@@ -41,6 +41,8 @@ class HParams:
     """``agent.lr_actor``, λ_π."""
     lambda_nu: jnp.ndarray
     """``agent.lambda_nu``, λ_ν of the cerebellar step."""
+    cerebellum_max_step: jnp.ndarray
+    """``agent.cerebellum_max_step``, the bound on one cerebellar step's norm (0: none)."""
     lr_cerebellum: jnp.ndarray
     """``agent.lr_cerebellum``, λ_μ."""
     lr_alpha: jnp.ndarray

@@ -68,7 +68,8 @@ SUMMARY_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "train_f
                 "alpha_state", "skipped_updates", "diverged_resets")
 CURVE_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "critic_loss",
               "alpha_state", "rho_state", "policy_entropy", "target_entropy", "episode_return",
-              "train_final_error_mm", "log_std_at_bound", "saturated_actions", "q_mean")
+              "train_final_error_mm", "log_std_at_bound", "saturated_actions", "q_mean",
+              "cerebellar_step")
 
 
 Repeated = Annotated[tuple[str, ...], tyro.conf.UseAppendAction]
@@ -416,6 +417,11 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     variants = build_variants(args.grid, args.variant)
     for v in variants:  # a bad value is refused here, before any compile
         config_lib.validate(variant_config(cfg, v["set"]))
+        if v["set"].get("cerebellum_max_step", 0) > 0 and not cfg.agent.cerebellum_max_step:
+            raise ConfigError(f"variant {v['name']}: cerebellum_max_step="
+                              f"{v['set']['cerebellum_max_step']:g} with the config's 0, which "
+                              "compiles no bound; allowed: with --train.agent.cerebellum-max-step"
+                              " above 0, where a variant may then set 0 for none")
     if args.save_policies and any(Path(args.save_policies).glob("agent*/*")):
         raise ConfigError(f"save_policies: {args.save_policies!r} already holds saved "
                           "policies; allowed: a new or empty directory")
