@@ -40,7 +40,7 @@ TARGET = {"last_success": 0.99, "last_mean_mm": 1.5, "five_success": 0.97, "burs
 ≤ 1.5 mm on the eval command's 1000 pairs, each of the last five ≥ 97 %, σ = 1 mean ≤ 3 mm."""
 
 WIDE = {"study": "wide_preset",
-        "run": "wide preset (8 x 2048 updates and 3-step returns) on one H100"}
+        "run": "wide preset (bounded cerebellar step) on one H100"}
 """The `wide` preset's seeds: the eval command on each one's last checkpoint (evals.csv) and
 its kept checkpoints scored on the same 1000 pairs (tta.csv, run RUN-sSEED)."""
 
