@@ -384,10 +384,10 @@ def _wide() -> TrainConfig:
     # come every few seconds of a GPU. Where four updates of 8192 with one-step targets first
     # held 99 % of the held-out pairs at chunks 24 and 22, this did at chunk 4–8 on three seeds of
     # four (results.md §4, "The wide agent on one GPU"; each change's own share: history.md §4).
-    # The fourth diverged in chunk 5, its actor's output grown past 10^29, which only the
-    # cerebellar step, unnormalised, can do in a chunk (Adam moves a weight by about λ an
-    # update): the step is bounded at 0.1, above the 5e-4 it takes early in training and below
-    # the ≈ 0.37 of an Adam step on every ψ weight at λ_π = 1e-3.
+    # The fourth diverged in chunk 5, its feature layers' weights grown to 10^9, which only the
+    # cerebellar step, unnormalised and on ψ alone, can do in a chunk (Adam moves a weight by
+    # about λ an update): the step is bounded at 0.1, above the 5e-4 it takes early in training
+    # and below the ≈ 0.37 of an Adam step on every ψ weight at λ_π = 1e-3 (history.md §4).
     gpu = _gpu()
     return dataclasses.replace(gpu, num_envs=1024, updates_per_iter=8,
                                total_env_steps=16_384_000, iters_per_chunk=1_000,

@@ -262,3 +262,16 @@ def test_temperature_loss_gradient_sign():
     v = L.temperature_loss(jnp.float32(0.3), logp, -5.0)
     assert float(v) == pytest.approx(-0.3 * np.mean(logp + -5.0))
     assert float(jax.grad(L.temperature_loss)(jnp.float32(0.0), logp, 4.0)) < 0
+
+
+def test_a_bound_keeps_eq_18_finite_where_the_step_is_zero(params):
+    """λ_ν = 0 (a sweep's "no cerebellum" agent) makes the step exactly zero; under a bound,
+    traced or 0, the cerebellum's gradient through it (eq 18) stays finite."""
+    actor, critic, cb = params
+    obs, eps = _batch().obs, _eps()
+    for bound in (0.1, 0.0):
+        def dj(w, bound=bound):
+            return L.cerebellum_objective(w, actor, critic, obs, eps, 0.2, 0.0, "sgd", None,
+                                          "clip", jnp.float32(bound))[0]
+        g = jax.jit(jax.grad(dj))(cb)
+        assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g)), bound

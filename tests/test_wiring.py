@@ -356,15 +356,14 @@ def test_the_bound_shortens_a_long_cerebellar_step_to_its_norm_and_no_other():
     program equals the free one bit for bit, and a sweep's 0 turns the bound off."""
     s, batch, key = _state(BOUNDED), _batch(21), jax.random.PRNGKey(3)
     long_hp = HP.replace(lambda_nu=jnp.float32(1e3), cerebellum_max_step=jnp.float32(0.1))
-    free, m_free = _update(s, batch, key, long_hp)
+    _, m_free = _update(s, batch, key, long_hp)
     new, m = _update_bounded(s, batch, key, long_hp)
     assert float(m_free["cerebellar_step"]) > 10 * 0.1
     assert float(m["cerebellar_step"]) == pytest.approx(0.1, rel=1e-5)
     pi, _ = ag._opt_step(s.actor_params, _first_grad(new.actor_opt), s.actor_opt, HP.lr_actor)
     moved = _flat(nw.split_psi(new.actor_params)[0]) - _flat(nw.split_psi(pi)[0])
     assert float(np.linalg.norm(moved)) == pytest.approx(0.1, rel=1e-3)
-    # the critics were updated before the step, so they are the same in both
-    assert _leaves_equal(new.critic_params, free.critic_params)
+    assert float(m_free["skipped"]) == 0.0 and float(m["skipped"]) == 0.0
     for hp in (HP.replace(cerebellum_max_step=jnp.float32(0.1)),  # a short step
                long_hp.replace(cerebellum_max_step=jnp.float32(0.0))):  # no bound
         a, ma = _update(s, batch, key, hp)

@@ -133,7 +133,9 @@ def psi_step_transform(kind: str) -> optax.GradientTransformation:
 def clip_step(step, max_step):
     """The step λ_ν·d scaled down to global norm ``max_step`` where it is longer
     (``optax.clip_by_global_norm``); ``max_step`` may be traced, and 0 returns the step as it
-    is. Both branches keep finite derivatives, for eq 18 differentiates through the step."""
+    is. Both branches keep finite derivatives, a step of zero included, for eq 18
+    differentiates through the step: optax ≥ 0.2.9 masks the unused branch before its square
+    root and division (``pyproject.toml``'s floor)."""
     clipped, _ = optax.clip_by_global_norm(jnp.where(max_step > 0, max_step, 1.0)).update(
         step, optax.EmptyState())
     return jax.tree.map(lambda c, t: jnp.where(max_step > 0, c, t), clipped, step)
