@@ -4,6 +4,7 @@ tiny training run fills it, and that the flag and the variable turn it off.
 The cache is chosen once per process, so every check that compiles runs in a subprocess with
 its own directories (the environment of conftest.py is replaced, not inherited)."""
 
+import dataclasses
 import json
 import os
 import sys
@@ -11,13 +12,11 @@ from pathlib import Path
 
 import bounds
 import pytest
+from tiny import TINY, tiny_flags
 
 from bgcb_jax import compile_cache as cc
 
-TINY_ARGS = ["--num-envs", "2", "--updates-per-iter", "1", "--learning-starts", "16",
-             "--total-env-steps", "20", "--iters-per-chunk", "10", "--eval-pairs", "0",
-             "--agent.hidden", "16", "--agent.batch-size", "8", "--agent.buffer-size", "256",
-             "--agent.recent-size", "128"]
+TINY_ARGS = tiny_flags(dataclasses.replace(TINY, total_env_steps=20, checkpoint_every=20))
 
 
 def _env(**kw) -> dict:

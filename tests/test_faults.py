@@ -18,7 +18,7 @@ import chex
 import jax
 import numpy as np
 import pytest
-from tiny import TINY
+from tiny import TINY, tiny_flags
 
 from bgcb_jax import config as config_lib
 from bgcb_jax import train
@@ -349,12 +349,9 @@ def test_a_chunk_whose_every_update_is_dropped_ends_the_run_with_exit_5(tmp_path
     all: it is logged, not saved, and the command exits 5 naming step 2 as the newest
     checkpoint."""
     run = tmp_path / "run"
-    code = train.main(["--num-envs", "2", "--iters-per-chunk", "10", "--learning-starts", "20",
-                       "--agent.n-step", "3", "--updates-per-iter", "2",
-                       "--total-env-steps", "80", "--eval-pairs", "0", "--checkpoint-every",
-                       "1", "--agent.hidden", "16", "--agent.batch-size", "8",
-                       "--agent.buffer-size", "256", "--agent.recent-size", "128",
-                       "--agent.lr-critic", "1e30", "--run-dir", str(run)])
+    cfg = dataclasses.replace(TINY, updates_per_iter=2, learning_starts=20, total_env_steps=80)
+    code = train.main([*tiny_flags(cfg), "--agent.n-step", "3", "--agent.lr-critic", "1e30",
+                       "--run-dir", str(run)])
     out, err = capfd.readouterr()
     assert code == 5, err[-3000:]
     rows = rundir.read_jsonl(run / rundir.METRICS)

@@ -7,6 +7,7 @@ processes from the step before the one the signal saved: the resumed step must e
 bit for bit, and the metrics log the first run's line for line.
 """
 
+import dataclasses
 import json
 import os
 import shutil
@@ -21,7 +22,7 @@ import bounds
 import jax
 import numpy as np
 import pytest
-from tiny import TINY
+from tiny import TINY, tiny_flags
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.env import make_env
@@ -32,10 +33,8 @@ from bgcb_jax.training.saving import SET_ASIDE
 PROCESSES = 2
 # The tiny learner of tests/tiny.py with N = 4 (a multiple of the two processes' devices) and
 # a budget far past what the test runs: the run ends by the signal, not by its budget.
-ARGS = ["--num-envs", "4", "--updates-per-iter", "1", "--learning-starts", "16",
-        "--total-env-steps", str(4 * 10 * 1000), "--iters-per-chunk", "10", "--eval-pairs",
-        "0", "--checkpoint-every", "1", "--keep-checkpoints", "1000", "--agent.hidden", "16",
-        "--agent.batch-size", "8", "--agent.buffer-size", "256", "--agent.recent-size", "128"]
+ARGS = [*tiny_flags(dataclasses.replace(TINY, num_envs=4, total_env_steps=4 * 10 * 1000)),
+        "--keep-checkpoints", "1000"]
 LIMIT_S = bounds.scaled(180)  # for each launch: compiling on two busy cores takes minutes
 
 

@@ -10,6 +10,7 @@ README names inside the repository (``experiments/results/...``) is used as it i
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 import shlex
@@ -19,15 +20,13 @@ from pathlib import Path
 
 import bounds
 import pytest
-from tiny import gl_ok
+import tiny
+from tiny import gl_ok, tiny_flags
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 
-TINY = ["--num-envs", "2", "--updates-per-iter", "1", "--learning-starts", "16",
-        "--total-env-steps", "40", "--iters-per-chunk", "10", "--eval-pairs", "0",
-        "--checkpoint-every", "1", "--agent.hidden", "16", "--agent.batch-size", "8",
-        "--agent.buffer-size", "256", "--agent.recent-size", "128"]
+TINY = tiny_flags(dataclasses.replace(tiny.TINY, total_env_steps=40))
 """Appended to every new training run: 2 chunks of the tiny learner of tests/tiny.py."""
 PAIRS = ["--pairs", "3"]
 """Appended to every evaluation: one protocol of 3 pairs (the README's videos show 3)."""

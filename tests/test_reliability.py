@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from tiny import TINY
+from tiny import TINY, tiny_flags
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
@@ -141,11 +141,7 @@ def test_sigterm_checkpoints_and_exits_0(tmp_path):
     d = tmp_path / "term"
     cfg = dataclasses.replace(TINY, total_env_steps=2 * 10 * 1000, checkpoint_every=1000)
     d.mkdir()
-    argv = ["--num-envs", "2", "--updates-per-iter", "1", "--learning-starts", "16",
-            "--total-env-steps", str(cfg.total_env_steps), "--iters-per-chunk", "10",
-            "--eval-pairs", "0", "--checkpoint-every", "1000", "--agent.hidden", "16",
-            "--agent.batch-size", "8", "--agent.buffer-size", "256", "--agent.recent-size",
-            "128", "--run-dir", str(d / "run")]
+    argv = [*tiny_flags(cfg), "--run-dir", str(d / "run")]
     metrics = d / "run" / "metrics.jsonl"
     # The bar on (stderr, merged into stdout in the order written), as a terminal shows it;
     # to a file, not a pipe: a pipe nobody reads while the test waits can fill and stall the

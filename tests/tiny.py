@@ -17,6 +17,20 @@ TINY = TrainConfig(
 )
 
 
+def tiny_flags(cfg: TrainConfig = TINY) -> list[str]:
+    """The train command's flags that set ``cfg``'s learner (:data:`TINY`, or a
+    ``dataclasses.replace`` of it) over the default preset: what a test passes to
+    ``train.main`` or a child process to train the tiny learner."""
+    a = cfg.agent
+    flags = {"num-envs": cfg.num_envs, "updates-per-iter": cfg.updates_per_iter,
+             "learning-starts": cfg.learning_starts, "total-env-steps": cfg.total_env_steps,
+             "iters-per-chunk": cfg.iters_per_chunk, "eval-pairs": cfg.eval_pairs,
+             "checkpoint-every": cfg.checkpoint_every, "agent.hidden": a.hidden,
+             "agent.batch-size": a.batch_size, "agent.buffer-size": a.buffer_size,
+             "agent.recent-size": a.recent_size}
+    return [x for k, v in flags.items() for x in (f"--{k}", str(v))]
+
+
 def random_batch(batch: int, obs_dim: int, act_dim: int, seed: int, terminal: bool = False):
     """A synthetic replay minibatch: normal observations and rewards, tanh-squashed actions."""
     import jax
