@@ -131,7 +131,7 @@ def test_actor_objective(params):
 def test_cerebellar_step_changes_psi_only(params):
     actor, _, cb = params
     obs = _batch().obs
-    phi, step_state, norm = jax.jit(L.cerebellar_step)(actor, cb, obs, 0.1)
+    phi, step_state, stats = jax.jit(L.cerebellar_step)(actor, cb, obs, 0.1)
     assert jax.tree.leaves(step_state) == []  # the plain step keeps no state
     assert jax.tree.structure(phi) == jax.tree.structure(actor)
     np.testing.assert_array_equal(phi["SNr_GPi"]["kernel"], actor["SNr_GPi"]["kernel"])
@@ -143,23 +143,28 @@ def test_cerebellar_step_changes_psi_only(params):
     phi_small, _, _ = L.cerebellar_step(actor, cb, obs, 1e-3)
     assert mu(phi_small) < mu(actor)
     psi_diff = jax.tree.map(lambda a, b: a - b, nw.split_psi(actor)[0], nw.split_psi(phi)[0])
-    np.testing.assert_allclose(float(norm), float(optax.tree.norm(psi_diff)), rtol=1e-5)
+    np.testing.assert_allclose(float(stats["cerebellar_step"]), float(optax.tree.norm(psi_diff)),
+                               rtol=1e-5)
+    assert float(stats["cerebellar_step_bounded"]) == 0.0  # no bound
 
 
 def test_a_bounded_cerebellar_step_keeps_its_direction_at_the_bound(params):
     actor, _, cb = params
     obs = _batch().obs
     step = jax.jit(L.cerebellar_step, static_argnames="kind")
-    free, _, free_norm = step(actor, cb, obs, 0.1)
+    free, _, free_stats = step(actor, cb, obs, 0.1)
+    free_norm = free_stats["cerebellar_step"]
     # a traced bound of 0 is no bound; one above the step's norm changes nothing
     for bound in (0.0, 2 * float(free_norm)):
-        phi, _, norm = step(actor, cb, obs, 0.1, max_step=jnp.float32(bound))
-        np.testing.assert_array_equal(norm, free_norm)
+        phi, _, stats = step(actor, cb, obs, 0.1, max_step=jnp.float32(bound))
+        np.testing.assert_array_equal(stats["cerebellar_step"], free_norm)
+        assert float(stats["cerebellar_step_bounded"]) == 0.0
         for a, b in zip(jax.tree.leaves(phi), jax.tree.leaves(free), strict=True):
             np.testing.assert_array_equal(a, b)
     bound = 0.25 * float(free_norm)
-    phi, _, norm = step(actor, cb, obs, 0.1, max_step=jnp.float32(bound))
-    np.testing.assert_allclose(float(norm), bound, rtol=1e-5)
+    phi, _, stats = step(actor, cb, obs, 0.1, max_step=jnp.float32(bound))
+    np.testing.assert_allclose(float(stats["cerebellar_step"]), bound, rtol=1e-5)
+    assert float(stats["cerebellar_step_bounded"]) == 1.0
     psi0 = nw.split_psi(actor)[0]
     for name in nw.PSI_LAYERS:  # the same direction, a quarter of the length
         np.testing.assert_allclose(phi[name]["kernel"] - psi0[name]["kernel"],
@@ -204,7 +209,8 @@ def test_cerebellum_gradient_matches_finite_differences(kind, bounded):
         # bounded: a bound below the step's norm, so ∇_ω goes through the scaling too
         max_step = None
         if bounded:
-            max_step = 0.5 * float(L.cerebellar_step(actor, cb, obs, lam, kind, warm)[2])
+            free = L.cerebellar_step(actor, cb, obs, lam, kind, warm)[2]
+            max_step = 0.5 * float(free["cerebellar_step"])
 
         def dj(w):
             return L.cerebellum_objective(w, actor, critic, obs, eps, alpha, lam, kind, warm,

@@ -360,6 +360,7 @@ def test_the_bound_shortens_a_long_cerebellar_step_to_its_norm_and_no_other():
     new, m = _update_bounded(s, batch, key, long_hp)
     assert float(m_free["cerebellar_step"]) > 10 * 0.1
     assert float(m["cerebellar_step"]) == pytest.approx(0.1, rel=1e-5)
+    assert (float(m["cerebellar_step_bounded"]), float(m_free["cerebellar_step_bounded"])) == (1, 0)
     pi, _ = ag._opt_step(s.actor_params, _first_grad(new.actor_opt), s.actor_opt, HP.lr_actor)
     moved = _flat(nw.split_psi(new.actor_params)[0]) - _flat(nw.split_psi(pi)[0])
     assert float(np.linalg.norm(moved)) == pytest.approx(0.1, rel=1e-3)
@@ -369,3 +370,4 @@ def test_the_bound_shortens_a_long_cerebellar_step_to_its_norm_and_no_other():
         a, ma = _update(s, batch, key, hp)
         b, mb = _update_bounded(s, batch, key, hp)
         assert _leaves_equal(a, b) and float(ma["cerebellar_step"]) == float(mb["cerebellar_step"])
+        assert float(mb["cerebellar_step_bounded"]) == 0.0

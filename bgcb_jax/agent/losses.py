@@ -131,20 +131,24 @@ def psi_step_transform(kind: str) -> optax.GradientTransformation:
 
 
 def clip_step(step, max_step):
-    """The step λ_ν·d scaled down to global norm ``max_step`` where it is longer
-    (``optax.clip_by_global_norm``); ``max_step`` may be traced, and 0 returns the step as it
-    is. Both branches keep finite derivatives, a step of zero included, for eq 18
-    differentiates through the step: optax ≥ 0.2.9 masks the unused branch before its square
-    root and division (``pyproject.toml``'s floor)."""
-    clipped, _ = optax.clip_by_global_norm(jnp.where(max_step > 0, max_step, 1.0)).update(
+    """(the step λ_ν·d scaled down to global norm ``max_step`` where it is longer
+    (``optax.clip_by_global_norm``), 1.0 where it was shortened else 0.0); ``max_step`` may be
+    traced, and 0 returns the step as it is. Both branches keep finite derivatives, a step of
+    zero included, for eq 18 differentiates through the step: optax ≥ 0.2.9 masks the unused
+    branch before its square root and division (``pyproject.toml``'s floor)."""
+    on = max_step > 0
+    clipped, _ = optax.clip_by_global_norm(jnp.where(on, max_step, 1.0)).update(
         step, optax.EmptyState())
-    return jax.tree.map(lambda c, t: jnp.where(max_step > 0, c, t), clipped, step)
+    longer = on & (optax.tree.norm(step, squared=True) > jnp.square(max_step))
+    return (jax.tree.map(lambda c, t: jnp.where(on, c, t), clipped, step),
+            longer.astype(jnp.float32))
 
 
 def cerebellar_step(actor_params, cb_params, s, lambda_nu, kind: str = "sgd", step_state=None,
                     max_step=None):
     """φ from φ_π (eqs 14–16): ψ ← ψ − λ_ν·d(∇_ψ mean_s μ_ω(ν_ψ(s))) → (φ, new step state,
-    the step's global norm ‖ψ_new − ψ‖).
+    the step's metrics: ``cerebellar_step``, its global norm ‖ψ_new − ψ‖, and
+    ``cerebellar_step_bounded``, 1.0 where the bound shortened it, else 0.0).
 
     d is :func:`psi_step_transform` (``kind``) and ``step_state`` its state (None: a fresh
     one); φ∖ψ is passed through as is. ``max_step``: the bound of :func:`clip_step` (a
@@ -162,28 +166,30 @@ def cerebellar_step(actor_params, cb_params, s, lambda_nu, kind: str = "sgd", st
     tx = psi_step_transform(kind)
     direction, step_state = tx.update(grads, tx.init(psi) if step_state is None else step_state)
     step = jax.tree.map(lambda d: lambda_nu * d, direction)
+    bounded = jnp.zeros((), jnp.float32)
     if max_step is not None:
-        step = clip_step(step, max_step)
+        step, bounded = clip_step(step, max_step)
     new_psi = jax.tree.map(lambda p, d: p - d, psi, step)
-    return nw.merge_psi(new_psi, rest), step_state, optax.tree.norm(step)
+    stats = {"cerebellar_step": optax.tree.norm(step), "cerebellar_step_bounded": bounded}
+    return nw.merge_psi(new_psi, rest), step_state, stats
 
 
 def cerebellum_objective(cb_params, actor_params_pi, critic_params, obs, eps, alpha, lambda_nu,
                          kind: str = "sgd", step_state=None, log_std_bound: str = "clip",
                          max_step=None):
     """ΔJ_π = tanh(J_π(φ) − J_π(φ_π)) (eq 17), φ = cerebellar_step(φ_π, ω) → (ΔJ, (φ, step
-    state, step norm)).
+    state, step metrics)).
 
     Same ε and critics in both terms. ∇_ω ΔJ (eq 18) flows through the cerebellar step (second
     order); J_π(φ_π) does not depend on ω and is the baseline. ``kind``, ``step_state`` and
     ``max_step`` are those of :func:`cerebellar_step`, ``log_std_bound``
-    :func:`actor_objective`'s; the new step state and the step's norm are returned with φ.
+    :func:`actor_objective`'s; the new step state and the step's metrics are returned with φ.
     """
-    phi, step_state, norm = cerebellar_step(actor_params_pi, cb_params, obs, lambda_nu, kind,
-                                            step_state, max_step)
+    phi, step_state, stats = cerebellar_step(actor_params_pi, cb_params, obs, lambda_nu, kind,
+                                             step_state, max_step)
     j_phi, _ = actor_objective(phi, critic_params, obs, eps, alpha, log_std_bound)
     j_pi, _ = actor_objective(actor_params_pi, critic_params, obs, eps, alpha, log_std_bound)
-    return jnp.tanh(j_phi - jax.lax.stop_gradient(j_pi)), (phi, step_state, norm)
+    return jnp.tanh(j_phi - jax.lax.stop_gradient(j_pi)), (phi, step_state, stats)
 
 
 # ----------------------------------------------------------------------------- temperature

@@ -77,13 +77,16 @@ METRIC_NAMES = (
     "log_std_at_bound",
     "saturated_actions",
     "cerebellar_step",
+    "cerebellar_step_bounded",
 )
 """Per-update metrics. ``log_std_at_bound``: the share of the minibatch's log σ entries at a
 bound of :func:`networks.actor_apply` (where a hard clip passes no gradient);
 ``saturated_actions``: the share of sampled action entries with |a| > :data:`SATURATED`
 (tanh's gradient there is below 0.002), both under the policy φ that acts next;
 ``cerebellar_step``: the global norm ‖λ_ν·d‖ of the cerebellar step on ψ (eq 15), after the
-bound ``cerebellum_max_step`` where there is one (0 with the cerebellum ablated)."""
+bound ``cerebellum_max_step`` where there is one, and ``cerebellar_step_bounded``: 1 where that
+bound shortened the step (a chunk's mean: the share of its updates), both 0 with the
+cerebellum ablated."""
 
 SATURATED = 0.999
 """|a| above which an action entry counts as saturated."""
@@ -202,7 +205,7 @@ def update(
     # 3–4. cerebellar correction φ_π → φ (eqs 14–16) and cerebellum learning (eqs 17–18)
     if cfg.use_cerebellum:
         max_step = hp.cerebellum_max_step if cfg.cerebellum_max_step > 0 else None
-        (cb_loss, (actor, psi_opt, step_norm)), g_w = jax.value_and_grad(
+        (cb_loss, (actor, psi_opt, step_stats)), g_w = jax.value_and_grad(
             L.cerebellum_objective, has_aux=True
         )(state.cerebellum_params, actor_pi, critic, batch.obs, eps, alpha, hp.lambda_nu,
           cfg.cerebellum_step, state.psi_opt, cfg.log_std_bound, max_step)
@@ -210,7 +213,8 @@ def update(
                                hp.lr_cerebellum)
     else:
         cb_loss, actor, g_w, psi_opt = jnp.zeros(()), actor_pi, None, state.psi_opt
-        step_norm = jnp.zeros(())
+        step_stats = {"cerebellar_step": jnp.zeros(()),
+                      "cerebellar_step_bounded": jnp.zeros(())}
         cb, cb_opt = state.cerebellum_params, state.cerebellum_opt
 
     # 5. temperature (eqs 22–23) against H*(ρ) (eq 26) or the fixed target
@@ -274,7 +278,7 @@ def update(
         "skipped": (~finite).astype(jnp.float32),
         "log_std_at_bound": jnp.mean(nw.at_log_std_bound(log_std).astype(jnp.float32)),
         "saturated_actions": jnp.mean((jnp.abs(a_pi) > SATURATED).astype(jnp.float32)),
-        "cerebellar_step": step_norm,
+        **step_stats,
     }
     return new, metrics
 

@@ -69,7 +69,7 @@ SUMMARY_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "train_f
 CURVE_KEYS = ("eval_error_mm", "eval_median_mm", "eval_success_rate", "critic_loss",
               "alpha_state", "rho_state", "policy_entropy", "target_entropy", "episode_return",
               "train_final_error_mm", "log_std_at_bound", "saturated_actions", "q_mean",
-              "cerebellar_step")
+              "cerebellar_step", "cerebellar_step_bounded")
 
 
 Repeated = Annotated[tuple[str, ...], tyro.conf.UseAppendAction]
