@@ -40,11 +40,14 @@ def _bundled(rel: Path) -> Path | None:
     return Path(str(res)) if res.is_file() else None
 
 
-def hparam(default: float | bool) -> Any:
+def hparam(default: float | bool, compiled_where_on: bool = False) -> Any:
     """A field that :class:`~bgcb_jax.agent.hparams.HParams` carries as a traced float at run
     time, so a sweep may give each agent its own (``jax.vmap`` over HParams); a bool is carried
-    as 1.0 or 0.0."""
-    return field(default=default, metadata={"hparam": True})
+    as 1.0 or 0.0. ``compiled_where_on``: a program compiles what the field switches only
+    where the config's value is on (not 0), so an agent may turn it off but not on
+    (:data:`HPARAM_COMPILED_WHERE_ON`)."""
+    return field(default=default,
+                 metadata={"hparam": True, "compiled_where_on": compiled_where_on})
 
 
 def resolve_model_path(path: str) -> Path:
@@ -162,7 +165,7 @@ class AgentConfig:
     "sgd", d = g (eq 15 as written); "adam", d = m̂/(√v̂ + ε), Adam's normalisation with its own
     moments of g carried across updates (Table 1 lists λ_ν among the Adam learning rates).
     Either step is a differentiable function of ω, as eq 18 needs."""
-    cerebellum_max_step: float = hparam(0.0)
+    cerebellum_max_step: float = hparam(0.0, compiled_where_on=True)
     """Departure from the paper: the largest global norm ‖λ_ν·d‖ of one cerebellar step on ψ
     (eq 15); a longer step is scaled down to it (``optax.clip_by_global_norm``). 0: unbounded,
     as eq 15 is written, and a program whose config has 0 compiles no bound (a sweep may still
@@ -211,7 +214,7 @@ class AgentConfig:
     up to n_g − 1 updates old). The same minibatches at n_g = 1."""
     batch_size: int = 256
     """Minibatch size m."""
-    use_daer: bool = hparam(True)
+    use_daer: bool = hparam(True, compiled_where_on=True)
     """Dopaminergic experience replay (§3.4). Off: uniform replay over D (ablation). A sweep may
     turn it off per agent (``use_daer=0``); a program whose config has it off compiles no DAER
     at all."""
@@ -240,6 +243,11 @@ HPARAM_ENV_FIELDS = _marked(EnvConfig)
 """The :class:`EnvConfig` fields marked with :func:`hparam`, in declaration order."""
 HPARAM_FIELDS = HPARAM_AGENT_FIELDS + HPARAM_ENV_FIELDS
 """Every field :class:`~bgcb_jax.agent.hparams.HParams` carries, in its pytree order."""
+HPARAM_COMPILED_WHERE_ON = tuple(f.name for f in dataclasses.fields(AgentConfig)
+                                 if f.metadata.get("compiled_where_on"))
+"""The :class:`AgentConfig` hparams whose program is compiled only where the config's value is
+on (``use_daer``, ``cerebellum_max_step``): a sweep's variant may set 0, not a value the
+config's program leaves out."""
 
 
 @dataclass(frozen=True)

@@ -56,6 +56,8 @@ def test_options_are_the_train_commands_over_the_preset():
     # a bound the program would not compile (the config's is 0) is refused, not ignored
     with pytest.raises(ConfigError, match="cerebellum_max_step=0.1 with the config's 0"):
         sweep.main(["--variant", "b:cerebellum_max_step=0.1"])
+    with pytest.raises(ConfigError, match="use_daer=1 with the config's 0, which compiles none"):
+        sweep.main(["cpu", "--agent.no-use-daer", "--variant", "d:use_daer=1"])
     with pytest.raises(ConfigError, match="agent.cerebellum_max_step: got -1"):
         sweep.main(["wide", "--variant", "b:cerebellum_max_step=-1"])
 

@@ -417,11 +417,13 @@ def main(argv: list[str] | None = None) -> tuple[list[dict], dict]:
     variants = build_variants(args.grid, args.variant)
     for v in variants:  # a bad value is refused here, before any compile
         config_lib.validate(variant_config(cfg, v["set"]))
-        if v["set"].get("cerebellum_max_step", 0) > 0 and not cfg.agent.cerebellum_max_step:
-            raise ConfigError(f"variant {v['name']}: cerebellum_max_step="
-                              f"{v['set']['cerebellum_max_step']:g} with the config's 0, which "
-                              "compiles no bound; allowed: with --train.agent.cerebellum-max-step"
-                              " above 0, where a variant may then set 0 for none")
+        for name in config_lib.HPARAM_COMPILED_WHERE_ON:
+            on, config_value = v["set"].get(name, 0), getattr(cfg.agent, name)
+            if on and not config_value:
+                raise ConfigError(f"variant {v['name']}: {name}={on:g} with the config's "
+                                  f"{config_value:g}, which compiles none of it; allowed: with "
+                                  f"agent.{name} on in the config (--agent."
+                                  f"{name.replace('_', '-')}), where a variant may then set 0")
     if args.save_policies and any(Path(args.save_policies).glob("agent*/*")):
         raise ConfigError(f"save_policies: {args.save_policies!r} already holds saved "
                           "policies; allowed: a new or empty directory")
