@@ -130,6 +130,10 @@ def psi_step_transform(kind: str) -> optax.GradientTransformation:
     raise ConfigError(f"agent.cerebellum_step: got {kind!r}; allowed: {allowed}")
 
 
+STEP_METRICS = ("cerebellar_step", "cerebellar_step_bounded")
+"""The names of :func:`cerebellar_step`'s metrics, in the update's metrics (``agent.update``)."""
+
+
 def clip_step(step, max_step):
     """(the step λ_ν·d scaled down to global norm ``max_step`` where it is longer
     (``optax.clip_by_global_norm``), 1.0 where it was shortened else 0.0); ``max_step`` may be
@@ -170,7 +174,7 @@ def cerebellar_step(actor_params, cb_params, s, lambda_nu, kind: str = "sgd", st
     if max_step is not None:
         step, bounded = clip_step(step, max_step)
     new_psi = jax.tree.map(lambda p, d: p - d, psi, step)
-    stats = {"cerebellar_step": optax.tree.norm(step), "cerebellar_step_bounded": bounded}
+    stats = dict(zip(STEP_METRICS, (optax.tree.norm(step), bounded), strict=True))
     return nw.merge_psi(new_psi, rest), step_state, stats
 
 

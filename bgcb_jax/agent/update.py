@@ -76,8 +76,7 @@ METRIC_NAMES = (
     "skipped",
     "log_std_at_bound",
     "saturated_actions",
-    "cerebellar_step",
-    "cerebellar_step_bounded",
+    *L.STEP_METRICS,
 )
 """Per-update metrics. ``log_std_at_bound``: the share of the minibatch's log σ entries at a
 bound of :func:`networks.actor_apply` (where a hard clip passes no gradient);
@@ -213,8 +212,7 @@ def update(
                                hp.lr_cerebellum)
     else:
         cb_loss, actor, g_w, psi_opt = jnp.zeros(()), actor_pi, None, state.psi_opt
-        step_stats = {"cerebellar_step": jnp.zeros(()),
-                      "cerebellar_step_bounded": jnp.zeros(())}
+        step_stats = {k: jnp.zeros(()) for k in L.STEP_METRICS}
         cb, cb_opt = state.cerebellum_params, state.cerebellum_opt
 
     # 5. temperature (eqs 22–23) against H*(ρ) (eq 26) or the fixed target
