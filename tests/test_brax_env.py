@@ -201,6 +201,9 @@ def test_brax_gpu_ppo_stops_at_the_budget_and_scores_the_protocols(tmp_path):
     (run,) = res["runs"]
     assert run["stopped_by"] == "budget" and run["env_steps"] == 0 and len(run["curve"]) == 1
     assert run["wall_clock_s"] >= 0.5 and run["params_finite"]
+    # The share within 3 mm of the same held-out evaluation: untrained, none of the 4 pairs.
+    assert run["success_pairs"] == 4 and run["curve"][0]["success_rate"] == 0.0
+    assert run["reached_s"]["99pct"] is None
     assert set(run["final"]) == {"3", "5"}
     for n, v in run["final"].items():
         assert v["pairs"] == int(n) and 50 < v["mean_mm"] < 600  # untrained: far off

@@ -146,6 +146,19 @@ def test_time_to_accuracy_times_99pct_at_the_first_evaluation_that_reaches_it():
         late.record(10, 1.0, elapsed=7.0, success_errors=_errors(99, 99))
 
 
+def test_time_to_accuracy_takes_a_count_within_from_an_evaluator_that_reports_only_it():
+    """An evaluator that reports the count within the threshold (Brax's, through the
+    baselines) times 99 % as the errors do; a count outside 0..pairs is refused."""
+    clock = tta.Clock(budget_s=100.0, success_pairs=1000, threshold=0.003)
+    clock.record(10, 2.5, elapsed=1.0, success_within=989)
+    clock.record(20, 2.5, elapsed=2.0, success_within=990)
+    assert clock.reached["99pct"] == 2.0
+    assert [p["success_rate"] for p in clock.curve] == [0.989, 0.99]
+    for bad in (-1, 1001):
+        with pytest.raises(ValueError, match=f"{bad} pairs within the threshold of the 1000"):
+            clock.record(30, 2.5, elapsed=3.0, success_within=bad)
+
+
 @pytest.mark.parametrize("argv, field", [(["--success-pairs", "-1"], "success_pairs: got -1"),
                                          (["--pairs", "0"], "pairs: got 0"),
                                          (["--score-run", "nowhere", "--pairs", "0"],

@@ -55,7 +55,10 @@ Every ``--num-evals`` evaluations Brax's evaluator runs the deterministic policy
 ``--pairs`` held-out pairs of ``experiments.baselines.time_to_accuracy`` (seed 777); the mean
 final error
 of each gives the curve and the wall-clock to 10, 5 and 3 mm (clock started before the first
-compile, evaluation inside it). The final policy is scored on the 20- and 1000-pair protocols
+compile, evaluation inside it), and its share within the task's threshold the wall-clock to
+99 % (``reached_s["99pct"]``, ``success_pairs`` = ``--pairs``): on those held-out pairs, the
+ones Brax's evaluator scores, not on the eval command's 1000 (``--pairs 1000`` gives a share
+on as many pairs). The final policy is scored on the 20- and 1000-pair protocols
 of ``python -m bgcb_jax.eval`` (:func:`bgcb_jax.training.evaluation.evaluate_policy`).
 Under ``--budget-s`` a run ends at the first evaluation past the budget and that evaluation's
 policy is the one scored; its wall-clock and environment steps are each run's ``wall_clock_s``
@@ -413,10 +416,15 @@ def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
     else:
         from experiments.baselines.ddpg import train
     held_out = eval_pairs(env, a.pairs, seed=HELD_OUT_SEED)
-    clock = Clock(budget_s=float("inf") if a.budget_s is None else a.budget_s)
+    clock = Clock(budget_s=float("inf") if a.budget_s is None else a.budget_s,
+                  success_pairs=a.pairs, threshold=env.cfg.threshold)
 
     def progress(step, metrics):
-        clock.record(int(step), float(metrics["eval/episode_final_distance"]) * 1e3)
+        # Brax's evaluator averages each episode's summed metric over the pairs; "success" is
+        # 1 on an episode's last step alone (brax_env), so its mean is the share within δ.
+        within = round(float(metrics["eval/episode_success"]) * a.pairs)
+        clock.record(int(step), float(metrics["eval/episode_final_distance"]) * 1e3,
+                     success_within=within)
         clock.curve[-1].update(_scalars(metrics))
         if clock.elapsed() >= clock.budget_s:
             raise BudgetSpent
@@ -450,6 +458,7 @@ def run_seed(a: BaselinesArgs, env, seed: int) -> dict:
     return {"seed": seed, "wall_clock_s": round(wall_s, 2), "stopped_by": stopped,
             "env_steps": clock.curve[-1]["env_steps"] if clock.curve else 0,
             "final": final, "noise": noise, "params_finite": finite, "reached_s": res["reached_s"],
+            "success_pairs": a.pairs,
             "best_heldout_mm": res["best_mm"], "curve": clock.curve}
 
 

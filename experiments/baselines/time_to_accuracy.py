@@ -165,9 +165,11 @@ class Clock:
         return elapsed >= self.budget_s or all(v is not None for v in self.reached.values())
 
     def record(self, env_steps: int, err_mm: float, elapsed: float | None = None,
-               success_errors=None) -> None:
+               success_errors=None, success_within: int | None = None) -> None:
         """One evaluation; ``elapsed`` defaults to now on this clock. ``success_errors``: the
-        final errors (m) on the clock's ``success_pairs`` pairs, when it has any."""
+        final errors (m) on the clock's ``success_pairs`` pairs, when it has any; or, from an
+        evaluator that reports only the count, ``success_within``: how many of them ended
+        within the threshold."""
         elapsed = self.elapsed() if elapsed is None else elapsed
         point = {"elapsed_s": round(elapsed, 2), "env_steps": env_steps, "error_mm": err_mm}
         line = f"{elapsed:8.1f} s  {env_steps:>13,} env steps  {err_mm:8.2f} mm"
@@ -175,12 +177,19 @@ class Clock:
             if self.reached[f"{t:g}mm"] is None and err_mm < t:
                 self.reached[f"{t:g}mm"] = elapsed
         if self.success_pairs:
-            n = 0 if success_errors is None else len(success_errors)
-            if n != self.success_pairs:
-                raise ValueError(f"Clock.record: got {n} success errors; the clock scores "
-                                 f"{self.success_pairs} pairs")
-            # The eval command's share (evaluation.summary), as a count of pairs: exact to compare.
-            within = round(summary(success_errors, self.threshold)["success_rate"] * n)
+            n = self.success_pairs
+            if success_within is not None:
+                if not 0 <= success_within <= n:
+                    raise ValueError(f"Clock.record: {success_within} pairs within the "
+                                     f"threshold of the {n} the clock scores")
+                within = success_within
+            else:
+                got = 0 if success_errors is None else len(success_errors)
+                if got != n:
+                    raise ValueError(f"Clock.record: got {got} success errors; the clock "
+                                     f"scores {n} pairs")
+                # The eval command's share (evaluation.summary), as a count: exact to compare.
+                within = round(summary(success_errors, self.threshold)["success_rate"] * n)
             point["success_rate"] = within / n
             line += f"  {within / n:6.1%} ≤ {self.threshold * 1e3:g} mm"
             if self.reached[SUCCESS_KEY] is None and 100 * within >= SUCCESS_PERCENT * n:

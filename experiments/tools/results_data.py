@@ -11,8 +11,10 @@ Each file is one table, one row per observation (CSV; ``.csv.gz`` for the per-ch
 - ``tta.csv``: one row per time-to-accuracy run × held-out evaluation: the run's times to
   each threshold (``reached_10mm_s`` ... ``reached_3mm_s``, and ``reached_99pct_s`` with its
   ``success_pairs`` where the run recorded the share of the eval command's pairs within the
-  task's threshold; empty: not reached, or for ``reached_99pct_s`` with ``success_pairs``
-  empty, not recorded), then the evaluation's own cells (``error_mm``, ``success_rate``);
+  task's threshold, or for a Brax baseline the share of its held-out pairs themselves,
+  ``success_pairs`` = ``pairs``; empty: not reached, or for ``reached_99pct_s`` with
+  ``success_pairs`` empty, not recorded), then the evaluation's own cells (``error_mm``,
+  ``success_rate``);
 - ``throughput.csv``: one row per benchmark case × quantity;
 - ``failures.csv``, ``flips.csv``, ``robustness.csv``: ``experiments.studies.failure_modes`` and
   ``experiments.studies.robustness`` outputs, one row per run × group (× level).
@@ -218,9 +220,10 @@ def _eval_row(study: str, run: str, name: str, protocol: str, summary: dict, **c
 def baseline_rows(path: str | Path, study: str, run: str, name: str,
                   command: str | None = None) -> tuple[list, list]:
     """(tta rows, evals rows) of one ``experiments.baselines.run --out PATH``: each seed's
-    held-out curve (wall-clock, env steps, error on the 100 held-out pairs) as tta.csv rows of
-    run ``RUN-sSEED``, and its final policy's protocols (the eval command's pairs, the bursts)
-    as evals.csv rows. ``command`` stands in for a result that did not record its own."""
+    held-out curve (wall-clock, env steps, error and, where recorded, share within the
+    threshold on its ``--pairs`` held-out pairs) as tta.csv rows of run ``RUN-sSEED``, and its
+    final policy's protocols (the eval command's pairs, the bursts) as evals.csv rows.
+    ``command`` stands in for a result that did not record its own."""
     res = json.loads(Path(path).read_text())
     hw, command = res["hardware"], res.get("command") or command or ""
     system = res["algo"] if res["algo"] == "ddpg" else f"brax {res['algo']}"
@@ -229,7 +232,8 @@ def baseline_rows(path: str | Path, study: str, run: str, name: str,
     for r in res["runs"]:
         tta += _tta_points(f"{run}-s{r['seed']}", name, system, device, hw["date"], command,
                            res.get("budget_s"), res["brax_settings"]["num_eval_envs"],
-                           r["reached_s"], r["best_heldout_mm"], r["curve"])
+                           r["reached_s"], r["best_heldout_mm"], r["curve"],
+                           r.get("success_pairs"))
         protocols = [("pairs", v) for v in r["final"].values()]
         protocols += [(f"burst sigma {s}", v) for s, v in r.get("noise", {}).items()]
         for protocol, v in protocols:
