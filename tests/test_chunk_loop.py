@@ -157,6 +157,9 @@ def test_time_to_accuracy_takes_a_count_within_from_an_evaluator_that_reports_on
     for bad in (-1, 1001):
         with pytest.raises(ValueError, match=f"{bad} pairs within the threshold of the 1000"):
             clock.record(30, 2.5, elapsed=3.0, success_within=bad)
+    with pytest.raises(ValueError, match="not both"):
+        clock.record(30, 2.5, elapsed=3.0, success_errors=_errors(1000), success_within=1000)
+    assert len(clock.curve) == 2
 
 
 @pytest.mark.parametrize("argv, field", [(["--success-pairs", "-1"], "success_pairs: got -1"),

@@ -57,8 +57,9 @@ final error
 of each gives the curve and the wall-clock to 10, 5 and 3 mm (clock started before the first
 compile, evaluation inside it), and its share within the task's threshold the wall-clock to
 99 % (``reached_s["99pct"]``, ``success_pairs`` = ``--pairs``): on those held-out pairs, the
-ones Brax's evaluator scores, not on the eval command's 1000 (``--pairs 1000`` gives a share
-on as many pairs). The final policy is scored on the 20- and 1000-pair protocols
+ones Brax's evaluator scores, with the task's own test (error ≤ δ in metres), not on the eval
+command's 1000; compare it with BG–CB's only at ``--pairs 1000``, as many pairs of the same
+distribution. The final policy is scored on the 20- and 1000-pair protocols
 of ``python -m bgcb_jax.eval`` (:func:`bgcb_jax.training.evaluation.evaluate_policy`).
 Under ``--budget-s`` a run ends at the first evaluation past the budget and that evaluation's
 policy is the one scored; its wall-clock and environment steps are each run's ``wall_clock_s``

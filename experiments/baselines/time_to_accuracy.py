@@ -142,9 +142,10 @@ class Clock:
     """Wall-clock since construction and the first time each threshold was reached.
 
     With ``success_pairs`` > 0 each evaluation also brings the final errors (m) on that many
-    pairs, and the clock records the first time at least ``SUCCESS_PERCENT`` % of them ended
-    within ``threshold`` (m; the eval command's success, error ≤ threshold) as
-    ``reached[SUCCESS_KEY]``; the stop rule then waits for it too."""
+    pairs (or the count of them within the threshold, ``success_within``), and the clock
+    records the first time at least ``SUCCESS_PERCENT`` % of them ended within ``threshold``
+    (m; the eval command's success, error ≤ threshold) as ``reached[SUCCESS_KEY]``; the stop
+    rule then waits for it too."""
 
     def __init__(self, budget_s: float, success_pairs: int = 0, threshold: float | None = None):
         if success_pairs and threshold is None:
@@ -170,6 +171,8 @@ class Clock:
         final errors (m) on the clock's ``success_pairs`` pairs, when it has any; or, from an
         evaluator that reports only the count, ``success_within``: how many of them ended
         within the threshold."""
+        if success_within is not None and success_errors is not None:
+            raise ValueError("Clock.record: give success_errors or success_within, not both")
         elapsed = self.elapsed() if elapsed is None else elapsed
         point = {"elapsed_s": round(elapsed, 2), "env_steps": env_steps, "error_mm": err_mm}
         line = f"{elapsed:8.1f} s  {env_steps:>13,} env steps  {err_mm:8.2f} mm"
