@@ -13,6 +13,10 @@ another; the sweep would run every update of ``learning_starts`` too under ``jax
 and the soft log σ bound under each cerebellar step (variants ``adam/uniform/soft``,
 ``sgd/uniform/soft``): the same with ``--agent.log-std-bound soft`` and H*_max uniform.
 
+The bounded-step runs (study ``paper_reading_bounded``, docs/history.md §6) are the same
+commands with ``--agent.cerebellum-max-step B`` (B from 0.1 to 0.001), and for the plain step
+``--agent.lambda-nu L`` in place of ``--agent.cerebellum-step adam``; some at 23 000 steps.
+
 ``--add VARIANT=RUN_DIR ...`` writes such runs into ``experiments/results/curves.csv.gz`` (study
 ``--study``, run ``--run``); without it the command prints the table of the committed rows:
 per reading and seed, the policy's entropy H(π), the share of log σ at its clip, the share of
