@@ -160,6 +160,10 @@ def test_time_to_accuracy_takes_a_count_within_from_an_evaluator_that_reports_on
     with pytest.raises(ValueError, match="not both"):
         clock.record(30, 2.5, elapsed=3.0, success_errors=_errors(1000), success_within=1000)
     assert len(clock.curve) == 2
+    fresh = tta.Clock(budget_s=100.0, success_pairs=1000, threshold=0.003)
+    with pytest.raises(ValueError, match="1001 pairs"):
+        fresh.record(10, 1.0, elapsed=1.0, success_within=1001)
+    assert fresh.reached["3mm"] is None and not fresh.curve  # a refused one changes nothing
 
 
 @pytest.mark.parametrize("argv, field", [(["--success-pairs", "-1"], "success_pairs: got -1"),

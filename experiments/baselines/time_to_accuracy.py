@@ -165,34 +165,42 @@ class Clock:
         reached."""
         return elapsed >= self.budget_s or all(v is not None for v in self.reached.values())
 
+    def _within(self, success_errors, success_within: int | None) -> int | None:
+        """How many of the clock's success pairs one evaluation put within the threshold (None
+        where the clock scores none), from their errors or the evaluator's count; refuses
+        either input that does not fit the clock."""
+        if success_within is not None and success_errors is not None:
+            raise ValueError("Clock.record: give success_errors or success_within, not both")
+        if not self.success_pairs:
+            return None
+        n = self.success_pairs
+        if success_within is not None:
+            if not 0 <= success_within <= n:
+                raise ValueError(f"Clock.record: {success_within} pairs within the threshold "
+                                 f"of the {n} the clock scores")
+            return success_within
+        got = 0 if success_errors is None else len(success_errors)
+        if got != n:
+            raise ValueError(f"Clock.record: got {got} success errors; the clock scores {n} "
+                             "pairs")
+        # The eval command's share (evaluation.summary), as a count of pairs: exact to compare.
+        return round(summary(success_errors, self.threshold)["success_rate"] * n)
+
     def record(self, env_steps: int, err_mm: float, elapsed: float | None = None,
                success_errors=None, success_within: int | None = None) -> None:
         """One evaluation; ``elapsed`` defaults to now on this clock. ``success_errors``: the
         final errors (m) on the clock's ``success_pairs`` pairs, when it has any; or, from an
         evaluator that reports only the count, ``success_within``: how many of them ended
-        within the threshold."""
-        if success_within is not None and success_errors is not None:
-            raise ValueError("Clock.record: give success_errors or success_within, not both")
+        within the threshold. A refused evaluation changes nothing on the clock."""
+        within = self._within(success_errors, success_within)
         elapsed = self.elapsed() if elapsed is None else elapsed
         point = {"elapsed_s": round(elapsed, 2), "env_steps": env_steps, "error_mm": err_mm}
         line = f"{elapsed:8.1f} s  {env_steps:>13,} env steps  {err_mm:8.2f} mm"
         for t in THRESHOLDS_MM:
             if self.reached[f"{t:g}mm"] is None and err_mm < t:
                 self.reached[f"{t:g}mm"] = elapsed
-        if self.success_pairs:
+        if within is not None:
             n = self.success_pairs
-            if success_within is not None:
-                if not 0 <= success_within <= n:
-                    raise ValueError(f"Clock.record: {success_within} pairs within the "
-                                     f"threshold of the {n} the clock scores")
-                within = success_within
-            else:
-                got = 0 if success_errors is None else len(success_errors)
-                if got != n:
-                    raise ValueError(f"Clock.record: got {got} success errors; the clock "
-                                     f"scores {n} pairs")
-                # The eval command's share (evaluation.summary), as a count: exact to compare.
-                within = round(summary(success_errors, self.threshold)["success_rate"] * n)
             point["success_rate"] = within / n
             line += f"  {within / n:6.1%} ≤ {self.threshold * 1e3:g} mm"
             if self.reached[SUCCESS_KEY] is None and 100 * within >= SUCCESS_PERCENT * n:
