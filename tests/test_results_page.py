@@ -62,3 +62,15 @@ def test_the_flops_table_takes_a_run_without_parts_and_lines_up_the_scorings(mon
     assert lines[0].startswith("2026-12-24, AMD EPYC, 2 cores: small")
     assert lines[-2].startswith("2027-01-01, NVIDIA Probe: wide 82 → 71 GFLOP")
     assert lines[-1].startswith("*Rows: ")
+
+
+def test_a_study_scored_every_chunk_reads_its_last_five_at_the_kept_chunks():
+    """wide_levers scored every chunk; its table reads the last five at the chunks a `wide` run
+    keeps (8, 10, …, 16). The bound-0.01 seed 0 fell to 0 % at chunk 7 and 72.7 % at chunk 15,
+    neither kept: its lowest of the last five is 99.7 %, and its variant meets the target on
+    every seed."""
+    row = next(x for x in results_page.components("wide_levers")
+               if x.startswith("| cerebellar bound 0.01 |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "3 of 3"
+    assert cells[4] == "99.7 / 100.0 / 100.0 %"

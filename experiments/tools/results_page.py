@@ -62,8 +62,16 @@ COMPONENTS = {"components_full": {
     "ema999": "actor average 0.999 (the `cpu` preset)",
     "burst05": "bursts σ = 0.5 in training",
     "w256": "256 units"},
-    "gpu_ema": {"base": "`gpu` preset", "ema999": "`gpu` preset with actor average 0.999"}}
+    "gpu_ema": {"base": "`gpu` preset", "ema999": "`gpu` preset with actor average 0.999"},
+    "wide_levers": {"base": "`wide` preset (bound 0.1)", "graded0": "graded bonus off",
+                    "lrc5e-4": "critic's learning rate 5e-4 (1e-3)",
+                    "cb0.01": "cerebellar bound 0.01", "cb0.001": "cerebellar bound 0.001"}}
 """The one-switch studies at full budget: study → variant → label, in the table's order."""
+
+KEPT_CHUNKS = {"wide_levers": (8, 10, 12, 14, 16)}
+"""Studies scored at every chunk: the chunks a trainer run of their preset keeps as its last
+five checkpoints (``checkpoint_every`` 2), the only ones the table reads; other studies scored
+their last five chunks alone."""
 
 BASELINES = {"BG-CB30": "BG–CB, `cpu` preset", "PPO30": "Brax PPO", "SAC30": "Brax SAC",
              "DDPG30": "DDPG"}
@@ -353,6 +361,8 @@ def _per_seed(agents: list[dict], cell) -> str:
 def components(study: str) -> list[str]:
     where = {"study": study}
     rows = matching(_evals(), where)
+    if study in KEPT_CHUNKS:
+        rows = [r for r in rows if r["protocol"] != "pairs" or r["chunk"] in KEPT_CHUNKS[study]]
     by_variant = results_data.groups(_agents(rows), ("variant",))
     body = []
     for variant, label in COMPONENTS[study].items():
@@ -524,7 +534,8 @@ TABLES = {"bench_train": bench_train, "bench_flops": bench_flops,
           "sweep_throughput": sweep_throughput,
           "presets": presets, "wide_preset": wide_preset,
           "components": lambda: components("components_full"),
-          "gpu_ema": lambda: components("gpu_ema"), "baselines": baselines, "flips": flips,
+          "gpu_ema": lambda: components("gpu_ema"),
+          "wide_levers": lambda: components("wide_levers"), "baselines": baselines, "flips": flips,
           "paper_reading": paper_reading_table, "paper_settings": paper_settings,
           "paper_noise": paper_noise}
 """Placeholder name → the function that computes its lines."""
