@@ -7,7 +7,9 @@ run directory. Throughput is read from the run's ``timing.jsonl`` over the chunk
 first (the first holds the compile): env steps/s, updates/s and the scaling efficiency
 ``rate_k / (k · rate_1)``. The learning curves (``eval_error_mm`` of every chunk, the same
 evaluation pairs) are compared at equal env steps, against the seed-to-seed spread of a second
-1-device run with seed + 1 (``--no-spread`` skips it).
+1-device run with seed + 1 (``--no-spread`` skips it). A run that diverges (the trainer's
+``faults.Diverged``: a chunk with every update dropped, logged but not saved) is kept with the
+chunks it logged, the diverged one included, and named in the table; the others still run.
 
 Every option of ``python -m bgcb_jax.train`` sets the config (the preset as the first argument,
 ``--num-envs``, ``--iters-per-chunk``, ``--seed``, ...) but its budget: ``--chunks`` sets
@@ -32,7 +34,7 @@ import jax
 
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
-from bgcb_jax.training import rundir, runner
+from bgcb_jax.training import faults, rundir, runner
 from experiments.common import Train, cli, hardware, parse
 
 
@@ -99,9 +101,14 @@ def main(argv: list[str] | None = None) -> dict:
     for k, seed in runs:
         d = work / f"dev{k}_seed{seed}"
         shutil.rmtree(d, ignore_errors=True)
-        runner.run(dataclasses.replace(cfg, seed=seed), d, devices=jax.devices()[:k],
-                   progress=False, tensorboard=False)
-        res.append({"devices": k, "seed": seed, **read_run(d)})
+        diverged = None
+        try:
+            runner.run(dataclasses.replace(cfg, seed=seed), d, devices=jax.devices()[:k],
+                       progress=False, tensorboard=False)
+        except faults.Diverged as e:
+            diverged = e.chunk
+            print(f"{k} device(s), seed {seed}: {e}", flush=True)
+        res.append({"devices": k, "seed": seed, "diverged_chunk": diverged, **read_run(d)})
         print(f"{k} device(s), seed {seed}: {res[-1]['updates_per_s']:.0f} updates/s", flush=True)
 
     base = res[0]
@@ -120,11 +127,13 @@ def main(argv: list[str] | None = None) -> dict:
              "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in res:
         final = r["eval_error_mm"][-1]
+        final = ("n/a" if final is None else f"{final:.1f}") + (
+            f" (diverged in chunk {r['diverged_chunk']})" if r["diverged_chunk"] else "")
         lines.append(f"| {r['devices']} | {r['seed']} | {r['first_chunk_s']:.1f} | "
                      f"{r['env_steps_per_s']:,.0f} | {r['updates_per_s']:,.0f} | "
                      f"{r['speedup']:.2f} | {r['efficiency']:.0%} | "
                      f"{r['curve_gap_mm_vs_1dev']:.2f} | "
-                     f"{'n/a' if final is None else f'{final:.1f}'} |")
+                     f"{final} |")
     text = "\n".join(lines)
     print(text)
     out = {"hardware": hw, "config": config_lib.to_dict(cfg), "runs": res,
