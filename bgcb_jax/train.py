@@ -163,6 +163,10 @@ def _report_io_error(e: OSError, run_dir: Path | None) -> None:
               f"(with another --run-dir, or after removing {run_dir})", file=sys.stderr)
 
 
+BOUND_HINT = "a tighter cerebellar bound (--agent.cerebellum-max-step, docs/reliability.md)"
+"""The divergence hint's third remedy: the bound on the cerebellar step's length."""
+
+
 def _report_divergence(e: Diverged, run_dir: Path) -> None:
     """Two lines: what happened, then the newest checkpoint (from before the divergence) and
     what to change."""
@@ -171,13 +175,13 @@ def _report_divergence(e: Diverged, run_dir: Path) -> None:
     print(f"error: {e}", file=sys.stderr)
     if e.newest is None:
         print(f"{run_dir} holds no checkpoint; metrics.jsonl logs the chunk. Start again with "
-              f"another seed or smaller learning rates (with another --run-dir, or after "
-              f"removing {run_dir})", file=sys.stderr)
+              f"another seed, smaller learning rates or {BOUND_HINT} (with another --run-dir, "
+              f"or after removing {run_dir})", file=sys.stderr)
         return
     step = run_dir / checkpoint.CKPT_DIR / str(e.newest)
     print(f"the newest checkpoint is step {e.newest} ({step}), from before it; metrics.jsonl "
-          "logs the chunk. A resume repeats the same run: start again with another seed or "
-          "smaller learning rates", file=sys.stderr)
+          "logs the chunk. A resume repeats the same run: start again with another seed, "
+          f"smaller learning rates or {BOUND_HINT}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -364,6 +364,7 @@ def test_a_chunk_whose_every_update_is_dropped_ends_the_run_with_exit_5(tmp_path
     lines = _errors(err)
     assert len(lines) == 1 and "all 20 updates of chunk 3 were dropped" in lines[0], err[-3000:]
     assert "Traceback" not in err and "the newest checkpoint is step 2" in err
+    assert "a tighter cerebellar bound (--agent.cerebellum-max-step" in err
     assert checkpoint.all_steps(run) == [1, 2]
 
 
