@@ -109,7 +109,8 @@ def draw(ax, curves: list[tuple[str, list[dict]]], title: str = "") -> None:
     for thr in THRESHOLDS_MM:
         ax.axhline(thr, color="grey", lw=0.7, ls=":")
         ax.text(1.0, thr, f"{thr:g} mm ", transform=ax.get_yaxis_transform(), ha="right",
-                va="bottom", fontsize=7, color="grey")
+                va="bottom", fontsize=7, color="grey", zorder=5,  # above the curves
+                bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 0.5})
     ax.set(xscale="log", yscale="log", xlabel="wall-clock, s (compile included)",
            ylabel="mean final error, 100 held-out pairs (mm)", title=title)
     ax.legend(fontsize=8)
