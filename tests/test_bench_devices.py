@@ -2,7 +2,11 @@
 it in its table and runs the rest (here the seed-to-seed spread run)."""
 
 import dataclasses
+import json
 
+import pytest
+
+from bgcb_jax.config import ConfigError
 from experiments.bench import bench_devices
 from tests.tiny import TINY, tiny_flags
 
@@ -24,3 +28,21 @@ def test_a_diverged_run_is_named_and_the_bench_goes_on(tmp_path, capsys):
         assert r["updates_per_s"] > 0
     table = (tmp_path / "bench.txt").read_text()
     assert table.count("(diverged in chunk 2)") == 2
+
+
+def test_curves_compare_as_far_as_the_shorter_and_one_chunk_has_no_throughput(tmp_path):
+    """A run that diverged logs fewer chunks than its base: the gap is over the chunks both
+    logged. One that diverged in chunk 1 has no throughput (None), not an error; a budget of
+    one chunk is refused before anything compiles."""
+    assert bench_devices.curve_gap([1.0, 2.0], [1.5, 2.0, 3.0, 4.0]) == 0.5
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / "metrics.jsonl").write_text(json.dumps({"env_steps": 20, "updates": 2,
+                                                 "eval_error_mm": None}) + "\n")
+    (d / "timing.jsonl").write_text(json.dumps({"chunk": 1, "env_steps": 20,
+                                                "elapsed_s": 3.5}) + "\n")
+    r = bench_devices.read_run(d)
+    assert r["env_steps"] == [20] and r["first_chunk_s"] == 3.5
+    assert r["updates_per_s"] is None and r["env_steps_per_s"] is None
+    with pytest.raises(ConfigError, match=r"chunks: got 1; allowed: 2 or more"):
+        bench_devices.main(["--chunks", "1"])

@@ -9,7 +9,8 @@ first (the first holds the compile): env steps/s, updates/s and the scaling effi
 evaluation pairs) are compared at equal env steps, against the seed-to-seed spread of a second
 1-device run with seed + 1 (``--no-spread`` skips it). A run that diverges (the trainer's
 ``faults.Diverged``: a chunk with every update dropped, logged but not saved) is kept with the
-chunks it logged, the diverged one included, and named in the table; the others still run.
+chunks it logged, the diverged one included, and named in the table (its throughput empty
+where it diverged in chunk 1); the others still run.
 
 Every option of ``python -m bgcb_jax.train`` sets the config (the preset as the first argument,
 ``--num-envs``, ``--iters-per-chunk``, ``--seed``, ...) but its budget: ``--chunks`` sets
@@ -57,12 +58,12 @@ class BenchDevicesArgs:
 
 
 def read_run(run_dir: Path) -> dict:
-    """Curve and throughput of a finished run directory (chunks after the first)."""
+    """Curve and throughput of a finished run directory (chunks after the first; None where
+    it logged one chunk only, a run that diverged in its first)."""
     metrics = rundir.read_jsonl(run_dir / rundir.METRICS)
     timing = rundir.read_jsonl(run_dir / rundir.TIMING)
-    if len(timing) < 2:
-        raise ValueError(f"{run_dir}: {len(timing)} chunk(s); throughput needs 2 or more")
-    dt = timing[-1]["elapsed_s"] - timing[0]["elapsed_s"]
+    timed = len(timing) >= 2
+    dt = timing[-1]["elapsed_s"] - timing[0]["elapsed_s"] if timed else None
     steps = timing[-1]["env_steps"] - timing[0]["env_steps"]
     updates = metrics[-1]["updates"] - metrics[0]["updates"]
     return {
@@ -70,15 +71,21 @@ def read_run(run_dir: Path) -> dict:
         "eval_error_mm": [m.get("eval_error_mm") for m in metrics],
         "first_chunk_s": timing[0]["elapsed_s"],
         "timed_s": dt,
-        "env_steps_per_s": steps / dt,
-        "updates_per_s": updates / dt,
+        "env_steps_per_s": steps / dt if timed else None,
+        "updates_per_s": updates / dt if timed else None,
         "updates": metrics[-1]["updates"],
     }
 
 
+def _cell(value, fmt: str) -> str:
+    """A table cell: ``value`` formatted, or n/a where there is none."""
+    return "n/a" if value is None else format(value, fmt)
+
+
 def curve_gap(a: list, b: list) -> float:
-    """Largest |a − b| over the chunks both logged (mm)."""
-    pairs = [(x, y) for x, y in zip(a, b, strict=True) if x is not None and y is not None]
+    """Largest |a − b| over the chunks both logged (mm): as far as the shorter curve, a run
+    that diverged."""
+    pairs = [(x, y) for x, y in zip(a, b, strict=False) if x is not None and y is not None]
     return max(abs(x - y) for x, y in pairs) if pairs else float("nan")
 
 
@@ -89,6 +96,9 @@ def main(argv: list[str] | None = None) -> dict:
                               * cfg.env_steps_per_iter,
                               checkpoint_every=a.chunks)
     config_lib.validate(cfg)
+    if a.chunks < 2:
+        raise ConfigError(f"chunks: got {a.chunks}; allowed: 2 or more (throughput is read "
+                          "over the chunks after the first, which holds the compile)")
     n_all = jax.device_count()
     counts = a.devices or sorted({1, n_all})
     bad = [k for k in counts if not 1 <= k <= n_all]
@@ -109,12 +119,14 @@ def main(argv: list[str] | None = None) -> dict:
             diverged = e.chunk
             print(f"{k} device(s), seed {seed}: {e}", flush=True)
         res.append({"devices": k, "seed": seed, "diverged_chunk": diverged, **read_run(d)})
-        print(f"{k} device(s), seed {seed}: {res[-1]['updates_per_s']:.0f} updates/s", flush=True)
+        print(f"{k} device(s), seed {seed}: {_cell(res[-1]['updates_per_s'], ',.0f')} "
+              "updates/s", flush=True)
 
     base = res[0]
     for r in res:
-        r["speedup"] = r["updates_per_s"] / base["updates_per_s"]
-        r["efficiency"] = r["speedup"] / r["devices"]
+        rates = (r["updates_per_s"], base["updates_per_s"])
+        r["speedup"] = rates[0] / rates[1] if None not in rates else None
+        r["efficiency"] = None if r["speedup"] is None else r["speedup"] / r["devices"]
         r["curve_gap_mm_vs_1dev"] = curve_gap(r["eval_error_mm"], base["eval_error_mm"])
     hw = hardware()
     lines = [f"hardware: {n_all} × {hw['jax_device']} ({hw['jax_platform']}), host {hw['cpu']}, "
@@ -130,8 +142,9 @@ def main(argv: list[str] | None = None) -> dict:
         final = ("n/a" if final is None else f"{final:.1f}") + (
             f" (diverged in chunk {r['diverged_chunk']})" if r["diverged_chunk"] else "")
         lines.append(f"| {r['devices']} | {r['seed']} | {r['first_chunk_s']:.1f} | "
-                     f"{r['env_steps_per_s']:,.0f} | {r['updates_per_s']:,.0f} | "
-                     f"{r['speedup']:.2f} | {r['efficiency']:.0%} | "
+                     f"{_cell(r['env_steps_per_s'], ',.0f')} | "
+                     f"{_cell(r['updates_per_s'], ',.0f')} | {_cell(r['speedup'], '.2f')} | "
+                     f"{_cell(r['efficiency'], '.0%')} | "
                      f"{r['curve_gap_mm_vs_1dev']:.2f} | "
                      f"{final} |")
     text = "\n".join(lines)
