@@ -69,8 +69,11 @@ def test_a_study_scored_every_chunk_reads_its_last_five_at_the_kept_chunks():
     keeps (8, 10, …, 16). The bound-0.01 seed 0 fell to 0 % at chunk 7 and 72.7 % at chunk 15,
     neither kept: its lowest of the last five is 99.7 %, and its variant meets the target on
     every seed."""
-    row = next(x for x in results_page.components("wide_levers")
-               if x.startswith("| cerebellar bound 0.01 |"))
+    lines = results_page.components("wide_levers")
+    row = next(x for x in lines if x.startswith("| cerebellar bound 0.01 |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[1] == "3 of 3"
     assert cells[4] == "99.7 / 100.0 / 100.0 %"
+    # it selected no checkpoint, so its table has no column for one; a study that did keeps it
+    assert len(cells) == 6 and "selected checkpoint" not in lines[0]
+    assert "selected checkpoint" in results_page.components("components_full")[0]

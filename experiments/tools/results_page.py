@@ -378,10 +378,12 @@ def components(study: str) -> list[str]:
                      f"{min(r['mean_mm'] for r in sel):.2f}–{max(r['mean_mm'] for r in sel):.2f} mm"
                      if sel else ""])
     seeds = "–".join(str(s) for s in (min(r["seed"] for r in rows), max(r["seed"] for r in rows)))
-    return [*_table(["variant", "seeds meeting the target", f"last ≤ 3 mm, seeds {seeds}",
-                     f"last mean, seeds {seeds} (mm)", f"min of last five ≤ 3 mm, seeds {seeds}",
-                     f"σ = 1 mean, seeds {seeds} (mm)", "selected checkpoint: ≤ 3 mm, mean"],
-                    body), "", _caption(rows, "evals.csv", where)]
+    head = ["variant", "seeds meeting the target", f"last ≤ 3 mm, seeds {seeds}",
+            f"last mean, seeds {seeds} (mm)", f"min of last five ≤ 3 mm, seeds {seeds}",
+            f"σ = 1 mean, seeds {seeds} (mm)", "selected checkpoint: ≤ 3 mm, mean"]
+    if not any(row[-1] for row in body):  # a study with no checkpoint selection
+        head, body = head[:-1], [row[:-1] for row in body]
+    return [*_table(head, body), "", _caption(rows, "evals.csv", where)]
 
 
 # -- section 4: how soon ---------------------------------------------------------------------
