@@ -138,8 +138,7 @@ def main(argv: list[str] | None = None) -> dict:
              "efficiency | max curve gap vs 1 device, seed 0 (mm) | final eval mm |",
              "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in res:
-        final = r["eval_error_mm"][-1]
-        final = ("n/a" if final is None else f"{final:.1f}") + (
+        final = _cell(r["eval_error_mm"][-1], ".1f") + (
             f" (diverged in chunk {r['diverged_chunk']})" if r["diverged_chunk"] else "")
         lines.append(f"| {r['devices']} | {r['seed']} | {r['first_chunk_s']:.1f} | "
                      f"{_cell(r['env_steps_per_s'], ',.0f')} | "
