@@ -247,17 +247,19 @@ def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
                            "--date", "2026-12-21", "--command", "train", "--wall-s", "172",
                            "--tta", str(tmp_path / "tta.json"), "--tta-command", "score",
                            "--tta-hardware", "the run's", "--curves", str(run),
-                           "--results", str(tables)])
+                           "--device", "GPU X", "--results", str(tables)])
     assert n == (1, 1, 2)
     curves = results_data.matching(results_data.read_csv(tables / "curves.csv.gz"),
                                    {"study": "baselines_cpu30", "run": "BG-CB30", "seed": 9})
-    assert [(r["chunk"], r["eval_error_mm"], r["variant"]) for r in curves] == [
-        (1, 9.5, "base"), (2, 4.25, "base")]
+    assert [(r["chunk"], r["eval_error_mm"], r["variant"], r["device"]) for r in curves] == [
+        (1, 9.5, "base", "GPU X"), (2, 4.25, "base", "GPU X")]
     evals = results_data.read_csv(tables / "evals.csv")
     assert len(evals) == len(before) + 1
     mine = results_data.matching(evals, {"study": "baselines_cpu30", "run": "BG-CB30"})
     (row,) = [r for r in mine if r["seed"] == 9]
     assert (row["pairs"], row["chunk"], row["wall_s"], row["name"]) == (8, 78, 172, "probe")
+    # The run trained on the card it names; the eval command ran where its results say.
+    assert (row["device"], row["eval_device"]) == ("GPU X", "cpu")
     assert [r for r in mine if r["seed"] != 9] == others
     (point,) = results_data.matching(results_data.read_csv(tables / "tta.csv"),
                                      {"run": "BG-CB30-s9"})

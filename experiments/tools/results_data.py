@@ -391,6 +391,9 @@ class AddSweepArgs:
     """With --trainer: the host the run trained on (evals.csv's cpu), e.g. "Xeon, 16 cores"."""
     wall_s: float | None = None
     """With --trainer: the run's wall-clock in seconds (default: the last point of --tta)."""
+    device: str | None = None
+    """With --trainer: the device the run trained on (evals.csv's and curves.csv.gz's device;
+    default: the device the eval command names, right where it ran on the training card)."""
     eval_device: str | None = None
     """With --trainer: where the eval command ran (default: the device it names)."""
     note: str | None = None
@@ -401,8 +404,8 @@ class AddSweepArgs:
     tta_command: str = ""
     """With --tta: the scoring command (tta.csv's command)."""
     tta_hardware: str | None = None
-    """With --tta: the hardware the run trained on (tta.csv's hardware; default: the eval
-    results' device)."""
+    """With --tta: the hardware the run trained on (tta.csv's hardware; default: the device
+    above)."""
     curves: str | None = None
     """With --trainer: the run directory (its config.json and metrics.jsonl), added to
     curves.csv.gz under the study, the run and --seed, variant ``base``."""
@@ -433,11 +436,12 @@ def add_trainer(a: AddSweepArgs) -> tuple[int, int, int]:
         if path is not None and not Path(path).is_file():
             raise ConfigError(f"{field}: {path!r} is not a file; allowed: {what}")
     res = json.loads(Path(a.prefix).read_text())
-    device = res.get("device")
+    device = a.device or res.get("device")
     tta = json.loads(Path(a.tta).read_text()) if a.tta else None
     wall_s = a.wall_s if a.wall_s is not None or tta is None else tta["curve"][-1]["elapsed_s"]
     cells = {"variant": "base", "wall_s": wall_s, "device": device, "cpu": a.cpu,
-             "date": a.date, "command": a.command, "eval_device": a.eval_device or device,
+             "date": a.date, "command": a.command,
+             "eval_device": a.eval_device or res.get("device"),
              "note": a.note, "config_diff": a.curves and trainer_diff(a.curves)}
     results = Path(a.results)
     n_t, n_e = add_run([a.prefix], a.tta, a.study, a.run, a.name, a.seed, cells,
