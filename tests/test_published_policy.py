@@ -279,7 +279,12 @@ def test_add_run_puts_a_trainer_seed_beside_the_others(tmp_path):
                            "--study", "baselines_cpu30", "--run", "BG-CB30", "--name", "probe",
                            "--date", "2026-12-21", "--results", str(tables)])
     assert n == (1, 0, 0) and (tables / "tta.csv").read_bytes() == tta_bytes
-    assert len(results_data.read_csv(tables / "evals.csv")) == len(before) + 2
+    evals = results_data.read_csv(tables / "evals.csv")
+    assert len(evals) == len(before) + 2
+    # Without --curves the config's difference is read from the run the eval command named.
+    (eight,) = results_data.matching(evals, {"run": "BG-CB30", "seed": 8})
+    assert eight["config_diff"] == row["config_diff"] == results_data.trainer_diff(run)
+    assert row["config_diff"]
 
 
 def test_results_data_trainer_mode_refuses_a_missing_seed_or_file(tmp_path):

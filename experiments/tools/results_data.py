@@ -423,6 +423,19 @@ def trainer_diff(run_dir: str | Path) -> str | None:
     return json.dumps(diff, sort_keys=True) if diff else None
 
 
+def _evaluated_diff(curves: str | None, checkpoint: str | None) -> str | None:
+    """``config_diff`` of the run the eval command read: the --curves run directory, else the
+    one its results name (a run directory or one of its checkpoints) where its ``config.json``
+    is there; None for a policy file, which holds no run's config."""
+    if curves:
+        return trainer_diff(curves)
+    path = Path(checkpoint or "")
+    for run_dir in (path, path.parent.parent):
+        if checkpoint and (run_dir / "config.json").is_file():
+            return trainer_diff(run_dir)
+    return None
+
+
 def add_trainer(a: AddSweepArgs) -> tuple[int, int, int]:
     """Rows of one seed of a trainer run (``--trainer``): (evals rows, tta rows, curves rows)."""
     for field, value in (("seed", a.seed), ("date", a.date)):
@@ -442,7 +455,7 @@ def add_trainer(a: AddSweepArgs) -> tuple[int, int, int]:
     cells = {"variant": "base", "wall_s": wall_s, "device": device, "cpu": a.cpu,
              "date": a.date, "command": a.command,
              "eval_device": a.eval_device or res.get("device"),
-             "note": a.note, "config_diff": a.curves and trainer_diff(a.curves)}
+             "note": a.note, "config_diff": _evaluated_diff(a.curves, res.get("checkpoint"))}
     results = Path(a.results)
     n_t, n_e = add_run([a.prefix], a.tta, a.study, a.run, a.name, a.seed, cells,
                        a.tta_command, a.tta_hardware or device, results)
