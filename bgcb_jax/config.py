@@ -394,15 +394,18 @@ def _wide() -> TrainConfig:
     # four (results.md §4, "The wide agent on one GPU"; each change's own share: history.md §4).
     # The fourth diverged in chunk 5, its feature layers' weights grown to 10^9, which only the
     # cerebellar step, unnormalised and on ψ alone, can do in a chunk (Adam moves a weight by
-    # about λ an update): the step is bounded at 0.1, above the 5e-4 it takes early in training
-    # and below the ≈ 0.37 of an Adam step on every ψ weight at λ_π = 1e-3 (history.md §4).
+    # about λ an update), so the step is bounded. A bound of 0.1 (above the 5e-4 the step takes
+    # early in training, below the ≈ 0.37 of an Adam step on every ψ weight at λ_π = 1e-3) still
+    # let 3 runs of 24 diverge; at 0.001 it shortens most steps from the third chunk, and no seed
+    # of six diverged or missed the target (history.md §4, "The levers at the wide preset's scale"
+    # and "The cerebellar bound at 0.001, each seed alone on one H200").
     gpu = _gpu()
     return dataclasses.replace(gpu, num_envs=1024, updates_per_iter=8,
                                total_env_steps=16_384_000, iters_per_chunk=1_000,
                                checkpoint_every=2, preset="wide",
                                agent=dataclasses.replace(gpu.agent, hidden=256,
                                                          batch_size=2048, n_step=3,
-                                                         cerebellum_max_step=0.1))
+                                                         cerebellum_max_step=0.001))
 
 
 PRESETS = {"paper": _paper, "cpu": _cpu, "gpu": _gpu, "wide": _wide}

@@ -77,13 +77,13 @@ def test_a_figure_without_inputs_is_skipped(tmp_path, capsys, monkeypatch):
 
 
 def test_fig9_draws_the_gpu_panel_beside_the_cpu_one(tmp_path, monkeypatch):
-    """The committed GPU sources (the `wide` preset's three seeds on one H100) go in a panel
+    """The committed GPU sources (the `wide` preset's three seeds on one H200) go in a panel
     of their own beside the CPU's; with none left, the CPU's panel alone."""
     import matplotlib.pyplot as plt
 
     monkeypatch.chdir(ROOT)
     gpu = pf.PaperFiguresArgs().baselines_gpu
-    assert len(gpu) == 3 and all("on one H100-s" in s for s in gpu)
+    assert len(gpu) == 3 and all("on one H200-s" in s for s in gpu)
     cpu = ("SB3=" + R + "tta.csv#run=SB3-long",)
     shown = []
     monkeypatch.setattr(plt.Figure, "savefig", lambda fig, *a, **k: shown.append(

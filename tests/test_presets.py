@@ -13,7 +13,7 @@ from bgcb_jax.training.learner import make_chunk
 SCALE = {"num_envs": 1024, "updates_per_iter": 8, "total_env_steps": 16_384_000,
          "iters_per_chunk": 1_000, "checkpoint_every": 2, "preset": "wide",
          "agent.hidden": 256, "agent.batch_size": 2048, "agent.n_step": 3,
-         "agent.cerebellum_max_step": 0.1}
+         "agent.cerebellum_max_step": 0.001}
 
 
 def _flat(d, prefix=""):

@@ -9,10 +9,12 @@ with one-step targets), ``cpu_nstep3_seed0_2026-12-18`` and ``cpu_nstep3_seed3_2
 (the ``cpu`` preset with 3-step returns; seed 3 stopped at 30 minutes on a 2.0 GHz Xeon),
 ``gpu_tta_seed0_2026-12-15`` and ``gpu_tta_seed1_2026-12-15`` (``time_to_accuracy gpu`` on an
 H200, stopped below 3 mm), ``paper_seed0_2026-12-24`` (the `paper` preset, its 10⁶ steps on
-an H200), ``wide_bounded_seed0_2026-12-25`` (the `wide` preset as it is, on an H100),
-``wide_8x2048_seed0_2026-12-24`` (the `wide` preset before its cerebellar step was bounded, on
-an H100) and ``wide_seed0_2026-12-24`` (an earlier `wide` preset: four updates of 8192 a step,
-one-step targets, 41 M steps, on an H100). ``experiments/results/evals.csv`` holds what ``python -m
+an H200), ``wide_cb0.001_seed0_2026-12-25`` (the `wide` preset as it is, its cerebellar
+step bounded at 0.001, on an H200), ``wide_bounded_seed0_2026-12-25`` (the `wide` preset with
+the bound at 0.1, on an H100), ``wide_8x2048_seed0_2026-12-24`` (the `wide` preset before its
+cerebellar step was bounded, on an H100) and ``wide_seed0_2026-12-24`` (an earlier `wide`
+preset: four updates of 8192 a step, one-step targets, 41 M steps, on an H100).
+``experiments/results/evals.csv`` holds what ``python -m
 bgcb_jax.eval`` gave for each on the 2-core CPU (docs/results.md). This restores each as the
 CLI does and re-runs the paper's 20-pair protocol (and, marked slow, the 1000 pairs). The
 evaluation is deterministic, but a 500-step closed loop amplifies float differences between
@@ -48,8 +50,10 @@ PUBLISHED = {
     "cpu_nstep3_seed3": ("cpu_nstep3_seed3_2026-12-18.msgpack", "cpu_nstep3_2026-12-18/seed3",
                          (71, 1_136_000)),
     "paper": ("paper_seed0_2026-12-24.msgpack", "paper_seed0_2026-12-24", (200, 1_000_000)),
-    "wide": ("wide_bounded_seed0_2026-12-25.msgpack", "wide_bounded_seed0_2026-12-25",
+    "wide": ("wide_cb0.001_seed0_2026-12-25.msgpack", "wide_cb0.001_seed0_2026-12-25",
              (16, 16_384_000)),
+    "wide_bound0.1": ("wide_bounded_seed0_2026-12-25.msgpack", "wide_bounded_seed0_2026-12-25",
+                      (16, 16_384_000)),
     "wide_8x2048": ("wide_8x2048_seed0_2026-12-24.msgpack", "wide_8x2048_seed0_2026-12-24",
                     (16, 16_384_000)),
     "wide_4x8192": ("wide_seed0_2026-12-24.msgpack", "wide_seed0_2026-12-24", (40, 40_960_000)),
@@ -125,13 +129,13 @@ def test_the_paper_policy_is_the_paper_preset_as_run():
 
 def test_the_wide_policy_is_the_wide_preset_as_run():
     """The published `wide` policy's meta: the preset, its 1024 environments, 256 units,
-    eight 2048-sample updates a step and the bounded cerebellar step, seed 0, and the last
-    checkpoint of the preset's whole budget."""
+    eight 2048-sample updates a step and the cerebellar step bounded at 0.001, seed 0, and the
+    last checkpoint of the preset's whole budget."""
     _, meta, _ = policy_file.load_policy(POLICIES / PUBLISHED["wide"][0], abstract_policy)
     cfg = config_lib.from_dict(meta["config"])
     assert (cfg.preset, cfg.seed, cfg.num_envs, cfg.agent.hidden) == ("wide", 0, 1024, 256)
     assert (cfg.updates_per_iter, cfg.agent.batch_size, cfg.agent.n_step) == (8, 2048, 3)
-    assert cfg.agent.cerebellum_max_step == 0.1
+    assert cfg.agent.cerebellum_max_step == 0.001
     # The preset as it is, but for the run's kept checkpoints (every one, to score them all).
     assert cfg == dataclasses.replace(config_lib.preset("wide"), seed=0, keep_checkpoints=20)
     assert (meta["step"], meta["env_steps"]) == (16, cfg.total_env_steps)

@@ -40,7 +40,7 @@ TARGET = {"last_success": 0.99, "last_mean_mm": 1.5, "five_success": 0.97, "burs
 ≤ 1.5 mm on the eval command's 1000 pairs, each of the last five ≥ 97 %, σ = 1 mean ≤ 3 mm."""
 
 WIDE = {"study": "wide_preset",
-        "run": "wide preset (bounded cerebellar step) on one H100"}
+        "run": "wide preset (cerebellar bound 0.001) on one H200"}
 """The `wide` preset's seeds: the eval command on each one's last checkpoint (evals.csv) and
 its kept checkpoints scored on the same 1000 pairs (tta.csv, run RUN-sSEED)."""
 
@@ -63,9 +63,10 @@ COMPONENTS = {"components_full": {
     "burst05": "bursts σ = 0.5 in training",
     "w256": "256 units"},
     "gpu_ema": {"base": "`gpu` preset", "ema999": "`gpu` preset with actor average 0.999"},
-    "wide_levers": {"base": "`wide` preset (bound 0.1)", "graded0": "graded bonus off",
+    "wide_levers": {"base": "cerebellar bound 0.1 (`wide` before)", "graded0": "graded bonus off",
                     "lrc5e-4": "critic's learning rate 5e-4 (1e-3)",
-                    "cb0.01": "cerebellar bound 0.01", "cb0.001": "cerebellar bound 0.001"}}
+                    "cb0.01": "cerebellar bound 0.01",
+                    "cb0.001": "cerebellar bound 0.001 (the `wide` preset)"}}
 """The one-switch studies at full budget: study → variant → label, in the table's order."""
 
 KEPT_CHUNKS = {"wide_levers": (8, 10, 12, 14, 16)}
