@@ -393,7 +393,7 @@ class AddSweepArgs:
     """With --trainer: the run's wall-clock in seconds (default: the last point of --tta)."""
     device: str | None = None
     """With --trainer: the device the run trained on (evals.csv's and curves.csv.gz's device;
-    default: the device the eval command names, right where it ran on the training card)."""
+    default: the device the eval command names, which is right where it ran on that card)."""
     eval_device: str | None = None
     """With --trainer: where the eval command ran (default: the device it names)."""
     note: str | None = None
@@ -429,11 +429,11 @@ def _evaluated_diff(curves: str | None, checkpoint: str | None) -> str | None:
     is there; None for a policy file, which holds no run's config."""
     if curves:
         return trainer_diff(curves)
-    path = Path(checkpoint or "")
-    for run_dir in (path, path.parent.parent):
-        if checkpoint and (run_dir / "config.json").is_file():
-            return trainer_diff(run_dir)
-    return None
+    if not checkpoint:
+        return None
+    path = Path(checkpoint)
+    run_dir = next((d for d in (path, path.parent.parent) if (d / "config.json").is_file()), None)
+    return trainer_diff(run_dir) if run_dir else None
 
 
 def add_trainer(a: AddSweepArgs) -> tuple[int, int, int]:
