@@ -449,12 +449,13 @@ def add_trainer(a: AddSweepArgs) -> tuple[int, int, int]:
         if path is not None and not Path(path).is_file():
             raise ConfigError(f"{field}: {path!r} is not a file; allowed: {what}")
     res = json.loads(Path(a.prefix).read_text())
-    device = a.device or res.get("device")
+    evaluated_on = res.get("device")
+    device = a.device or evaluated_on
     tta = json.loads(Path(a.tta).read_text()) if a.tta else None
     wall_s = a.wall_s if a.wall_s is not None or tta is None else tta["curve"][-1]["elapsed_s"]
     cells = {"variant": "base", "wall_s": wall_s, "device": device, "cpu": a.cpu,
              "date": a.date, "command": a.command,
-             "eval_device": a.eval_device or res.get("device"),
+             "eval_device": a.eval_device or evaluated_on,
              "note": a.note, "config_diff": _evaluated_diff(a.curves, res.get("checkpoint"))}
     results = Path(a.results)
     n_t, n_e = add_run([a.prefix], a.tta, a.study, a.run, a.name, a.seed, cells,
