@@ -36,7 +36,7 @@ import jax
 from bgcb_jax import config as config_lib
 from bgcb_jax.config import ConfigError
 from bgcb_jax.training import faults, rundir, runner
-from experiments.common import Train, cli, hardware, parse
+from experiments.common import Train, cell, cli, hardware, parse
 
 
 @dataclass(frozen=True)
@@ -78,8 +78,7 @@ def read_run(run_dir: Path) -> dict:
 
 
 def _cell(value, fmt: str) -> str:
-    """A table cell: ``value`` formatted, or n/a where there is none."""
-    return "n/a" if value is None else format(value, fmt)
+    return cell(value, fmt, "n/a")
 
 
 def curve_gap(a: list, b: list) -> float:

@@ -53,6 +53,7 @@ from bgcb_jax.training.learner import init_state, make_chunk
 from bgcb_jax.training.runner import chunk_loop
 from experiments.bench.hlo_kernels import kernel_counts, loop_launches
 from experiments.common import (
+    cell,
     cli,
     hardware,
     parse,
@@ -234,7 +235,7 @@ def bench_sb3(steps: int, starts: int, threads: int, seed: int = 0) -> dict | st
 
 
 def _fmt(v, spec=",.0f") -> str:
-    return "" if v is None else format(v, spec)
+    return cell(v, spec, "")
 
 
 def table(rows: list[dict], hw: dict, note: str | None) -> str:

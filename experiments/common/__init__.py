@@ -76,6 +76,11 @@ def at_least_one(name: str, values: tuple) -> None:
         raise ConfigError(f"{name}: none given; allowed: one or more")
 
 
+def cell(value, fmt: str, missing: str) -> str:
+    """A table cell: ``value`` formatted with ``fmt``, or ``missing`` where it is None."""
+    return missing if value is None else format(value, fmt)
+
+
 def cli(main: Callable[[list[str] | None], object]) -> None:
     """Run a script's ``main`` on ``sys.argv``; exit 2 with the message on bad input."""
     try:

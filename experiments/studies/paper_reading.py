@@ -32,7 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from bgcb_jax.config import ConfigError
-from experiments.common import cli, parse
+from experiments.common import cell, cli, parse
 from experiments.tools import results_data
 
 COLUMNS = (("H(π) @200", "policy_entropy", 200, ".1f"), ("H(π) @600", "policy_entropy", 600, ".1f"),
@@ -65,7 +65,7 @@ def _at(rows: list[dict], updates: int) -> dict | None:
 
 
 def _cell(value, fmt: str) -> str:
-    return "–" if value is None else format(value, fmt)
+    return cell(value, fmt, "–")
 
 
 def table(rows: list[dict]) -> str:
