@@ -286,11 +286,15 @@ def test_baselines_script_runs_ppo_sac_and_ddpg(tmp_path):
     mine = {r["protocol"]: r for r in rd.matching(ev, {"study": "probe"})}
     assert mine["pairs"]["mean_mm"] == pytest.approx(untrained)
     assert mine["burst sigma 1"]["pairs"] == 3 and mine["pairs"]["note"].endswith("budget")
-    # Another seed of the same run joins it; the first seed's rows stay.
+    assert mine["pairs"]["device"] == "cpu"
+    # Another seed of the same run joins it; the first seed's rows stay. Its result names a
+    # card: its rows name that card, as a trainer run's do.
     res["runs"][0]["seed"] = 1
+    res["hardware"] |= {"jax_platform": "gpu", "jax_device": "NVIDIA H200"}
     (tmp_path / "ppo_budget_s1.json").write_text(json.dumps(res))
     assert rd.add_baseline(tmp_path / "ppo_budget_s1.json", "probe", "PPO", "ppo_probe",
                            tables) == (1, 2)
     mine = rd.matching(rd.read_csv(tables / "evals.csv"), {"study": "probe"})
     assert sorted(r["seed"] for r in mine) == [0, 0, 1, 1]
+    assert {r["device"] for r in mine if r["seed"] == 1} == {"NVIDIA H200"}
     assert {r["run"] for r in rd.read_csv(tables / "tta.csv")} >= {"PPO-s0", "PPO-s1"}

@@ -228,6 +228,8 @@ def baseline_rows(path: str | Path, study: str, run: str, name: str,
     hw, command = res["hardware"], res.get("command") or command or ""
     system = res["algo"] if res["algo"] == "ddpg" else f"brax {res['algo']}"
     device = f"{hw['jax_device']} ({hw['jax_platform']}), host {hw['cpu']}, {hw['cores']} cores"
+    # evals.csv's device: "cpu" on the host, else the card's name, as a trainer run's rows.
+    card = hw["jax_platform"] if hw["jax_platform"] == "cpu" else hw["jax_device"]
     tta, evals = [], []
     for r in res["runs"]:
         tta += _tta_points(f"{run}-s{r['seed']}", name, system, device, hw["date"], command,
@@ -239,9 +241,8 @@ def baseline_rows(path: str | Path, study: str, run: str, name: str,
         for protocol, v in protocols:
             evals.append(_eval_row(
                 study, run, name, protocol, v, variant=system, seed=r["seed"],
-                env_steps=r["env_steps"], wall_s=r["wall_clock_s"], device=hw["jax_platform"],
-                cpu=hw["cpu"], date=hw["date"], command=command,
-                eval_device=hw["jax_platform"],
+                env_steps=r["env_steps"], wall_s=r["wall_clock_s"], device=card,
+                cpu=hw["cpu"], date=hw["date"], command=command, eval_device=card,
                 note=f"{system}, stopped by {r.get('stopped_by', 'steps')}"))
     return tta, evals
 
