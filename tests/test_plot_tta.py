@@ -28,6 +28,22 @@ def test_seeds_of_one_system_share_a_colour_and_a_legend_entry():
     lines = [ln for ln in ax.get_lines() if len(ln.get_xdata()) > 2]
     assert [ln.get_color() for ln in lines] == ["C0", "C1", "C0"]
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["T", "G"]
+    assert ax.get_ylabel() == "mean final error, 100 held-out pairs (mm)"
+    plot_tta.plt.close(fig)
+
+
+def test_curves_on_different_numbers_of_pairs_say_so_in_the_legend():
+    # The wide preset's kept checkpoints on 100 held-out pairs; Brax PPO's evaluations on the
+    # card, on 1000.
+    wide = "wide preset (cerebellar bound 0.001) on one H200"
+    curves = [plot_tta.load(f"{label}={TTA}#run={run}")
+              for label, run in (("BG-CB", f"{wide}-s0"), ("PPO", "PPO-H200-s0"),
+                                 ("BG-CB", f"{wide}-s1"))]
+    fig = plot_tta.figure(curves)
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+        "BG-CB (100 held-out pairs)", "PPO (1000 held-out pairs)"]
+    assert ax.get_ylabel() == "mean final error, held-out pairs (mm)"
     plot_tta.plt.close(fig)
 
 

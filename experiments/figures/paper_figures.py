@@ -714,9 +714,10 @@ def main(argv: list[str] | None = None) -> dict:
                                     ("Fig. 10", ablation),
                                     ("Fig. 10 at the paper's settings", ablation_paper),
                                     ("Fig. 9 at the paper's settings", baselines_paper))}
-    notes = ["Fig. 9's errors are on the 100 held-out pairs of "
+    notes = ["Fig. 9's errors are on the held-out pairs of "
              "`python -m experiments.baselines.time_to_accuracy` (seed 777), against "
-             "wall-clock with compilation.",
+             "wall-clock with compilation: 100 of them, or as many as a legend entry names "
+             "(the Brax runs on one GPU score 1000, `--pairs 1000`).",
              "Fig. 9 at the paper's settings: the BG–CB rows' errors are the sweep's per-chunk "
              "log pairs, the baselines' the same 100 held-out pairs, against environment steps."]
     if any(x.get("h_star_from_rho") for seeds in curves.values() for x in seeds):

@@ -39,7 +39,8 @@ class PlotTTAArgs:
 
 
 def load(spec: str) -> tuple[str, list[dict]]:
-    """``LABEL=PATH`` or ``PATH`` → (label, curve); refuses a file with no curve."""
+    """``LABEL=PATH`` or ``PATH`` → (label, curve), each point with the number of held-out
+    pairs it scored (``pairs``) where the source records it; refuses a file with no curve."""
     head, _, where = spec.partition("#")
     label, sep, path = head.partition("=")
     if not sep:
@@ -49,9 +50,11 @@ def load(spec: str) -> tuple[str, list[dict]]:
                                      results_data.parse_filter(where))
         if not sep and rows:
             label = str(rows[0]["run"])
-        curve = [{k: r[k] for k in ("elapsed_s", "env_steps", "error_mm")} for r in rows]
+        curve = [{k: r.get(k) for k in ("elapsed_s", "env_steps", "error_mm", "pairs")}
+                 for r in rows]
     else:
-        curve = json.loads(Path(path).read_text()).get("curve") or []
+        res = json.loads(Path(path).read_text())
+        curve = [{"pairs": res.get("pairs"), **c} for c in res.get("curve") or []]
     if not curve:
         raise ConfigError(f"files: {path!r} has no curve; allowed: a time_to_accuracy output")
     return label, curve
@@ -97,7 +100,14 @@ def panels(named: list[tuple[str, list[tuple[str, list[dict]]]]],
 
 def draw(ax, curves: list[tuple[str, list[dict]]], title: str = "") -> None:
     """``[(label, curve)]`` on ``ax``, log-log with the thresholds: curves that share a label
-    (a system's seeds) share its colour and its one legend entry."""
+    (a system's seeds) share its colour and its one legend entry. The axis names the number
+    of held-out pairs where the curves share one, else each legend entry names its own."""
+    counts: dict[str, set] = {}
+    for label, curve in curves:
+        counts.setdefault(label, set()).update(c.get("pairs") for c in curve)
+    shared = set().union(*counts.values())
+    if len(shared) > 1:
+        curves = [(f"{label} ({_pairs(counts[label])})", curve) for label, curve in curves]
     colours: dict[str, str] = {}
     for label, curve in curves:
         first = label not in colours
@@ -112,9 +122,16 @@ def draw(ax, curves: list[tuple[str, list[dict]]], title: str = "") -> None:
                 va="bottom", fontsize=7, color="grey", zorder=5,  # above the curves
                 bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 0.5})
     ax.set(xscale="log", yscale="log", xlabel="wall-clock, s (compile included)",
-           ylabel="mean final error, 100 held-out pairs (mm)", title=title)
+           ylabel=f"mean final error, {_pairs(shared) if len(shared) == 1 else 'held-out pairs'}"
+                  " (mm)", title=title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
+
+
+def _pairs(counts: set) -> str:
+    """"N held-out pairs" for one known count, else "held-out pairs"."""
+    (n,) = counts if len(counts) == 1 else (None,)
+    return f"{n} held-out pairs" if n is not None else "held-out pairs"
 
 
 def main(argv: list[str] | None = None) -> None:
