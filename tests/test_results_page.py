@@ -77,3 +77,21 @@ def test_a_study_scored_every_chunk_reads_its_last_five_at_the_kept_chunks():
     # it selected no checkpoint, so its table has no column for one; a study that did keeps it
     assert len(cells) == 6 and "selected checkpoint" not in lines[0]
     assert "selected checkpoint" in results_page.components("components_full")[0]
+
+
+def test_a_comparison_reads_each_systems_seeds_from_its_own_study():
+    """The GPU comparison takes BG–CB's rows from the wide preset's study and Brax's from its
+    own: one row a system, its seeds in order; a bar not reached shows the curve's best share,
+    a time from kept checkpoints is marked as an upper bound."""
+    lines = results_page.baselines(results_page.BASELINES_GPU)
+    rows = {c[0]: c for c in ([x.strip() for x in r.strip("|").split("|")]
+                              for r in lines[2:] if r.startswith("|"))}
+    assert list(rows) == ["BG–CB, `wide` preset", "Brax PPO", "Brax SAC"]
+    bgcb, ppo = rows["BG–CB, `wide` preset"], rows["Brax PPO"]
+    assert bgcb[1] == ppo[1] == "0 / 1 / 2"
+    assert bgcb[4] == "≤ 146 / ≤ 153 / ≤ 144" and bgcb[7] == "100.0 / 100.0 / 100.0"
+    assert ppo[4].split(" / ")[1] == "– (98.8 %)"
+    assert "study=wide_preset / baselines_gpu" in lines[-1]
+    # the CPU comparison keeps its best error where 3 mm was not reached
+    cpu = results_page.baselines(results_page.BASELINES_CPU)
+    assert "– (23.6 mm)" in next(r for r in cpu if r.startswith("| Brax PPO |"))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import statistics
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -74,9 +75,35 @@ KEPT_CHUNKS = {"wide_levers": (8, 10, 12, 14, 16)}
 five checkpoints (``checkpoint_every`` 2), the only ones the table reads; other studies scored
 their last five chunks alone."""
 
-BASELINES = {"BG-CB30": "BG–CB, `cpu` preset", "PPO30": "Brax PPO", "SAC30": "Brax SAC",
-             "DDPG30": "DDPG"}
-"""The 30-minute comparison (evals.csv study=baselines_cpu30, tta.csv run=RUN-sSEED)."""
+@dataclass(frozen=True)
+class Comparison:
+    """A table of systems at equal wall-clock: each one's seeds at their last checkpoint
+    (evals.csv) and the first held-out evaluation that reached the bar (tta.csv, RUN-sSEED)."""
+
+    runs: dict[tuple[str, str], str]
+    """(study, run) → the system's label, in the table's order."""
+    reached: str
+    """The tta.csv column of the first time at the bar."""
+    header: str
+    """That column's header."""
+    best: Callable[[list[dict]], str]
+    """A held-out curve that never reached the bar → its best, as text."""
+
+
+BASELINES_CPU = Comparison(
+    {("baselines_cpu30", "BG-CB30"): "BG–CB, `cpu` preset",
+     ("baselines_cpu30", "PPO30"): "Brax PPO", ("baselines_cpu30", "SAC30"): "Brax SAC",
+     ("baselines_cpu30", "DDPG30"): "DDPG"},
+    "reached_3mm_s", "first below 3 mm (100 held-out pairs), s",
+    lambda curve: f"{curve[0]['best_mm']:.1f} mm")
+"""The 30-minute comparison on the 2-core CPU."""
+
+BASELINES_GPU = Comparison(
+    {("wide_preset", "wide preset (cerebellar bound 0.001) on one H200"): "BG–CB, `wide` preset",
+     ("baselines_gpu", "PPO-H200"): "Brax PPO", ("baselines_gpu", "SAC-H200"): "Brax SAC"},
+    "reached_99pct_s", "first ≥ 99 % within 3 mm (1000 pairs), s",
+    lambda curve: f"{100 * max(r['success_rate'] or 0 for r in curve):.1f} %")
+"""The comparison on one H200 at the `wide` preset's wall-clock."""
 
 FLIPS = {"study": "levers_full", "name": "cpu5 (H100)"}
 """flips.csv rows: the `cpu` preset before the actor average, its last five checkpoints."""
@@ -389,31 +416,41 @@ def components(study: str) -> list[str]:
 
 # -- section 4: how soon ---------------------------------------------------------------------
 
-def baselines() -> list[str]:
-    where = {"study": "baselines_cpu30"}
-    rows = matching(_evals(), where)
+def _each(rows: list[dict], key: str, fmt: str = ".2f", scale: float = 1) -> str:
+    """The rows' ``key`` (times ``scale``) as "a / b / c"."""
+    return " / ".join(format(scale * r[key], fmt) for r in rows)
+
+
+def baselines(comparison: Comparison) -> list[str]:
+    """One row a system, each cell its seeds' values in order: the last checkpoint's wall-clock,
+    steps, 1000 pairs and σ = 1 burst (evals.csv), the first time at the bar (tta.csv; "≤":
+    from kept checkpoints, an upper bound; "–": not reached, with the curve's best)."""
+    rows = [r for (study, run) in comparison.runs
+            for r in matching(_evals(), {"study": study, "run": run})]
     tta = read_csv(RESULTS / "tta.csv")
     body = []
-    for run, label in BASELINES.items():
-        for (seed,), items in sorted(results_data.groups(matching(rows, {"run": run}),
-                                                         ("seed",)).items()):
-            final = next(r for r in items if r["protocol"] == "pairs" and r["pairs"] == 1000)
-            burst = next(r for r in items if r["protocol"] == "burst sigma 1")
+    for (_, run), label in comparison.runs.items():
+        seeds = sorted(results_data.groups(matching(rows, {"run": run}), ("seed",)).items())
+        finals, bursts, firsts = [], [], []
+        for (seed,), items in seeds:
+            finals.append(next(r for r in items
+                               if r["protocol"] == "pairs" and r["pairs"] == 1000))
+            bursts.append(next(r for r in items if r["protocol"] == "burst sigma 1"))
             curve = matching(tta, {"run": f"{run}-s{seed}"})
-            reached = curve[0]["reached_3mm_s"] if curve else None
+            reached = curve[0][comparison.reached] if curve else None
             bound = "≤ " if curve and "--score-run" in str(curve[0]["command"]) else ""
-            first = (f"{bound}{reached:.0f} s" if reached is not None else
-                     f"not reached (best {curve[0]['best_mm']:.1f} mm)" if curve else "")
-            body.append([label, str(seed), final["date"], _f(final["wall_s"], ".0f", " s"),
-                         _f(final["env_steps"] / 1e6, ".2f", " M"), first,
-                         f"{final['mean_mm']:.2f} ± {final['std_mm']:.2f} mm "
-                         f"({final['median_mm']:.2f})", _pct(final["success_rate"]),
-                         f"{burst['mean_mm']:.2f} mm ({burst['median_mm']:.2f}), "
-                         f"{_pct(burst['success_rate'])}", f"`{final['command']}`"])
-    return [*_table(["system", "seed", "date", "wall-clock", "env steps",
-                     "first below 3 mm (100 held-out pairs)", "1000 pairs: mean ± std (median)",
-                     "≤ 3 mm", "σ = 1 burst: mean (median), ≤ 3 mm", "command"], body),
-            "", _caption(rows, "evals.csv", where, commands=False)
+            firsts.append(f"{bound}{reached:.0f}" if reached is not None else
+                          f"– ({comparison.best(curve)})" if curve else "")
+        body.append([label, " / ".join(str(seed) for (seed,), _ in seeds),
+                     _each(finals, "wall_s", ".0f"), _each(finals, "env_steps", ".1f", 1e-6),
+                     " / ".join(firsts), _each(finals, "mean_mm"), _each(finals, "median_mm"),
+                     _each(finals, "success_rate", ".1f", 100), _each(bursts, "mean_mm"),
+                     _each(bursts, "success_rate", ".1f", 100)])
+    studies = _distinct(study for study, _ in comparison.runs)
+    return [*_table(["system", "seeds", "wall-clock, s", "env steps, M", comparison.header,
+                     "1000 pairs: mean, mm", "median, mm", "≤ 3 mm, %", "σ = 1 burst: mean, mm",
+                     "≤ 3 mm, %"], body),
+            "", _caption(rows, "evals.csv", {"study": " / ".join(studies)})
             + " The held-out curves: `experiments/results/tta.csv`, run=RUN-sSEED."]
 
 
@@ -538,7 +575,9 @@ TABLES = {"bench_train": bench_train, "bench_flops": bench_flops,
           "presets": presets, "wide_preset": wide_preset,
           "components": lambda: components("components_full"),
           "gpu_ema": lambda: components("gpu_ema"),
-          "wide_levers": lambda: components("wide_levers"), "baselines": baselines, "flips": flips,
+          "wide_levers": lambda: components("wide_levers"),
+          "baselines": lambda: baselines(BASELINES_CPU),
+          "baselines_gpu": lambda: baselines(BASELINES_GPU), "flips": flips,
           "paper_reading": paper_reading_table, "paper_settings": paper_settings,
           "paper_noise": paper_noise}
 """Placeholder name → the function that computes its lines."""
