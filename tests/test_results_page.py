@@ -90,8 +90,9 @@ def test_a_comparison_reads_each_systems_seeds_from_its_own_study():
     bgcb, ppo = rows["BG–CB, `wide` preset"], rows["Brax PPO"]
     assert bgcb[1] == ppo[1] == "0 / 1 / 2"
     assert bgcb[4] == "≤ 146 / ≤ 153 / ≤ 144" and bgcb[7] == "100.0 / 100.0 / 100.0"
-    assert ppo[4].split(" / ")[1] == "– (98.8 %)"
-    assert "study=wide_preset / baselines_gpu" in lines[-1]
+    assert ppo[4].split(" / ")[1] == "– (best 98.8 %)"
+    assert "study=wide_preset (run=wide preset (cerebellar bound 0.001) on one H200); " \
+           "baselines_gpu (run=PPO-H200 / SAC-H200)" in lines[-1]
     # the CPU comparison keeps its best error where 3 mm was not reached
     cpu = results_page.baselines(results_page.BASELINES_CPU)
-    assert "– (23.6 mm)" in next(r for r in cpu if r.startswith("| Brax PPO |"))
+    assert "– (best 23.6 mm)" in next(r for r in cpu if r.startswith("| Brax PPO |"))

@@ -95,14 +95,20 @@ BASELINES_CPU = Comparison(
      ("baselines_cpu30", "PPO30"): "Brax PPO", ("baselines_cpu30", "SAC30"): "Brax SAC",
      ("baselines_cpu30", "DDPG30"): "DDPG"},
     "reached_3mm_s", "first below 3 mm (100 held-out pairs), s",
-    lambda curve: f"{curve[0]['best_mm']:.1f} mm")
+    lambda curve: f"best {curve[0]['best_mm']:.1f} mm")
 """The 30-minute comparison on the 2-core CPU."""
+
+def _best_share(curve: list[dict]) -> str:
+    """The highest share within the threshold a held-out curve recorded ("not recorded": none)."""
+    shares = [r["success_rate"] for r in curve if r["success_rate"] is not None]
+    return f"best {100 * max(shares):.1f} %" if shares else "not recorded"
+
 
 BASELINES_GPU = Comparison(
     {("wide_preset", "wide preset (cerebellar bound 0.001) on one H200"): "BG–CB, `wide` preset",
      ("baselines_gpu", "PPO-H200"): "Brax PPO", ("baselines_gpu", "SAC-H200"): "Brax SAC"},
     "reached_99pct_s", "first ≥ 99 % within 3 mm (1000 pairs), s",
-    lambda curve: f"{100 * max(r['success_rate'] or 0 for r in curve):.1f} %")
+    lambda curve: _best_share(curve))
 """The comparison on one H200 at the `wide` preset's wall-clock."""
 
 FLIPS = {"study": "levers_full", "name": "cpu5 (H100)"}
@@ -417,25 +423,32 @@ def components(study: str) -> list[str]:
 # -- section 4: how soon ---------------------------------------------------------------------
 
 def _each(rows: list[dict], key: str, fmt: str = ".2f", scale: float = 1) -> str:
-    """The rows' ``key`` (times ``scale``) as "a / b / c"."""
-    return " / ".join(format(scale * r[key], fmt) for r in rows)
+    """The rows' ``key`` (times ``scale``) as "a / b / c", "–" where a row has none."""
+    return " / ".join("–" if r[key] is None else format(scale * r[key], fmt) for r in rows)
+
+
+def _chunk(row: dict) -> int:
+    """A row's chunk, −1 for a run scored once at its end (a baseline's rows name none)."""
+    return -1 if row["chunk"] is None else row["chunk"]
 
 
 def baselines(comparison: Comparison) -> list[str]:
     """One row a system, each cell its seeds' values in order: the last checkpoint's wall-clock,
     steps, 1000 pairs and σ = 1 burst (evals.csv), the first time at the bar (tta.csv; "≤":
     from kept checkpoints, an upper bound; "–": not reached, with the curve's best)."""
-    rows = [r for (study, run) in comparison.runs
-            for r in matching(_evals(), {"study": study, "run": run})]
-    tta = read_csv(RESULTS / "tta.csv")
-    body = []
-    for (_, run), label in comparison.runs.items():
-        seeds = sorted(results_data.groups(matching(rows, {"run": run}), ("seed",)).items())
+    evals, tta = _evals(), read_csv(RESULTS / "tta.csv")
+    rows, body = [], []
+    for (study, run), label in comparison.runs.items():
+        mine = matching(evals, {"study": study, "run": run})
+        rows += mine
+        seeds = sorted(results_data.groups(mine, ("seed",)).items())
         finals, bursts, firsts = [], [], []
         for (seed,), items in seeds:
-            finals.append(next(r for r in items
+            last = max(_chunk(r) for r in items)
+            at_last = [r for r in items if _chunk(r) == last]
+            finals.append(next(r for r in at_last
                                if r["protocol"] == "pairs" and r["pairs"] == 1000))
-            bursts.append(next(r for r in items if r["protocol"] == "burst sigma 1"))
+            bursts.append(next(r for r in at_last if r["protocol"] == "burst sigma 1"))
             curve = matching(tta, {"run": f"{run}-s{seed}"})
             reached = curve[0][comparison.reached] if curve else None
             bound = "≤ " if curve and "--score-run" in str(curve[0]["command"]) else ""
@@ -446,11 +459,14 @@ def baselines(comparison: Comparison) -> list[str]:
                      " / ".join(firsts), _each(finals, "mean_mm"), _each(finals, "median_mm"),
                      _each(finals, "success_rate", ".1f", 100), _each(bursts, "mean_mm"),
                      _each(bursts, "success_rate", ".1f", 100)])
-    studies = _distinct(study for study, _ in comparison.runs)
+    runs: dict[str, list[str]] = {}
+    for study, run in comparison.runs:
+        runs.setdefault(study, []).append(run)
+    where = "; ".join(f"{study} (run={' / '.join(names)})" for study, names in runs.items())
     return [*_table(["system", "seeds", "wall-clock, s", "env steps, M", comparison.header,
                      "1000 pairs: mean, mm", "median, mm", "≤ 3 mm, %", "σ = 1 burst: mean, mm",
                      "≤ 3 mm, %"], body),
-            "", _caption(rows, "evals.csv", {"study": " / ".join(studies)})
+            "", _caption(rows, "evals.csv", {"study": where})
             + " The held-out curves: `experiments/results/tta.csv`, run=RUN-sSEED."]
 
 
