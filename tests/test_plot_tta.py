@@ -1,5 +1,6 @@
 """experiments.figures.plot_tta on the committed time-to-accuracy results."""
 
+import json
 from pathlib import Path
 
 import pytest
@@ -56,3 +57,21 @@ def test_a_file_without_a_curve_is_refused(tmp_path):
         plot_tta.load(f"{TTA}#run=absent")
     with pytest.raises(ConfigError, match="files: none given"):
         plot_tta.main([])
+
+
+def test_a_result_file_gives_its_pair_count_and_one_without_gets_no_count(tmp_path):
+    """A time_to_accuracy output names its pairs once for its whole curve; beside a curve whose
+    source names none, only the counted one says its count."""
+    counted, bare = tmp_path / "counted.json", tmp_path / "bare.json"
+    counted.write_text(json.dumps({"pairs": 100, "curve": [
+        {"elapsed_s": 10.0, "env_steps": 0, "error_mm": 300.0},
+        {"elapsed_s": 20.0, "env_steps": 1000, "error_mm": 30.0}]}))
+    bare.write_text(json.dumps({"curve": [{"elapsed_s": 5.0, "env_steps": 0, "error_mm": 9.0}]}))
+    label, curve = plot_tta.load(str(counted))
+    assert label == "counted" and [c["pairs"] for c in curve] == [100, 100]
+    fig = plot_tta.figure([plot_tta.load(str(counted)), plot_tta.load(str(bare))])
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+        "counted (100 held-out pairs)", "bare"]
+    assert ax.get_ylabel() == "mean final error, held-out pairs (mm)"
+    plot_tta.plt.close(fig)

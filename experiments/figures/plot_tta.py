@@ -101,13 +101,15 @@ def panels(named: list[tuple[str, list[tuple[str, list[dict]]]]],
 def draw(ax, curves: list[tuple[str, list[dict]]], title: str = "") -> None:
     """``[(label, curve)]`` on ``ax``, log-log with the thresholds: curves that share a label
     (a system's seeds) share its colour and its one legend entry. The axis names the number
-    of held-out pairs where the curves share one, else each legend entry names its own."""
+    of held-out pairs where the curves share one, else each legend entry names its own (where
+    its source records it)."""
     counts: dict[str, set] = {}
     for label, curve in curves:
         counts.setdefault(label, set()).update(c.get("pairs") for c in curve)
     shared = set().union(*counts.values())
     if len(shared) > 1:
-        curves = [(f"{label} ({_pairs(counts[label])})", curve) for label, curve in curves]
+        curves = [(label if None in counts[label] else f"{label} ({_pairs(counts[label])})",
+                   curve) for label, curve in curves]
     colours: dict[str, str] = {}
     for label, curve in curves:
         first = label not in colours
