@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from experiments.common import cli, parse
+from experiments.common import cell, cli, parse
 from experiments.figures.paper_figures import PAPER_20_PAIRS, PAPER_NOISE_MM, PAPER_SIGMAS
 from experiments.studies import paper_reading
 from experiments.tools import results_data
@@ -98,6 +98,7 @@ BASELINES_CPU = Comparison(
     lambda curve: f"best {curve[0]['best_mm']:.1f} mm")
 """The 30-minute comparison on the 2-core CPU."""
 
+
 def _best_share(curve: list[dict]) -> str:
     """The highest share within the threshold a held-out curve recorded ("not recorded": none)."""
     shares = [r["success_rate"] for r in curve if r["success_rate"] is not None]
@@ -105,10 +106,9 @@ def _best_share(curve: list[dict]) -> str:
 
 
 BASELINES_GPU = Comparison(
-    {("wide_preset", "wide preset (cerebellar bound 0.001) on one H200"): "BG–CB, `wide` preset",
+    {(WIDE["study"], WIDE["run"]): "BG–CB, `wide` preset",
      ("baselines_gpu", "PPO-H200"): "Brax PPO", ("baselines_gpu", "SAC-H200"): "Brax SAC"},
-    "reached_99pct_s", "first ≥ 99 % within 3 mm (1000 pairs), s",
-    lambda curve: _best_share(curve))
+    "reached_99pct_s", "first ≥ 99 % within 3 mm (1000 pairs), s", _best_share)
 """The comparison on one H200 at the `wide` preset's wall-clock."""
 
 FLIPS = {"study": "levers_full", "name": "cpu5 (H100)"}
@@ -388,8 +388,8 @@ def wide_preset() -> list[str]:
             f" (target ≤ {WIDE_99PCT_S:.0f} s)."]
 
 
-def _per_seed(agents: list[dict], cell) -> str:
-    return " / ".join(cell(a) for a in agents)
+def _per_seed(agents: list[dict], text) -> str:
+    return " / ".join(text(a) for a in agents)
 
 
 def components(study: str) -> list[str]:
@@ -424,7 +424,7 @@ def components(study: str) -> list[str]:
 
 def _each(rows: list[dict], key: str, fmt: str = ".2f", scale: float = 1) -> str:
     """The rows' ``key`` (times ``scale``) as "a / b / c", "–" where a row has none."""
-    return " / ".join("–" if r[key] is None else format(scale * r[key], fmt) for r in rows)
+    return _per_seed(rows, lambda r: cell(None if r[key] is None else scale * r[key], fmt, "–"))
 
 
 def _chunk(row: dict) -> int:
