@@ -124,8 +124,7 @@ def draw(ax, curves: list[tuple[str, list[dict]]], title: str = "") -> None:
                 va="bottom", fontsize=7, color="grey", zorder=5,  # above the curves
                 bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 0.5})
     ax.set(xscale="log", yscale="log", xlabel="wall-clock, s (compile included)",
-           ylabel=f"mean final error, {_pairs(shared) if len(shared) == 1 else 'held-out pairs'}"
-                  " (mm)", title=title)
+           ylabel=f"mean final error, {_pairs(shared)} (mm)", title=title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
 
