@@ -78,14 +78,16 @@ def test_a_figure_without_inputs_is_skipped(tmp_path, capsys, monkeypatch):
 
 def test_fig9_draws_the_gpu_panel_beside_the_cpu_one(tmp_path, monkeypatch):
     """The committed GPU sources (the `wide` preset's three seeds on one H200, then Brax PPO's
-    and SAC's on the same card) go in a panel of their own beside the CPU's; with none left,
-    the CPU's panel alone."""
+    and SAC's on the same card, then SAC's seed 2 and the `wide` seed beside it on one H100) go
+    in a panel of their own beside the CPU's; with none left, the CPU's panel alone."""
     import matplotlib.pyplot as plt
 
     monkeypatch.chdir(ROOT)
     gpu = pf.PaperFiguresArgs().baselines_gpu
     assert all("on one H200-s" in s for s in gpu[:3])
-    assert {s.partition("=")[0] for s in gpu[3:]} == {"Brax PPO, one H200", "Brax SAC, one H200"}
+    assert {s.partition("=")[0] for s in gpu[3:]} == {"Brax PPO, one H200", "Brax SAC, one H200",
+                                                      "BG-CB wide preset, one H100",
+                                                      "Brax SAC, one H100"}
     cpu = ("SB3=" + R + "tta.csv#run=SB3-long",)
     shown = []
     monkeypatch.setattr(plt.Figure, "savefig", lambda fig, *a, **k: shown.append(

@@ -86,13 +86,16 @@ def test_a_comparison_reads_each_systems_seeds_from_its_own_study():
     lines = results_page.baselines(results_page.BASELINES_GPU)
     rows = {c[0]: c for c in ([x.strip() for x in r.strip("|").split("|")]
                               for r in lines[2:] if r.startswith("|"))}
-    assert list(rows) == ["BG–CB, `wide` preset", "Brax PPO", "Brax SAC"]
+    assert list(rows) == ["BG–CB, `wide` preset", "Brax PPO", "Brax SAC",
+                          "BG–CB, `wide` preset, H100", "Brax SAC, H100"]
+    assert rows["Brax SAC, H100"][1] == rows["BG–CB, `wide` preset, H100"][1] == "2"
     bgcb, ppo = rows["BG–CB, `wide` preset"], rows["Brax PPO"]
     assert bgcb[1] == ppo[1] == "0 / 1 / 2"
     assert bgcb[4] == "≤ 146 / ≤ 153 / ≤ 144" and bgcb[7] == "100.0 / 100.0 / 100.0"
     assert ppo[4].split(" / ")[1] == "– (best 98.8 %)"
-    assert "study=wide_preset (run=wide preset (cerebellar bound 0.001) on one H200); " \
-           "baselines_gpu (run=PPO-H200 / SAC-H200)" in lines[-1]
+    assert "study=wide_preset (run=wide preset (cerebellar bound 0.001) on one H200 / " \
+           "wide preset (cerebellar bound 0.001) on one H100); " \
+           "baselines_gpu (run=PPO-H200 / SAC-H200 / SAC-H100)" in lines[-1]
     # the CPU comparison keeps its best error where 3 mm was not reached
     cpu = results_page.baselines(results_page.BASELINES_CPU)
     assert "– (best 23.6 mm)" in next(r for r in cpu if r.startswith("| Brax PPO |"))

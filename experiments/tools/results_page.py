@@ -45,6 +45,9 @@ WIDE = {"study": "wide_preset",
 """The `wide` preset's seeds: the eval command on each one's last checkpoint (evals.csv) and
 its kept checkpoints scored on the same 1000 pairs (tta.csv, run RUN-sSEED)."""
 
+WIDE_H100 = "wide preset (cerebellar bound 0.001) on one H100"
+"""The `wide` preset's seed 2 on one H100, the same-card baseline of Brax SAC's seed 2 there."""
+
 WIDE_99PCT_S = 180.0
 """The `wide` preset's target beside :data:`TARGET`: the median over seeds of the first time
 ≥ 99 % of the 1000 pairs end within 3 mm, at most this many seconds on one GPU, compile
@@ -107,9 +110,12 @@ def _best_share(curve: list[dict]) -> str:
 
 BASELINES_GPU = Comparison(
     {(WIDE["study"], WIDE["run"]): "BG–CB, `wide` preset",
-     ("baselines_gpu", "PPO-H200"): "Brax PPO", ("baselines_gpu", "SAC-H200"): "Brax SAC"},
+     ("baselines_gpu", "PPO-H200"): "Brax PPO", ("baselines_gpu", "SAC-H200"): "Brax SAC",
+     (WIDE["study"], WIDE_H100): "BG–CB, `wide` preset, H100",
+     ("baselines_gpu", "SAC-H100"): "Brax SAC, H100"},
     "reached_99pct_s", "first ≥ 99 % within 3 mm (1000 pairs), s", _best_share)
-"""The comparison on one H200 at the `wide` preset's wall-clock."""
+"""The comparison on one H200 at the `wide` preset's wall-clock, then Brax SAC's seed 2 on one
+H100 beside the `wide` preset's seed 2 on the same machine."""
 
 FLIPS = {"study": "levers_full", "name": "cpu5 (H100)"}
 """flips.csv rows: the `cpu` preset before the actor average, its last five checkpoints."""
