@@ -86,10 +86,10 @@ def test_a_comparison_reads_each_systems_seeds_from_its_own_study():
     lines = results_page.baselines(results_page.BASELINES_GPU)
     rows = {c[0]: c for c in ([x.strip() for x in r.strip("|").split("|")]
                               for r in lines[2:] if r.startswith("|"))}
-    assert list(rows) == ["BG–CB, `wide` preset", "Brax PPO", "Brax SAC",
+    assert list(rows) == ["BG–CB, `wide` preset, H200", "Brax PPO, H200", "Brax SAC, H200",
                           "BG–CB, `wide` preset, H100", "Brax SAC, H100"]
     assert rows["Brax SAC, H100"][1] == rows["BG–CB, `wide` preset, H100"][1] == "2"
-    bgcb, ppo = rows["BG–CB, `wide` preset"], rows["Brax PPO"]
+    bgcb, ppo = rows["BG–CB, `wide` preset, H200"], rows["Brax PPO, H200"]
     assert bgcb[1] == ppo[1] == "0 / 1 / 2"
     assert bgcb[4] == "≤ 146 / ≤ 153 / ≤ 144" and bgcb[7] == "100.0 / 100.0 / 100.0"
     assert ppo[4].split(" / ")[1] == "– (best 98.8 %)"

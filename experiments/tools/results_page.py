@@ -109,8 +109,9 @@ def _best_share(curve: list[dict]) -> str:
 
 
 BASELINES_GPU = Comparison(
-    {(WIDE["study"], WIDE["run"]): "BG–CB, `wide` preset",
-     ("baselines_gpu", "PPO-H200"): "Brax PPO", ("baselines_gpu", "SAC-H200"): "Brax SAC",
+    {(WIDE["study"], WIDE["run"]): "BG–CB, `wide` preset, H200",
+     ("baselines_gpu", "PPO-H200"): "Brax PPO, H200",
+     ("baselines_gpu", "SAC-H200"): "Brax SAC, H200",
      (WIDE["study"], WIDE_H100): "BG–CB, `wide` preset, H100",
      ("baselines_gpu", "SAC-H100"): "Brax SAC, H100"},
     "reached_99pct_s", "first ≥ 99 % within 3 mm (1000 pairs), s", _best_share)
