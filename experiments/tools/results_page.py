@@ -363,14 +363,27 @@ def presets() -> list[str]:
                      "target"], body, left=1), "", *(c + "  " for c in caps[:-1]), caps[-1]]
 
 
+def _chunk(row: dict) -> int:
+    """A row's chunk, −1 for a run scored once at its end (a baseline's rows name none)."""
+    return -1 if row["chunk"] is None else row["chunk"]
+
+
+def _at_last_checkpoint(items: list[dict]) -> tuple[dict, dict]:
+    """One seed's evals.csv rows → its 1000-pair row and its σ = 1 burst row at its last
+    checkpoint."""
+    last = max(_chunk(r) for r in items)
+    at_last = [r for r in items if _chunk(r) == last]
+    return (next(r for r in at_last if r["protocol"] == "pairs" and r["pairs"] == 1000),
+            next(r for r in at_last if r["protocol"] == "burst sigma 1"))
+
+
 def wide_preset() -> list[str]:
     evals = matching(_evals(), WIDE)
     tta = read_csv(RESULTS / "tta.csv")
     body, firsts, labels = [], [], set()
     for (run, seed), items in sorted(results_data.groups(evals, ("run", "seed")).items()):
         labels.add(f"{run}-s{seed}")
-        last = next(r for r in items if r["protocol"] == "pairs" and r["pairs"] == 1000)
-        burst = next(r for r in items if r["protocol"] == "burst sigma 1")
+        last, burst = _at_last_checkpoint(items)
         curve = sorted(matching(tta, {"run": f"{run}-s{seed}"}), key=lambda r: r["point"])
         five = [p["success_rate"] for p in curve[-5:]]
         first = next((p for p in curve if p["success_rate"] >= 0.99), None)
@@ -434,11 +447,6 @@ def _each(rows: list[dict], key: str, fmt: str = ".2f", scale: float = 1) -> str
     return _per_seed(rows, lambda r: cell(None if r[key] is None else scale * r[key], fmt, "–"))
 
 
-def _chunk(row: dict) -> int:
-    """A row's chunk, −1 for a run scored once at its end (a baseline's rows name none)."""
-    return -1 if row["chunk"] is None else row["chunk"]
-
-
 def baselines(comparison: Comparison) -> list[str]:
     """One row a system, each cell its seeds' values in order: the last checkpoint's wall-clock,
     steps, 1000 pairs and σ = 1 burst (evals.csv), the first time at the bar (tta.csv; "≤":
@@ -451,11 +459,9 @@ def baselines(comparison: Comparison) -> list[str]:
         seeds = sorted(results_data.groups(mine, ("seed",)).items())
         finals, bursts, firsts = [], [], []
         for (seed,), items in seeds:
-            last = max(_chunk(r) for r in items)
-            at_last = [r for r in items if _chunk(r) == last]
-            finals.append(next(r for r in at_last
-                               if r["protocol"] == "pairs" and r["pairs"] == 1000))
-            bursts.append(next(r for r in at_last if r["protocol"] == "burst sigma 1"))
+            final, burst = _at_last_checkpoint(items)
+            finals.append(final)
+            bursts.append(burst)
             curve = matching(tta, {"run": f"{run}-s{seed}"})
             reached = curve[0][comparison.reached] if curve else None
             bound = "≤ " if curve and "--score-run" in str(curve[0]["command"]) else ""
